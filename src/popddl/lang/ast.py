@@ -30,10 +30,6 @@ class Span:
     end_column: int
 
 
-def _span() -> Span | None:
-    return field(default=None, compare=False, repr=False)  # type: ignore[return-value]
-
-
 # ---------------------------------------------------------------------------------------
 # Terms and typed parameters
 
@@ -43,7 +39,7 @@ class Var:
     """A variable such as ``?x`` (stored as ``x``)."""
 
     name: str
-    span: Span | None = _span()
+    span: Span | None = field(default=None, compare=False, repr=False)
 
 
 @dataclass(frozen=True, slots=True)
@@ -51,7 +47,7 @@ class Name:
     """An object or constant name used as a term."""
 
     name: str
-    span: Span | None = _span()
+    span: Span | None = field(default=None, compare=False, repr=False)
 
 
 Term = Union[Var, Name]
@@ -63,7 +59,7 @@ class TypedVar:
 
     name: str
     type: str = "object"
-    span: Span | None = _span()
+    span: Span | None = field(default=None, compare=False, repr=False)
 
 
 # ---------------------------------------------------------------------------------------
@@ -76,45 +72,45 @@ class Atom:
 
     predicate: str
     args: tuple[Term, ...] = ()
-    span: Span | None = _span()
+    span: Span | None = field(default=None, compare=False, repr=False)
 
 
 @dataclass(frozen=True, slots=True)
 class Equals:
     left: Term
     right: Term
-    span: Span | None = _span()
+    span: Span | None = field(default=None, compare=False, repr=False)
 
 
 @dataclass(frozen=True, slots=True)
 class Not:
     """Negation. In effects and distributions its argument must be an ``Atom``."""
 
-    arg: "Condition"
-    span: Span | None = _span()
+    arg: Condition
+    span: Span | None = field(default=None, compare=False, repr=False)
 
 
 @dataclass(frozen=True, slots=True)
 class And:
     """Conjunction; ``(and)`` is true."""
 
-    args: tuple["Condition", ...] = ()
-    span: Span | None = _span()
+    args: tuple[Condition, ...] = ()
+    span: Span | None = field(default=None, compare=False, repr=False)
 
 
 @dataclass(frozen=True, slots=True)
 class Or:
     """Disjunction; ``(or)`` is false."""
 
-    args: tuple["Condition", ...] = ()
-    span: Span | None = _span()
+    args: tuple[Condition, ...] = ()
+    span: Span | None = field(default=None, compare=False, repr=False)
 
 
 @dataclass(frozen=True, slots=True)
 class Imply:
-    antecedent: "Condition"
-    consequent: "Condition"
-    span: Span | None = _span()
+    antecedent: Condition
+    consequent: Condition
+    span: Span | None = field(default=None, compare=False, repr=False)
 
 
 @dataclass(frozen=True, slots=True)
@@ -122,15 +118,15 @@ class Forall:
     """``(forall (params) body)`` in a condition; ``all`` is read as an alias."""
 
     params: tuple[TypedVar, ...]
-    body: "Condition"
-    span: Span | None = _span()
+    body: Condition
+    span: Span | None = field(default=None, compare=False, repr=False)
 
 
 @dataclass(frozen=True, slots=True)
 class Exists:
     params: tuple[TypedVar, ...]
-    body: "Condition"
-    span: Span | None = _span()
+    body: Condition
+    span: Span | None = field(default=None, compare=False, repr=False)
 
 
 Condition = Union[Atom, Equals, Not, And, Or, Imply, Forall, Exists]
@@ -147,8 +143,8 @@ Condition = Union[Atom, Equals, Not, And, Or, Imply, Forall, Exists]
 class AndEffect:
     """Simultaneous effects; ``(and)`` is the explicit no-op."""
 
-    effects: tuple["Effect", ...] = ()
-    span: Span | None = _span()
+    effects: tuple[Effect, ...] = ()
+    span: Span | None = field(default=None, compare=False, repr=False)
 
 
 @dataclass(frozen=True, slots=True)
@@ -156,15 +152,15 @@ class When:
     """Conditional effect; the guard is evaluated in the pre-state."""
 
     condition: Condition
-    effect: "Effect"
-    span: Span | None = _span()
+    effect: Effect
+    span: Span | None = field(default=None, compare=False, repr=False)
 
 
 @dataclass(frozen=True, slots=True)
 class ForallEffect:
     params: tuple[TypedVar, ...]
-    effect: "Effect"
-    span: Span | None = _span()
+    effect: Effect
+    span: Span | None = field(default=None, compare=False, repr=False)
 
 
 @dataclass(frozen=True, slots=True)
@@ -172,8 +168,8 @@ class Branch:
     """One weighted branch of a ``probabilistic`` effect or distribution."""
 
     weight: float
-    effect: "Effect"
-    span: Span | None = _span()
+    effect: Effect
+    span: Span | None = field(default=None, compare=False, repr=False)
 
 
 @dataclass(frozen=True, slots=True)
@@ -185,7 +181,7 @@ class Probabilistic:
     """
 
     branches: tuple[Branch, ...]
-    span: Span | None = _span()
+    span: Span | None = field(default=None, compare=False, repr=False)
 
 
 RewardOp = Literal["increase", "decrease", "assign"]
@@ -201,7 +197,7 @@ class RewardEffect:
     op: RewardOp
     fluent: str
     amount: float
-    span: Span | None = _span()
+    span: Span | None = field(default=None, compare=False, repr=False)
 
 
 Literal_ = Union[Atom, Not]
@@ -217,7 +213,7 @@ class TypeDecl:
 
     name: str
     parent: str = "object"
-    span: Span | None = _span()
+    span: Span | None = field(default=None, compare=False, repr=False)
 
 
 @dataclass(frozen=True, slots=True)
@@ -226,7 +222,7 @@ class ObjectDecl:
 
     name: str
     type: str = "object"
-    span: Span | None = _span()
+    span: Span | None = field(default=None, compare=False, repr=False)
 
 
 @dataclass(frozen=True, slots=True)
@@ -235,7 +231,7 @@ class PredicateDecl:
 
     name: str
     params: tuple[TypedVar, ...] = ()
-    span: Span | None = _span()
+    span: Span | None = field(default=None, compare=False, repr=False)
 
 
 @dataclass(frozen=True, slots=True)
@@ -246,7 +242,7 @@ class Action:
     parameters: tuple[TypedVar, ...] = ()
     precondition: Condition | None = None
     effect: Effect | None = None
-    span: Span | None = _span()
+    span: Span | None = field(default=None, compare=False, repr=False)
 
 
 @dataclass(frozen=True, slots=True)
@@ -262,7 +258,7 @@ class ObservationRule:
     parameters: tuple[TypedVar, ...] = ()
     condition: Condition | None = None
     distribution: Effect | None = None
-    span: Span | None = _span()
+    span: Span | None = field(default=None, compare=False, repr=False)
 
 
 Dialect = Literal["po-pddl", "ppddl"]
@@ -280,7 +276,7 @@ class Domain:
     actions: tuple[Action, ...] = ()
     observations: tuple[ObservationRule, ...] = ()
     dialect: Dialect = "po-pddl"
-    span: Span | None = _span()
+    span: Span | None = field(default=None, compare=False, repr=False)
 
 
 # ---------------------------------------------------------------------------------------
@@ -293,7 +289,7 @@ class FunctionInit:
 
     fluent: str
     value: float
-    span: Span | None = _span()
+    span: Span | None = field(default=None, compare=False, repr=False)
 
 
 # ``:init`` holds the true simulator state: atoms, plus (PPDDL) probabilistic entries.
@@ -305,7 +301,7 @@ class BeliefFact:
     """A certain fact in ``:init-belief``: an atom or a negated atom."""
 
     literal: Literal_
-    span: Span | None = _span()
+    span: Span | None = field(default=None, compare=False, repr=False)
 
 
 @dataclass(frozen=True, slots=True)
@@ -314,7 +310,7 @@ class BeliefProb:
 
     atom: Atom
     probability: float
-    span: Span | None = _span()
+    span: Span | None = field(default=None, compare=False, repr=False)
 
 
 @dataclass(frozen=True, slots=True)
@@ -326,7 +322,7 @@ class BeliefJoint:
 
     probability: float
     literals: tuple[Literal_, ...]
-    span: Span | None = _span()
+    span: Span | None = field(default=None, compare=False, repr=False)
 
 
 @dataclass(frozen=True, slots=True)
@@ -334,7 +330,7 @@ class BeliefOneOf:
     """``(oneof (and ...) (and ...) ...)``: a uniform factor over the alternatives."""
 
     alternatives: tuple[tuple[Literal_, ...], ...]
-    span: Span | None = _span()
+    span: Span | None = field(default=None, compare=False, repr=False)
 
 
 BeliefEntry = Union[BeliefFact, BeliefProb, BeliefJoint, BeliefOneOf]
@@ -344,7 +340,7 @@ BeliefEntry = Union[BeliefFact, BeliefProb, BeliefJoint, BeliefOneOf]
 class Metric:
     direction: Literal["maximize", "minimize"]
     fluent: str = "total-reward"
-    span: Span | None = _span()
+    span: Span | None = field(default=None, compare=False, repr=False)
 
 
 @dataclass(frozen=True, slots=True)
@@ -361,7 +357,7 @@ class Problem:
     goal_reward: float | None = None
     metric: Metric | None = None
     dialect: Dialect = "po-pddl"
-    span: Span | None = _span()
+    span: Span | None = field(default=None, compare=False, repr=False)
 
 
 @dataclass(frozen=True, slots=True)

@@ -1,0 +1,27 @@
+import subprocess
+import sys
+
+from popddl.cli import COMMANDS, main
+
+
+def test_help_lists_commands_and_unknown_command_is_usage_error(capsys):
+    assert main(["--help"]) == 0
+    out = capsys.readouterr().out
+    assert "Usage: popddl" in out
+    import importlib.util
+
+    for name, (module, _, _) in COMMANDS.items():
+        if importlib.util.find_spec(module) is not None:
+            assert name in out
+    assert main(["no-such-command"]) == 2
+
+
+def test_every_registered_command_module_is_lazy():
+    # Importing the CLI must not import any command module (they are loaded on use).
+    code = (
+        "import sys, popddl.cli; "
+        f"mods = {sorted({m for m, _, _ in COMMANDS.values()})!r}; "
+        "print(any(m in sys.modules for m in mods))"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "False"

@@ -1,0 +1,46 @@
+import json
+import os
+
+import pytest
+
+from popddl.diagnostics import Diagnostic, PopddlError, error, has_errors
+from popddl.util.io import atomic_write_json, atomic_write_text
+
+
+def test_diagnostic_format_has_location_breadcrumb_expected_found():
+    d = Diagnostic(
+        "error", "P001", "unexpected token", file="d.pddl", line=3, column=7,
+        breadcrumb=("domain 'x'", "action 'open'"), expected="a parameter list", found="')'",
+    )
+    text = d.format()
+    assert text.startswith("d.pddl:3:7: error[P001]: unexpected token")
+    assert "in domain 'x' > action 'open'" in text
+    assert "expected a parameter list" in text and "found ')'" in text
+    data = d.to_json()
+    assert data["line"] == 3 and data["breadcrumb"] == ["domain 'x'", "action 'open'"]
+
+
+def test_error_helper_and_has_errors():
+    exc = error("D002", "episode has no steps", file="ep/annotations.json")
+    assert isinstance(exc, PopddlError)
+    assert "ep/annotations.json: error[D002]" in str(exc)
+    assert has_errors(exc.diagnostics)
+    assert not has_errors([Diagnostic("warning", "C100", "x")])
+
+
+def test_atomic_write_leaves_no_partial_file(tmp_path):
+    target = tmp_path / "out" / "r.json"
+    atomic_write_json(target, {"a": 1})
+    assert json.loads(target.read_text()) == {"a": 1}
+
+    class Boom:
+        def __str__(self):
+            raise RuntimeError("interrupted")
+
+    with pytest.raises(TypeError):
+        atomic_write_json(target, {"a": Boom()})
+    # The old content survives and no temporary file is left behind.
+    assert json.loads(target.read_text()) == {"a": 1}
+    assert os.listdir(target.parent) == ["r.json"]
+    atomic_write_text(target, "x")
+    assert target.read_text() == "x"
