@@ -1,0 +1,137 @@
+"""Plan and act with feedback from a robot (``popddl execute``), logged for replay.
+
+Each step: the planner proposes an action; the operator or a script reports success and
+the observed literals; the belief is updated and shown; one JSON line is logged with the
+action, the feedback, the belief summary and the planning time. The log is rewritten
+atomically after every step, so an interrupted run leaves a complete log of the steps done.
+
+How feedback enters the belief (documented in docs/execution.md): the observed literals
+become the model's observation (``encode_observation``) when the model has observation
+rules for the action; ``success`` selects the realized effect mode when the model labels
+its modes (``success_outcomes(a)``: the modes that count as success; a failure is any
+other mode); without labels the success flag is logged but carries no evidence.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from popddl.execution.agent import as_planner
+from popddl.execution.feedback import Answer, FeedbackExhausted, ask_until_valid
+from popddl.problems.scene import fact_key, parse_fact
+from popddl.util.io import atomic_write_text
+
+
+def _canonical(name: str) -> str:
+    try:
+        return fact_key(*parse_fact(name))
+    except ValueError:
+        return name
+
+
+def observable_names(model) -> set[str] | None:
+    hook = getattr(model, "observable_names", None)
+    if hook is None:
+        return None
+    names = hook() if callable(hook) else hook
+    return {_canonical(n) for n in names}
+
+
+@dataclass
+class ExecuteLog:
+    path: Path | None
+    records: list[dict] = field(default_factory=list)
+
+    def add(self, record: dict) -> None:
+        self.records.append(record)
+        if self.path is not None:
+            atomic_write_text(self.path, "".join(json.dumps(r) + "\n" for r in self.records))
+
+
+def _outcome_for(model, action: int, success: bool, belief, rng) -> int | None:
+    hook = getattr(model, "success_outcomes", None)
+    if hook is None:
+        return None
+    modes = list(hook(action))
+    if success:
+        return modes[0] if len(modes) == 1 else None
+    others = [
+        k for k in range(getattr(model, "num_outcomes", lambda a: 0)(action)) if k not in modes
+    ]
+    return others[0] if len(others) == 1 else None
+
+
+def execute(
+    model,
+    belief,
+    planner,
+    source,
+    rng: np.random.Generator,
+    *,
+    max_steps: int = 30,
+    log_path: str | Path | None = None,
+    say: Callable[[str], None] = print,
+    latency_cost: float = 1.0,
+) -> ExecuteLog:
+    plan = as_planner(planner)
+    observables = observable_names(model)
+    log = ExecuteLog(Path(log_path) if log_path else None)
+    encode = getattr(model, "encode_observation", None)
+    for t in range(1, max_steps + 1):
+        start = time.perf_counter()
+        action = int(plan(belief, rng))
+        elapsed = time.perf_counter() - start
+        name = model.action_name(action)
+        say(f"step {t}: proposed action {name}  (planned in {elapsed:.3f} s)")
+        try:
+            answer: Answer = ask_until_valid(source, name, observables, say)
+        except FeedbackExhausted:
+            say("no more feedback: stopping")
+            break
+        observation = None
+        if answer.observations:
+            if encode is None:
+                say("the model cannot encode observed literals; they are logged, not used")
+            else:
+                observation = int(
+                    encode([k if pos else f"not {k}" for pos, k in answer.observations])
+                )
+        outcome = _outcome_for(model, action, answer.success, belief, rng)
+        try:
+            belief = belief.update(
+                model, action, observation, rng, outcome=outcome, step=f"step {t}"
+            )
+        except TypeError:
+            belief = belief.update(model, action, observation, outcome=outcome, step=f"step {t}")
+        summary = belief.summary(model) if hasattr(belief, "summary") else repr(belief)
+        if getattr(belief, "recovery", None) is not None:
+            say(f"warning: {belief.recovery.message}")
+        say(f"  belief: {summary}")
+        log.add(
+            {
+                "step": t,
+                "action": name,
+                "action_id": action,
+                "planning_time": elapsed,
+                "latency_charge": -latency_cost * elapsed,
+                "feedback": {
+                    "success": answer.success,
+                    "observations": [k if pos else f"not {k}" for pos, k in answer.observations],
+                    "source": answer.source,
+                },
+                "observation": None if observation is None else model.observation_name(observation),
+                "outcome": outcome,
+                "belief": summary,
+            }
+        )
+        states = getattr(belief, "states", None)
+        if states is not None and bool(np.all(model.is_terminal(states))):
+            say("the belief says the task is over (goal reached or completion reported)")
+            break
+    return log
