@@ -366,6 +366,9 @@ class PddlFile:
 
     definitions: tuple[Union[Domain, Problem], ...]
     path: str = field(default="<string>", compare=False)
+    # Warnings the parser raised while reading (e.g. a bare atom written without
+    # parentheses); ``popddl.diagnostics.Diagnostic`` objects. Not part of equality.
+    diagnostics: tuple = field(default=(), compare=False, repr=False)
 
     @property
     def domains(self) -> tuple[Domain, ...]:

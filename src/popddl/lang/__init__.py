@@ -1,0 +1,11 @@
+"""The PO-PDDL language front end: text <-> AST, and the checker.
+
+``parse_text``/``parse_file`` read domains and problems (PO-PDDL, the paper's appendix
+dialect, PPDDL), ``check`` returns every diagnostic of a domain (and problem), ``load``
+does both for files, ``write`` gives canonical text back.
+"""
+
+from popddl.lang import ast
+from popddl.lang.parser import parse_domain, parse_file, parse_problem, parse_text
+
+__all__ = ["ast", "parse_domain", "parse_file", "parse_problem", "parse_text"]
