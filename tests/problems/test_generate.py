@@ -174,3 +174,12 @@ def test_unknown_predicates_in_scene_are_dropped_with_a_warning(drawer_domain, d
 def test_bad_lambda(drawer_domain, drawer_scene_dict):
     with pytest.raises(PopddlError, match="lambda"):
         generate_problem(drawer_domain, Scene.from_dict(drawer_scene_dict), GOAL, lam=1.5)
+
+
+def test_generated_text_round_trips_through_the_language(drawer_domain, drawer_scene_dict):
+    from popddl.lang import parse_text
+
+    gen = generate_problem(drawer_domain, Scene.from_dict(drawer_scene_dict), GOAL)
+    parsed = parse_text(gen.text(), "problem.pddl")
+    assert parsed.domains[0] == gen.domain
+    assert parsed.problems[0] == gen.problem

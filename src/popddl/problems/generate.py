@@ -69,7 +69,7 @@ class GeneratedProblem:
 
     def text(self) -> str:
         """The task domain and the problem as one PO-PDDL file (through ``popddl.lang``)."""
-        from popddl.lang import write  # the shared writer; parse(write(x)) == x
+        from popddl.lang.writer import write  # the shared writer; parse(write(x)) == x
 
         return write(ast.PddlFile((self.domain, self.problem)))
 
