@@ -66,10 +66,12 @@ class ExactBelief:
             w *= fact_filter(self.states, must_set, must_clear)
         return w
 
-    def update(self, model, action: int, observation: int | None, *, outcome: int | None = None,
+    def update(self, model, action: int, observation: int | None,
+               rng: np.random.Generator | None = None, *, outcome: int | None = None,
                must_set=None, must_clear=None, on_zero: str = "recover",
                step: str | None = None) -> ExactBelief:
         """Bayes filter for ``action`` then ``observation`` (``None``: no observation).
+        ``rng`` is accepted and unused, so exact and particle beliefs share one signature.
 
         ``outcome`` conditions on the realized outcome id of the action (column of
         ``successors``); ``must_set`` / ``must_clear`` are bit masks of facts seen for

@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass
+from typing import ClassVar
 
 import numpy as np
 
@@ -62,10 +63,10 @@ class SearchStats:
 class _Tree:
     """Parallel arrays for belief nodes (v*) and action nodes (q*), grown by doubling."""
 
-    V_FIELDS = {"depth": np.int32, "parent": np.int32, "obs": np.int64, "first_q": np.int32,
+    V_FIELDS: ClassVar[dict] = {"depth": np.int32, "parent": np.int32, "obs": np.int64, "first_q": np.int32,
                 "nq": np.int32, "start": np.int64, "count": np.int32, "lower": np.float64,
                 "upper": np.float64, "uupper": np.float64, "default": np.float64}
-    Q_FIELDS = {"parent": np.int32, "action": np.int32, "first_v": np.int32, "nv": np.int32,
+    Q_FIELDS: ClassVar[dict] = {"parent": np.int32, "action": np.int32, "first_v": np.int32, "nv": np.int32,
                 "reward": np.float64, "lower": np.float64, "upper": np.float64,
                 "uupper": np.float64}
 

@@ -1,0 +1,164 @@
+"""``popddl run`` (simulate episodes with a planner) and ``popddl solve`` (exact value)."""
+
+from __future__ import annotations
+
+import json
+
+import click
+
+from popddl.diagnostics import Diagnostic, PopddlError
+
+
+def _load(domain: str, problem: str, dialect: str):
+    try:
+        from popddl.ground import load_model
+    except ImportError as exc:  # the grounder is another part; say so instead of a traceback
+        raise PopddlError(Diagnostic(
+            "error", "R000", "the grounder (popddl.ground.load_model) is not available",
+            file=domain, expected="an installed popddl.ground", found=str(exc))) from None
+    return load_model(domain, problem, dialect=dialect)
+
+
+def make_planner(model, solver: str, *, gamma: float, time_per_move, trials, depth: int,
+                 scenarios: int, rollout_depth: int, lambda_: float, xi: float,
+                 upper: str, rollout: str, r_max, c: float, horizon: int, seed: int,
+                 debug: bool = False):
+    """A planner factory for :func:`popddl.solvers.simulate.run_episodes`."""
+    import numpy as np
+
+    from popddl.solvers.policies import BlindPolicy, RandomPolicy
+
+    if solver == "exact":
+        from popddl.solvers.exact import ExactSolver
+
+        solver_obj = ExactSolver(model, horizon=horizon, gamma=gamma)
+
+        class ExactPlanner:
+            def plan(self, belief, rng):
+                return solver_obj.action(belief)
+
+        return ExactPlanner
+    if rollout == "random":
+        policy = RandomPolicy()
+    else:
+        b0 = model.initial_belief().sample(256, np.random.default_rng(seed))
+        policy = BlindPolicy.best(model, b0, gamma, rollout_depth, np.random.default_rng(seed))
+    if solver == "pomcp":
+        from popddl.solvers.pomcp import Pomcp, PomcpConfig
+
+        cfg = PomcpConfig(c=c, depth=depth, gamma=gamma, time_per_move=time_per_move,
+                          trials=trials)
+        return lambda: Pomcp(model, cfg, policy)
+    from popddl.solvers.bounds import MDPUpperBound, TrivialUpperBound, reward_bound
+    from popddl.solvers.despot import Despot, DespotConfig
+
+    if upper == "mdp":
+        bound = MDPUpperBound(model, gamma, depth)
+    else:
+        bound = TrivialUpperBound(reward_bound(model) if r_max is None else r_max, gamma)
+    cfg = DespotConfig(K=scenarios, D=depth, rollout_depth=rollout_depth, lambda_=lambda_,
+                       xi=xi, gamma=gamma, time_per_move=time_per_move, trials=trials,
+                       debug=debug)
+    return lambda: Despot(model, cfg, bound, policy)
+
+
+@click.command(help="Simulate episodes with a planner, the model acting as the environment.")
+@click.argument("domain", type=click.Path(exists=True, dir_okay=False))
+@click.argument("problem", type=click.Path(exists=True, dir_okay=False))
+@click.option("--solver", type=click.Choice(["despot", "pomcp", "exact"]), default="despot",
+              show_default=True)
+@click.option("--episodes", type=click.IntRange(min=1), default=10, show_default=True)
+@click.option("--seed", type=int, default=0, show_default=True)
+@click.option("--time-per-move", type=click.FloatRange(min=0, min_open=True), default=None,
+              help="Search seconds per move (default 1.0 unless --trials is given).")
+@click.option("--trials", type=click.IntRange(min=1), default=None,
+              help="Trials (DESPOT) or simulations (POMCP) per move instead of a time budget.")
+@click.option("--discount", "gamma", type=click.FloatRange(0, 1, min_open=True), default=0.95,
+              show_default=True)
+@click.option("--max-steps", type=click.IntRange(min=1), default=90, show_default=True)
+@click.option("--depth", "D", type=click.IntRange(min=1), default=50, show_default=True,
+              help="Search depth D (POMCP: simulation depth).")
+@click.option("--scenarios", "K", type=click.IntRange(min=1), default=500, show_default=True)
+@click.option("--rollout-depth", type=click.IntRange(min=0), default=20, show_default=True)
+@click.option("--lambda", "lambda_", type=float, default=0.0, show_default=True)
+@click.option("--xi", type=float, default=0.95, show_default=True)
+@click.option("--upper", type=click.Choice(["mdp", "trivial"]), default="mdp",
+              show_default=True)
+@click.option("--rollout", type=click.Choice(["blind", "random"]), default="blind",
+              show_default=True, help="Default policy: best blind action or random.")
+@click.option("--r-max", type=float, default=None, help="Reward bound for --upper trivial.")
+@click.option("--c", "c", type=float, default=10.0, show_default=True,
+              help="POMCP exploration constant.")
+@click.option("--horizon", type=click.IntRange(min=1), default=90, show_default=True,
+              help="Horizon of --solver exact.")
+@click.option("--belief", type=click.Choice(["auto", "exact", "particle"]), default="auto",
+              show_default=True)
+@click.option("--particles", type=click.IntRange(min=1), default=2000, show_default=True)
+@click.option("--dialect", type=click.Choice(["auto", "popddl", "ppddl"]), default="auto",
+              show_default=True)
+@click.option("--json", "as_json", is_flag=True, help="Print the summary as one JSON object.")
+@click.option("--verbose", is_flag=True, help="Print every step.")
+def run(domain, problem, solver, episodes, seed, time_per_move, trials, gamma, max_steps, D,
+        K, rollout_depth, lambda_, xi, upper, rollout, r_max, c, horizon, belief, particles,
+        dialect, as_json, verbose):
+    from popddl.solvers.simulate import run_episodes
+
+    if time_per_move is not None and trials is not None:
+        raise click.UsageError("give --time-per-move or --trials, not both")
+    if time_per_move is None and trials is None:
+        time_per_move = 1.0
+    model = _load(domain, problem, dialect)
+    factory = make_planner(model, solver, gamma=gamma, time_per_move=time_per_move,
+                           trials=trials, depth=D, scenarios=K, rollout_depth=rollout_depth,
+                           lambda_=lambda_, xi=xi, upper=upper, rollout=rollout, r_max=r_max,
+                           c=c, horizon=horizon, seed=seed)
+
+    def on_step(tr):
+        click.echo(f"episode {tr.episode} step {tr.step}: {tr.action_name} -> "
+                   f"{tr.observation_name}, reward {tr.reward:g}, "
+                   f"plan {tr.planning_time * 1000:.1f} ms | belief {tr.belief}")
+
+    def on_warning(text):
+        click.echo(text, err=True)
+
+    summary, _ = run_episodes(model, factory, episodes=episodes, seed=seed, gamma=gamma,
+                              max_steps=max_steps, belief=belief if solver != "exact" else "exact",
+                              particles=particles, on_step=on_step if verbose else None,
+                              on_warning=on_warning)
+    if as_json:
+        click.echo(json.dumps(summary.to_json()))
+        return
+    t = summary.planning_time_per_step
+    click.echo(f"episodes: {summary.episodes}")
+    click.echo(f"mean return: {summary.mean_return:.3f} +- {summary.se_return:.3f} (s.e.)")
+    click.echo(f"mean discounted return (gamma {gamma:g}): "
+               f"{summary.mean_discounted_return:.3f} +- {summary.se_discounted_return:.3f}")
+    click.echo(f"mean steps: {summary.mean_steps:.2f}")
+    click.echo(f"planning time per step: median {t['median'] * 1000:.1f} ms, "
+               f"max {t['max'] * 1000:.1f} ms")
+    if summary.warnings:
+        click.echo(f"belief warnings: {summary.warnings}")
+
+
+@click.command(help="Solve a small model exactly: the optimal value of the initial belief.")
+@click.argument("domain", type=click.Path(exists=True, dir_okay=False))
+@click.argument("problem", type=click.Path(exists=True, dir_okay=False))
+@click.option("--exact", is_flag=True, required=True,
+              help="Finite-horizon value iteration over reachable beliefs (the only method).")
+@click.option("--horizon", type=click.IntRange(min=1), default=90, show_default=True)
+@click.option("--discount", "gamma", type=click.FloatRange(0, 1, min_open=True), default=0.95,
+              show_default=True)
+@click.option("--dialect", type=click.Choice(["auto", "popddl", "ppddl"]), default="auto",
+              show_default=True)
+@click.option("--json", "as_json", is_flag=True)
+def solve(domain, problem, exact, horizon, gamma, dialect, as_json):
+    from popddl.solvers.exact import ExactSolver
+
+    model = _load(domain, problem, dialect)
+    solution = ExactSolver(model, horizon=horizon, gamma=gamma).solve()
+    if as_json:
+        click.echo(json.dumps({"value": float(solution.value), "horizon": horizon,
+                               "discount": gamma, "beliefs": solution.beliefs}))
+    else:
+        click.echo(f"optimal value of the initial belief: {solution.value:.6f} "
+                   f"(horizon {horizon}, discount {gamma:g}, {solution.beliefs} beliefs)")
