@@ -1,0 +1,193 @@
+"""One bench trial on the simulated tabletop, and the preparation shared by all trials.
+
+``prepare`` generates the demonstrations and runs the learner once per domain variant the
+chosen methods need; ``run_trial`` plays one (method, task, trial): sample the scene from
+the world seed, perceive it, generate the problem (:mod:`popddl.problems`), compile it,
+and run the closed loop (:mod:`popddl.execution`) against :class:`TabletopEnvironment`.
+
+The parts this needs from other packages are looked up when used; a missing one is a
+clear error naming it (never a silent fallback).
+"""
+
+from __future__ import annotations
+
+import importlib
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+from popddl.bench.metrics import EpisodeResult
+from popddl.diagnostics import Diagnostic, PopddlError
+from popddl.execution import Agent, StepFeedback, run_episode
+from popddl.problems import REPORT_ACTION, Scene, generate_problem, load_prior
+from popddl.problems.scene import fact_key, parse_fact
+
+
+def _need(module: str, attr: str):
+    try:
+        return getattr(importlib.import_module(module), attr)
+    except (ImportError, AttributeError):
+        raise PopddlError(
+            Diagnostic(
+                "error",
+                "B030",
+                f"the bench needs {module}.{attr}, which this build lacks",
+                expected=f"{module}.{attr}",
+                found="missing",
+            )
+        ) from None
+
+
+class TabletopEnvironment:
+    """The tabletop world behind the environment protocol.
+
+    Model action names ``skill(arg1,arg2)`` (or ``(skill arg1 arg2)``) are the world's skill
+    names; ``report_completion`` is the world's report pseudo-skill. After each step the
+    VLM's visual state gives the facts seen for certain (every predicate but the hidden ones)
+    and, when consulted, the observed literals ``obs_<pred>(args)`` for hidden predicates it
+    reported (the learner's observable naming).
+    """
+
+    def __init__(self, world, task, rewards, hidden_predicates):
+        self.world = world
+        self.task = task
+        self.rewards = rewards
+        self.hidden = set(hidden_predicates)
+        self.steps = []  # ExecutedStep records, for the world's progress metric
+        self.last_visual: dict = {}
+        self.irreversible = False
+        self.reported = False
+
+    def _skill(self, action: str):
+        if action == REPORT_ACTION:
+            from popddl.tabletop.skills import REPORT
+
+            return REPORT, ()
+        return parse_fact(action)
+
+    def execute(self, action: str) -> StepFeedback:
+        from popddl.tabletop.tasks import ExecutedStep
+
+        skill, args = self._skill(action)
+        before = self.world.state
+        outcome, obs = self.world.execute(skill, args)
+        step = ExecutedStep.of(outcome, before, self.world.state)
+        self.steps.append(step)
+        goal = self.task.goal_holds(self.world.state)
+        reward = self.rewards.step_reward(step, goal)
+        self.last_visual = dict(obs.visual_state)
+        true = tuple(
+            k for k, v in obs.visual_state.items() if v == 1 and parse_fact(k)[0] not in self.hidden
+        )
+        false = tuple(
+            k for k, v in obs.visual_state.items() if v == 0 and parse_fact(k)[0] not in self.hidden
+        )
+        self.irreversible = self.irreversible or outcome.irreversible
+        self.reported = self.reported or action == REPORT_ACTION
+        return StepFeedback(
+            reward=reward,
+            terminal=self.reported or outcome.irreversible,
+            success=outcome.success,
+            facts_true=true,
+            facts_false=false,
+            duration=outcome.duration,
+            irreversible=outcome.irreversible,
+            info={"status": outcome.status},
+        )
+
+    def observe(self, action: str) -> list[str]:
+        out = []
+        for key, value in self.last_visual.items():
+            pred, args = parse_fact(key)
+            if pred in self.hidden and value is not None:
+                lit = fact_key("obs_" + pred, args)
+                out.append(lit if value == 1 else f"not {lit}")
+        return out
+
+
+def prepare(config, out: Path, methods) -> dict:
+    """Demonstrations and learned domains, once per variant: ``{variant: {domain, prior}}``."""
+    variants = sorted({m.domain_variant for m in methods} - {"reference"})
+    generate_demos = _need("popddl.tabletop.demos", "generate_dataset")
+    learn = _need("popddl.learn", "learn_dataset")
+    work = Path(tempfile.mkdtemp(prefix="popddl-bench-"))
+    dataset = generate_demos(work / "demos", seed=config.seed)
+    artifacts: dict = {"work": str(work)}
+    for v in variants:
+        run = learn(dataset, work / f"learn-{v}", variant=v)
+        artifacts[v] = {"domain": str(run.domain_path), "prior": str(run.prior_path)}
+    if any(m.domain_variant == "reference" for m in methods):
+        reference_domain = _need("popddl.tabletop", "reference_domain")
+        from popddl.lang.writer import write
+
+        path = work / "reference-domain.pddl"
+        path.write_text(write(reference_domain()), encoding="utf-8")
+        artifacts["reference"] = {"domain": str(path), "prior": None}
+    return artifacts
+
+
+def run_trial(job, artifacts: dict) -> EpisodeResult:
+    from popddl.bench.planners import make_despot
+    from popddl.lang import parse_file
+    from popddl.tabletop.perception import HIDDEN_PREDICATES
+    from popddl.tabletop.tasks import RewardScheme, get_task
+    from popddl.tabletop.world import World
+
+    load_model = _need("popddl.ground", "load_model")
+    task = get_task(job.task.id)
+    world_rng = np.random.default_rng(job.world_seed)
+    world = World(task.sample_initial(world_rng), world_rng)
+    scene_obs = world.observe_initial()
+    scene = Scene.from_dict(
+        {"objects": dict(scene_obs.objects), "visual_state": dict(scene_obs.visual_state)},
+        f"{job.task.id} trial {job.trial}",
+    )
+    art = artifacts[job.method.domain_variant]
+    domain = parse_file(art["domain"]).domains[0]
+    prior = load_prior(art["prior"]) if art.get("prior") else None
+    gen = generate_problem(domain, scene, task.goal_pddl(world.state), prior)
+    with tempfile.TemporaryDirectory() as tmp:
+        path = Path(tmp) / "problem.pddl"
+        path.write_text(gen.text(), encoding="utf-8")
+        model = load_model(str(path), str(path))
+    rng = np.random.default_rng(job.planner_seed)
+    s = job.settings
+    from popddl.belief import ParticleBelief
+
+    planner = make_despot(
+        model,
+        K=s["K"],
+        D=s["D"],
+        rollout_depth=s["rollout_depth"],
+        time_per_move=s["time_per_move"],
+    )
+    agent = Agent(model, ParticleBelief.initial(model, max(s["K"], 1000), rng), planner, rng)
+    env = TabletopEnvironment(world, task, RewardScheme(), HIDDEN_PREDICATES)
+    trace = run_episode(agent, env, job.task.max_steps)
+    goal = task.goal_holds(world.state)
+    if env.reported and goal:
+        outcome, why = "success", "reported completion with the goal achieved"
+    elif env.irreversible:
+        outcome, why = "irreversible_failure", "a cup holding liquid was knocked over"
+    elif env.reported:
+        outcome, why = "false_report", "reported completion but the goal did not hold"
+    else:
+        outcome, why = "step_limit", f"no report within {job.task.max_steps} steps"
+    return EpisodeResult(
+        job.method.id,
+        job.task.id,
+        job.trial,
+        job.world_seed,
+        outcome,
+        outcome == "success",
+        len(trace.steps),
+        task.progress(env.steps),
+        trace.total_reward,
+        trace.discounted_reward,
+        trace.planning_times,
+        trace.observation_calls,
+        why,
+        [],
+        [st.action for st in trace.steps],
+    )

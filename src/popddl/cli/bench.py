@@ -1,0 +1,95 @@
+"""``popddl bench``: reproduce the paper's section 6 in simulation."""
+
+from __future__ import annotations
+
+import json
+
+import click
+
+
+def _split(values: tuple[str, ...]) -> list[str] | None:
+    out = [v.strip() for item in values for v in item.split(",") if v.strip()]
+    return out or None
+
+
+@click.command()
+@click.option(
+    "--tasks", multiple=True, help="task ids (comma-separated or repeated); default: all five"
+)
+@click.option("--methods", multiple=True, help="method ids; default: every offline method")
+@click.option("--trials", default=10, show_default=True, type=int)
+@click.option("--seed", default=0, show_default=True, type=int)
+@click.option("--out", "out_dir", default="bench-results", show_default=True, type=click.Path())
+@click.option("--json", "as_json", is_flag=True, help="print the results as JSON")
+@click.option(
+    "--time-per-move",
+    default=0.2,
+    show_default=True,
+    type=float,
+    help="DESPOT seconds per decision",
+)
+@click.option("-K", "K", default=500, show_default=True, help="DESPOT scenarios")
+@click.option("--workers", default=None, type=int, help="processes (default: min(2, cores))")
+@click.option("--no-figure", is_flag=True, help="skip the figure")
+def bench(
+    tasks, methods, trials, seed, out_dir, as_json, time_per_move, K, workers, no_figure
+) -> None:
+    """Generate demonstrations, learn, evaluate every method on every task, write results."""
+    from rich.console import Console
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+
+    from popddl.bench.figure import matplotlib_available, write_figure
+    from popddl.bench.methods import METHODS
+    from popddl.bench.results import json_rows, render_table, summarize, write_results
+    from popddl.bench.runner import BenchConfig, check_out_dir, config_json, plan_jobs, run_jobs
+
+    config = BenchConfig(
+        tasks=_split(tasks),
+        methods=_split(methods),
+        trials=trials,
+        seed=seed,
+        out=out_dir,
+        time_per_move=time_per_move,
+        K=K,
+    )
+    if workers is not None:
+        config.workers = max(1, workers)
+    chosen, task_list, jobs = plan_jobs(config)  # unknown ids fail here, before any work
+    out = check_out_dir(out_dir)
+    err = Console(stderr=True)
+    from popddl.bench.episode import prepare, run_trial
+
+    with Progress(
+        TextColumn("{task.description}"),
+        BarColumn(),
+        MofNCompleteColumn(),
+        TimeElapsedColumn(),
+        console=err,
+        transient=False,
+        disable=False,
+    ) as progress:
+        prep = progress.add_task("demonstrations + learning", total=1)
+        artifacts = prepare(config, out, chosen)
+        progress.update(prep, completed=1)
+        bar = progress.add_task(f"trials ({config.workers} workers)", total=len(jobs))
+        episodes = run_jobs(
+            jobs, run_trial, artifacts, config.workers, on_done=lambda _r: progress.advance(bar)
+        )
+    method_ids = [m.id for m in chosen]
+    task_ids = [t.id for t in task_list]
+    rows = summarize(episodes, method_ids, task_ids)
+    labels = {m: METHODS[m].label for m in method_ids}
+    written = write_results(out, rows, episodes, config_json(config))
+    if not no_figure:
+        if matplotlib_available():
+            written.append(write_figure(out / "figure.png", rows, method_ids, task_ids, labels))
+        else:
+            err.print(
+                "matplotlib is not installed (pip install 'popddl[bench]'): no figure written"
+            )
+    if as_json:
+        click.echo(json.dumps({"results": json_rows(rows)}, indent=2))
+    else:
+        Console().print(render_table(rows, labels))
+        for p in written:
+            click.echo(f"wrote {p}")
