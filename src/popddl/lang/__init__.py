@@ -6,6 +6,17 @@ does both for files, ``write`` gives canonical text back.
 """
 
 from popddl.lang import ast
+from popddl.lang.check import check, load
 from popddl.lang.parser import parse_domain, parse_file, parse_problem, parse_text
+from popddl.lang.writer import write
 
-__all__ = ["ast", "parse_domain", "parse_file", "parse_problem", "parse_text"]
+__all__ = [
+    "ast",
+    "check",
+    "load",
+    "parse_domain",
+    "parse_file",
+    "parse_problem",
+    "parse_text",
+    "write",
+]

@@ -149,7 +149,7 @@ def breadcrumb(text: str, pos: int) -> tuple[str, ...]:
             crumbs.append(f"{kind} '{name}'" if name else kind)
             if part:
                 crumbs.append(part)
-        elif head is not None and head.startswith(":") and not crumbs[-1:] == [head[1:]]:
+        elif head is not None and head.startswith(":") and crumbs[-1:] != [head[1:]]:
             crumbs.append(head[1:])
     return tuple(crumbs)
 
@@ -218,8 +218,14 @@ class _Builder(Transformer):
         line, col = _line_col(self.text, pos)
         self.warnings.append(
             Diagnostic(
-                "warning", code, message, file=self.file, line=line, column=col,
-                breadcrumb=breadcrumb(self.text, pos), **kw,
+                "warning",
+                code,
+                message,
+                file=self.file,
+                line=line,
+                column=col,
+                breadcrumb=breadcrumb(self.text, pos),
+                **kw,
             )
         )
 
@@ -228,8 +234,11 @@ class _Builder(Transformer):
             return parse_number(tok.value)
         except ValueError as exc:
             raise _BuildError(
-                "P023", f"invalid number '{tok.value}': {exc}", tok.start_pos,
-                expected="a finite number such as 0.5, 3/4 or 1e-3", found=f"'{tok.value}'",
+                "P023",
+                f"invalid number '{tok.value}': {exc}",
+                tok.start_pos,
+                expected="a finite number such as 0.5, 3/4 or 1e-3",
+                found=f"'{tok.value}'",
             ) from None
 
     # -- names, terms, typed lists
@@ -247,13 +256,16 @@ class _Builder(Transformer):
         return ast.Name(name, span)
 
     def type_marker(self, meta, children):
-        dash, (tname, tspan, tpos) = children
+        dash, (tname, _tspan, _tpos) = children
         end = dash.end_pos
         if end < len(self.text) and not self.text[end].isspace():
             # `?loc -zone` (search-and-rescue): a whitespace tokenizer would read one token.
             self.warn(
-                "P102", f"no space between '-' and type '{tname}'; read as '- {tname}'",
-                dash.start_pos, expected=f"'- {tname}'", found=f"'-{tname}'",
+                "P102",
+                f"no space between '-' and type '{tname}'; read as '- {tname}'",
+                dash.start_pos,
+                expected=f"'- {tname}'",
+                found=f"'-{tname}'",
             )
         return ("-", tname, dash.start_pos)
 
@@ -264,8 +276,11 @@ class _Builder(Transformer):
                 _, tname, pos = item
                 if not pending:
                     raise _BuildError(
-                        "P021", f"type '- {tname}' does not follow any {what}", pos,
-                        expected=f"one or more {what}s before '- {tname}'", found=f"'- {tname}'",
+                        "P021",
+                        f"type '- {tname}' does not follow any {what}",
+                        pos,
+                        expected=f"one or more {what}s before '- {tname}'",
+                        found=f"'- {tname}'",
                     )
                 out.extend(make(p, tname) for p in pending)
                 pending = []
@@ -340,7 +355,9 @@ class _Builder(Transformer):
         for key, value, meta in children:
             if key in seen:
                 raise _BuildError(
-                    "P020", f"{kind} has a second '{_section_word(key)}'", meta.start_pos,
+                    "P020",
+                    f"{kind} has a second '{_section_word(key)}'",
+                    meta.start_pos,
                     expected=f"at most one '{_section_word(key)}' in a {kind}",
                     found=f"a second '{_section_word(key)}'",
                 )
@@ -353,7 +370,10 @@ class _Builder(Transformer):
         (name, _, _), *parts = children
         p = self._parts(parts, "action", ("parameters", "precondition", "effect"))
         return ast.Action(
-            name, p.get("parameters") or (), p.get("precondition"), p.get("effect"),
+            name,
+            p.get("parameters") or (),
+            p.get("precondition"),
+            p.get("effect"),
             self.span(meta),
         )
 
@@ -363,8 +383,12 @@ class _Builder(Transformer):
             parts, "observation rule", ("last_action", "parameters", "condition", "distribution")
         )
         return ast.ObservationRule(
-            name, p.get("last_action"), p.get("parameters") or (), p.get("condition"),
-            p.get("distribution"), self.span(meta),
+            name,
+            p.get("last_action"),
+            p.get("parameters") or (),
+            p.get("condition"),
+            p.get("distribution"),
+            self.span(meta),
         )
 
     def domain(self, meta, children):
@@ -379,14 +403,19 @@ class _Builder(Transformer):
                 key, value, imeta = item
                 if key in sections:
                     raise _BuildError(
-                        "P020", f"domain '{name}' has a second ':{key}' section",
-                        imeta.start_pos, expected=f"one ':{key}' section",
+                        "P020",
+                        f"domain '{name}' has a second ':{key}' section",
+                        imeta.start_pos,
+                        expected=f"one ':{key}' section",
                         found=f"a second ':{key}' section",
                     )
                 if key == "objects":
                     raise _BuildError(
-                        "P024", "':objects' belongs in a problem; a domain declares ':constants'",
-                        imeta.start_pos, expected="':constants'", found="':objects'",
+                        "P024",
+                        "':objects' belongs in a problem; a domain declares ':constants'",
+                        imeta.start_pos,
+                        expected="':constants'",
+                        found="':objects'",
                     )
                 sections[key] = value
         return ast.Domain(
@@ -467,8 +496,11 @@ class _Builder(Transformer):
         name, span, pos = children[0]
         # rectangle-tireworld writes `(when (unsafe ?x ?y) dead)`: accept, but say so.
         self.warn(
-            "P101", f"atom '{name}' written without parentheses; read as '({name})'", pos,
-            expected=f"'({name})'", found=f"'{name}'",
+            "P101",
+            f"atom '{name}' written without parentheses; read as '({name})'",
+            pos,
+            expected=f"'({name})'",
+            found=f"'{name}'",
         )
         return ast.Atom(name, (), span)
 
@@ -500,7 +532,9 @@ class _Builder(Transformer):
         where = item.span
         at = _offset(self.text, where.line, where.column) if where else pos
         raise _BuildError(
-            "P022", f"{kind} cannot appear in ':init'", at,
+            "P022",
+            f"{kind} cannot appear in ':init'",
+            at,
             expected="atoms, (not atom), (and ...), (probabilistic ...) or (= (f) v)",
             found=kind,
         )
@@ -553,15 +587,20 @@ class _Builder(Transformer):
         for key, value, imeta in items:
             if key in sections:
                 raise _BuildError(
-                    "P020", f"problem '{name}' has a second ':{_section_word(key)[1:]}' section",
-                    imeta.start_pos, expected=f"one '{_section_word(key)}' section",
+                    "P020",
+                    f"problem '{name}' has a second ':{_section_word(key)[1:]}' section",
+                    imeta.start_pos,
+                    expected=f"one '{_section_word(key)}' section",
                     found=f"a second '{_section_word(key)}' section",
                 )
             sections[key] = value
         if "domain" not in sections:
             raise _BuildError(
-                "P025", f"problem '{name}' does not name its domain", meta.start_pos,
-                expected="'(:domain NAME)'", found="no ':domain' section",
+                "P025",
+                f"problem '{name}' does not name its domain",
+                meta.start_pos,
+                expected="'(:domain NAME)'",
+                found="no ':domain' section",
             )
         goal = sections.get("goal")
         return ast.Problem(
@@ -670,10 +709,18 @@ def _choose_dialects(defs, dialect: str, file: str, warnings: list[Diagnostic]):
             own = found
             found = chosen_domain[d.domain_name]
             if own is not None and own != found:
-                warnings.append(_dialect_warning(d, file, f"it follows its domain ({found}) although it shows {why}"))
+                warnings.append(
+                    _dialect_warning(
+                        d, file, f"it follows its domain ({found}) although it shows {why}"
+                    )
+                )
         elif found is None:
             if why.startswith("PPDDL signs"):
-                warnings.append(_dialect_warning(d, file, f"read as po-pddl: {why}; pass the dialect explicitly"))
+                warnings.append(
+                    _dialect_warning(
+                        d, file, f"read as po-pddl: {why}; pass the dialect explicitly"
+                    )
+                )
             found = "po-pddl"
         if isinstance(d, ast.Domain):
             chosen_domain[d.name] = found
@@ -685,8 +732,12 @@ def _dialect_warning(d, file: str, why: str) -> Diagnostic:
     kind = "domain" if isinstance(d, ast.Domain) else "problem"
     sp = d.span
     return Diagnostic(
-        "warning", "P103", f"dialect of {kind} '{d.name}': {why}", file=file,
-        line=sp.line if sp else None, column=sp.column if sp else None,
+        "warning",
+        "P103",
+        f"dialect of {kind} '{d.name}': {why}",
+        file=file,
+        line=sp.line if sp else None,
+        column=sp.column if sp else None,
         breadcrumb=(f"{kind} '{d.name}'",),
     )
 
@@ -702,33 +753,66 @@ def _syntax_error(exc: UnexpectedInput, text: str, file: str) -> PopddlError:
         if tok.type == "$END":
             line, col = _line_col(text, len(text))
             crumbs = breadcrumb(text, len(text))
-            return PopddlError(Diagnostic(
-                "error", "P012", "unexpected end of input (a ')' is missing?)", file=file,
-                line=line, column=col, breadcrumb=crumbs, expected=expected, found="end of input",
-            ))
+            return PopddlError(
+                Diagnostic(
+                    "error",
+                    "P012",
+                    "unexpected end of input (a ')' is missing?)",
+                    file=file,
+                    line=line,
+                    column=col,
+                    breadcrumb=crumbs,
+                    expected=expected,
+                    found="end of input",
+                )
+            )
         found = _found_words(tok)
-        return PopddlError(Diagnostic(
-            "error", "P010", f"syntax error: unexpected {found}", file=file, line=tok.line,
-            column=tok.column, breadcrumb=breadcrumb(text, tok.start_pos), expected=expected,
-            found=found,
-        ))
+        return PopddlError(
+            Diagnostic(
+                "error",
+                "P010",
+                f"syntax error: unexpected {found}",
+                file=file,
+                line=tok.line,
+                column=tok.column,
+                breadcrumb=breadcrumb(text, tok.start_pos),
+                expected=expected,
+                found=found,
+            )
+        )
     if isinstance(exc, UnexpectedCharacters):
         pos = exc.pos_in_stream
         char = text[pos] if pos < len(text) else ""
         found = f"character {char!r}" if char.isprintable() else f"character U+{ord(char):04X}"
         allowed = exc.allowed or ()
-        return PopddlError(Diagnostic(
-            "error", "P011", f"syntax error: unexpected {found}", file=file, line=exc.line,
-            column=exc.column, breadcrumb=breadcrumb(text, pos),
-            expected=_expected_words(allowed) if allowed else None, found=found,
-        ))
+        return PopddlError(
+            Diagnostic(
+                "error",
+                "P011",
+                f"syntax error: unexpected {found}",
+                file=file,
+                line=exc.line,
+                column=exc.column,
+                breadcrumb=breadcrumb(text, pos),
+                expected=_expected_words(allowed) if allowed else None,
+                found=found,
+            )
+        )
     assert isinstance(exc, UnexpectedEOF)
     line, col = _line_col(text, len(text))
-    return PopddlError(Diagnostic(
-        "error", "P012", "unexpected end of input", file=file, line=line, column=col,
-        breadcrumb=breadcrumb(text, len(text)), expected=_expected_words(exc.expected),
-        found="end of input",
-    ))
+    return PopddlError(
+        Diagnostic(
+            "error",
+            "P012",
+            "unexpected end of input",
+            file=file,
+            line=line,
+            column=col,
+            breadcrumb=breadcrumb(text, len(text)),
+            expected=_expected_words(exc.expected),
+            found="end of input",
+        )
+    )
 
 
 def parse_text(text: str, file: str = "<string>", dialect: str = "auto") -> ast.PddlFile:
@@ -749,10 +833,19 @@ def parse_text(text: str, file: str = "<string>", dialect: str = "auto") -> ast.
         if not isinstance(inner, _BuildError):
             raise
         line, col = _line_col(text, inner.pos)
-        raise PopddlError(Diagnostic(
-            "error", inner.code, inner.message, file=file, line=line, column=col,
-            breadcrumb=breadcrumb(text, inner.pos), expected=inner.expected, found=inner.found,
-        )) from None
+        raise PopddlError(
+            Diagnostic(
+                "error",
+                inner.code,
+                inner.message,
+                file=file,
+                line=line,
+                column=col,
+                breadcrumb=breadcrumb(text, inner.pos),
+                expected=inner.expected,
+                found=inner.found,
+            )
+        ) from None
     warnings = builder.warnings
     defs = _choose_dialects(defs, dialect, file, warnings)
     return ast.PddlFile(defs, path=file, diagnostics=tuple(warnings))
@@ -766,11 +859,18 @@ def _decode(data: bytes, file: str) -> str:
         line = prefix.count(b"\n") + 1
         last = prefix.rfind(b"\n") + 1
         col = len(prefix[last:].decode("utf-8", errors="replace")) + 1
-        raise PopddlError(Diagnostic(
-            "error", "P001", f"file is not UTF-8 text (byte 0x{data[exc.start]:02X})",
-            file=file, line=line, column=col, expected="UTF-8 text",
-            found=f"byte 0x{data[exc.start]:02X}",
-        )) from None
+        raise PopddlError(
+            Diagnostic(
+                "error",
+                "P001",
+                f"file is not UTF-8 text (byte 0x{data[exc.start]:02X})",
+                file=file,
+                line=line,
+                column=col,
+                expected="UTF-8 text",
+                found=f"byte 0x{data[exc.start]:02X}",
+            )
+        ) from None
 
 
 def read_source(path: str | Path) -> str:
@@ -779,9 +879,14 @@ def read_source(path: str | Path) -> str:
     try:
         data = Path(path).read_bytes()
     except OSError as exc:
-        raise PopddlError(Diagnostic(
-            "error", "P002", f"cannot read file: {exc.strerror or exc}", file=file,
-        )) from None
+        raise PopddlError(
+            Diagnostic(
+                "error",
+                "P002",
+                f"cannot read file: {exc.strerror or exc}",
+                file=file,
+            )
+        ) from None
     return _decode(data, file)
 
 
@@ -793,11 +898,18 @@ def _single(pf: ast.PddlFile, kind: type, word: str):
     found = [d for d in pf.definitions if isinstance(d, kind)]
     if len(found) != 1:
         what = f"{len(found)} {word} definitions" if found else f"no {word} definition"
-        raise PopddlError(Diagnostic(
-            "error", "P013", f"expected exactly one {word} definition, found {what}",
-            file=pf.path, line=1, column=1, expected=f"one '(define ({word} NAME) ...)'",
-            found=what,
-        ))
+        raise PopddlError(
+            Diagnostic(
+                "error",
+                "P013",
+                f"expected exactly one {word} definition, found {what}",
+                file=pf.path,
+                line=1,
+                column=1,
+                expected=f"one '(define ({word} NAME) ...)'",
+                found=what,
+            )
+        )
     return found[0]
 
 

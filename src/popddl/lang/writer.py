@@ -22,8 +22,23 @@ WIDTH = 88
 _NAME = re.compile(r"[a-z][a-z0-9_\-]*\Z")
 # Words the grammar reads as keywords where a predicate or observable name may stand.
 RESERVED = frozenset(
-    "and or not imply exists forall all when probabilistic increase decrease assign "
-    "prob joint oneof".split()
+    [
+        "and",
+        "or",
+        "not",
+        "imply",
+        "exists",
+        "forall",
+        "all",
+        "when",
+        "probabilistic",
+        "increase",
+        "decrease",
+        "assign",
+        "prob",
+        "joint",
+        "oneof",
+    ]
 )
 
 
@@ -39,7 +54,9 @@ def number(x: float) -> str:
 
 def _name(n: str, *, predicate: bool = False) -> str:
     if not _NAME.match(n):
-        raise ValueError(f"{n!r} is not a PDDL name (lower-case letter, then letters, digits, - or _)")
+        raise ValueError(
+            f"{n!r} is not a PDDL name (lower-case letter, then letters, digits, - or _)"
+        )
     if predicate and n in RESERVED:
         raise ValueError(f"{n!r} is a keyword and cannot name a predicate or observable")
     return n
