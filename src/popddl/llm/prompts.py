@@ -45,12 +45,14 @@ def variables(template: str) -> list[str]:
 
 
 def render_template(template: str, values: dict[str, object], *, source: str = "<prompt>") -> str:
+    raw = template
     template = _NOTE.sub("", template)
     used = variables(template)
     missing = [v for v in used if v not in values]
     if missing:
-        offset = next(m.start() for m in _VAR.finditer(template) if m[1] == missing[0])
-        line, column = line_col(template, offset)
+        # located in the file as written, notes included
+        offset = next(m.start() for m in _VAR.finditer(raw) if m[1] == missing[0])
+        line, column = line_col(raw, offset)
         raise llm_error(
             "M061", f"prompt variable {missing[0]!r} has no value", file=source,
             line=line, column=column, expected="values for " + ", ".join(used),
