@@ -1,0 +1,613 @@
+"""The compiled POMDP: integer ids and ``uint64`` bit masks, batched numpy kernels.
+
+Built by :func:`popddl.ground.compile_model`; satisfies ``POMDPModel`` and
+``EnumerableModel`` of :mod:`popddl.model.protocol`. After construction nothing here looks at
+strings or AST nodes except the printing helpers (``*_name``, ``describe_state``), which
+use the symbol index.
+
+Layout. A state is ``state_words`` words; bit ``i`` is fluent atom ``i``. A DNF is a block
+of clauses ``(pos, neg)``; a clause holds when every ``pos`` bit is set and no ``neg`` bit
+is. Per action ``a``: clauses ``pre_start[a]:pre_start[a+1]``, outcomes
+``out_start[a]:out_start[a+1]`` (probability, add/delete masks, reward) and conditional
+parts ``part_start[a]:part_start[a+1]`` (the outcome they belong to, a guard DNF evaluated
+in the pre-state, add/delete masks, reward). Within one transition every delete is applied
+before every add (PDDL's "add wins").
+
+Observations. Each enabled observation rule samples one branch, a partial assignment of
+ground observables written as two masks (``rep``: reported, ``val``: reported true); the
+merge of several rules is the bitwise OR of both masks, so a value reported true by any
+rule wins over a false one. ``obs-nothing`` is then dropped when another observable is
+reported true. With at most 31 ground observables an id is ``rep | val << K``; otherwise
+ids are interned per model in order of first appearance (0 is always the empty
+observation). The exact distribution depends on the state only through which rules are
+enabled, so likelihoods are computed once per distinct enabled pattern and cached.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from popddl.diagnostics import Diagnostic, PopddlError
+from popddl.model.protocol import INIT, StepBatch
+from popddl.model.random import uniforms
+
+_U1 = np.uint64(1)
+_CHUNK = 1 << 21  # elements of the (n, clauses, words) temporary in one pass
+
+
+def ids_to_words(ids, words: int) -> np.ndarray:
+    out = np.zeros(words, dtype=np.uint64)
+    for i in ids:
+        out[i >> 6] |= _U1 << np.uint64(i & 63)
+    return out
+
+
+def words_to_int(row: np.ndarray) -> int:
+    return int.from_bytes(np.ascontiguousarray(row, dtype="<u8").tobytes(), "little")
+
+
+def int_to_words(x: int, words: int) -> np.ndarray:
+    return np.frombuffer(x.to_bytes(8 * words, "little"), dtype="<u8").astype(np.uint64)
+
+
+def clause_sat(states: np.ndarray, pos: np.ndarray, neg: np.ndarray) -> np.ndarray:
+    """``bool (n, q)``: clause ``j`` holds in state ``i``."""
+    n, w = states.shape
+    if pos.shape[0] == 0:
+        return np.zeros((n, 0), dtype=bool)
+    if w == 1:
+        s = states[:, :1]
+        return ((s & pos[:, 0]) == pos[:, 0]) & ((s & neg[:, 0]) == 0)
+    x = states[:, None, :]
+    return (((x & pos) == pos) & ((x & neg) == 0)).all(axis=2)
+
+
+def dnf_sat(states, pos, neg, starts, single: bool) -> np.ndarray:
+    """``bool (n, groups)``: some clause of each group holds; ``starts`` are group offsets
+    (every group has at least one clause)."""
+    sat = clause_sat(states, pos, neg)
+    if single:
+        return sat
+    return np.logical_or.reduceat(sat, starts, axis=1)
+
+
+@dataclass(slots=True)
+class _DNFBlock:
+    """Several DNFs packed together: clause arrays and the first clause of each DNF."""
+
+    pos: np.ndarray
+    neg: np.ndarray
+    starts: np.ndarray
+    single: bool
+
+    def eval(self, states: np.ndarray) -> np.ndarray:
+        return dnf_sat(states, self.pos, self.neg, self.starts, self.single)
+
+
+@dataclass(slots=True)
+class _ObsContext:
+    """The rules that may fire after one action schema (or INIT), ready for the kernels."""
+
+    rules: np.ndarray  # ground rule ids
+    cond: _DNFBlock
+    cum: np.ndarray  # (m, B) cumulative branch probabilities, padded with 2.0
+    rep: np.ndarray  # (m, B, Wo)
+    val: np.ndarray  # (m, B, Wo)
+    branches: list  # per rule: [(p, rep int, val int)]
+
+
+class CompiledBelief:
+    """An exact factored distribution: certain bits, then independent factors of rows."""
+
+    def __init__(self, state_words: int, certain: np.ndarray, factors: list, spans: list | None = None):
+        self.state_words = state_words
+        self.certain = certain  # (W,)
+        # each factor: (rows (r, W) uint64, probs (r,), kind)
+        self.factors = factors
+        self.spans = spans or [None] * len(factors)
+
+    def support_size(self) -> int:
+        size = 1
+        for rows, _, _ in self.factors:
+            size *= rows.shape[0]
+        return size
+
+    def sample(self, n: int, rng: np.random.Generator) -> np.ndarray:
+        out = np.tile(self.certain, (n, 1))
+        for rows, probs, _ in self.factors:
+            cum = np.cumsum(probs)
+            cum[-1] = 1.0
+            idx = np.minimum(np.searchsorted(cum, rng.random(n), side="right"), len(probs) - 1)
+            out |= rows[idx]
+        return out
+
+    def enumerate(self, limit: int = 1_000_000) -> tuple[np.ndarray, np.ndarray]:
+        size = self.support_size()
+        if size > limit:
+            raise PopddlError(Diagnostic(
+                "error", "G030", "initial belief support too large to enumerate",
+                expected=f"at most {limit} states", found=f"{size} states"))
+        states = self.certain[None, :].copy()
+        probs = np.ones(1)
+        for rows, p, _ in self.factors:
+            states = (states[:, None, :] | rows[None, :, :]).reshape(-1, self.state_words)
+            probs = (probs[:, None] * p[None, :]).reshape(-1)
+        return states, probs
+
+    def probability(self, states: np.ndarray) -> np.ndarray:
+        """b0(s) for each state (0 outside the support)."""
+        states = np.asarray(states, dtype=np.uint64).reshape(-1, self.state_words)
+        scope_all = np.zeros(self.state_words, dtype=np.uint64)
+        p = np.ones(states.shape[0])
+        for rows, probs, _ in self.factors:
+            scope = np.bitwise_or.reduce(rows, axis=0) if rows.shape[0] else np.zeros_like(scope_all)
+            scope_all |= scope
+            part = states & scope
+            match = (part[:, None, :] == rows[None, :, :]).all(axis=2)
+            p *= match @ probs
+        rest = states & ~scope_all
+        p *= (rest == self.certain & ~scope_all).all(axis=1)
+        return p
+
+
+class CompiledModel:
+    """A ground PO-PDDL problem as arrays (see the module docstring for the layout)."""
+
+    def __init__(self, *, state_words, atom_names, action_names, action_schema, action_args,
+                 schema_names, observable_names, pre, out_start, out_prob, out_add, out_del,
+                 out_reward, out_label, part_start, part_outcome, part_cond, part_add, part_del,
+                 part_reward, rule_names, rule_cond, rule_branches, rule_context, goal,
+                 goal_reward, inapplicable_reward, belief, init, nothing, spans,
+                 mutex_groups=(), static_atoms=(), max_observation_support=1 << 16, name=""):
+        self.name = name
+        self.state_words = int(state_words)
+        self.atom_names = tuple(atom_names)
+        self.action_names = tuple(action_names)
+        self.num_actions = len(self.action_names)
+        self.action_schema = np.asarray(action_schema, dtype=np.int64)
+        self.action_args = tuple(action_args)
+        self.schema_names = tuple(schema_names)
+        self.observable_names = tuple(observable_names)
+        self.num_observables = len(self.observable_names)
+        self.obs_words = max(1, (self.num_observables + 63) // 64)
+        self.rule_names = tuple(rule_names)
+        self.inapplicable_reward = float(inapplicable_reward)
+        self.goal_reward = float(goal_reward)
+        self.mutex_groups = tuple(mutex_groups)
+        self.static_atoms = tuple(static_atoms)
+        self.max_observation_support = max_observation_support
+        self._pre: _DNFBlock = pre
+        self._pre_start = pre.starts  # first clause of each action
+        self._pre_end = np.append(pre.starts[1:], pre.pos.shape[0]).astype(np.int64)
+        self.out_start = out_start
+        self.out_prob = out_prob
+        cum = np.zeros_like(out_prob)
+        for a in range(self.num_actions):
+            s, e = out_start[a], out_start[a + 1]
+            if e > s:
+                c = np.cumsum(out_prob[s:e])
+                c[-1] = 1.0  # guard against rounding leaving u in [sum, 1)
+                cum[s:e] = c
+        self._out_cum = cum
+        self.out_add = out_add
+        self.out_del = out_del
+        self.out_reward = out_reward
+        self.out_label = tuple(out_label)
+        self.part_start = part_start
+        self.part_outcome = part_outcome
+        self._part_cond: _DNFBlock = part_cond
+        self.part_add = part_add
+        self.part_del = part_del
+        self.part_reward = part_reward
+        self._part_clause_end = np.append(part_cond.starts[1:], part_cond.pos.shape[0]).astype(np.int64)
+        self._rule_cond: _DNFBlock = rule_cond
+        self._rule_branches = rule_branches  # per rule: [(p, true ids, false ids)]
+        self._rule_context = rule_context  # per rule: None / "init" / schema index
+        self._goal: _DNFBlock | None = goal
+        self._belief = belief
+        self._init = init
+        self._nothing = nothing  # observable id of obs-nothing, or -1
+        self.spans = spans
+        self._packed = self.num_observables <= 31
+        self._intern: dict = {}
+        self._intern_keys: list = []
+        if not self._packed:
+            self._intern_key(0, 0)
+        self._contexts = [self._build_context(c) for c in range(len(self.schema_names) + 1)]
+        self._dist_cache: dict = {}
+        self._atom_index = {n: i for i, n in enumerate(self.atom_names)}
+        self._action_index = {n: i for i, n in enumerate(self.action_names)}
+
+    # ------------------------------------------------------------------ construction
+
+    def _build_context(self, c: int) -> _ObsContext:
+        init_ctx = c == len(self.schema_names)
+        ids = [r for r, ctx in enumerate(self._rule_context)
+               if ctx is None or (ctx == "init" and init_ctx) or (ctx == c and not init_ctx)]
+        ids = np.asarray(ids, dtype=np.int64)
+        rc = self._rule_cond
+        ends = np.append(rc.starts[1:], rc.pos.shape[0]).astype(np.int64)
+        cl = [np.arange(rc.starts[r], ends[r]) for r in ids]
+        cl_idx = np.concatenate(cl) if cl else np.zeros(0, dtype=np.int64)
+        lens = np.array([len(x) for x in cl], dtype=np.int64)
+        starts = np.concatenate([[0], np.cumsum(lens)[:-1]]).astype(np.int64) if len(cl) else np.zeros(0, np.int64)
+        block = _DNFBlock(rc.pos[cl_idx], rc.neg[cl_idx], starts, bool(np.all(lens == 1)))
+        m = len(ids)
+        B = max([len(self._rule_branches[r]) for r in ids], default=1)
+        cum = np.full((m, B), 2.0)
+        rep = np.zeros((m, B, self.obs_words), dtype=np.uint64)
+        val = np.zeros((m, B, self.obs_words), dtype=np.uint64)
+        branches = []
+        for j, r in enumerate(ids):
+            acc = 0.0
+            br = []
+            live = [(p, t, f) for p, t, f in self._rule_branches[r]]
+            for b, (p, t, f) in enumerate(live):
+                acc += p
+                cum[j, b] = acc
+                rep[j, b] = ids_to_words(tuple(t) + tuple(f), self.obs_words)
+                val[j, b] = ids_to_words(t, self.obs_words)
+                br.append((p, words_to_int(rep[j, b]), words_to_int(val[j, b])))
+            if live:
+                cum[j, len(live) - 1] = 1.0
+            branches.append(br)
+        return _ObsContext(ids, block, cum, rep, val, branches)
+
+    def _context(self, action: int) -> _ObsContext:
+        if action == INIT:
+            return self._contexts[-1]
+        if not 0 <= action < self.num_actions:
+            raise IndexError(f"action {action} out of range 0..{self.num_actions - 1}")
+        return self._contexts[int(self.action_schema[action])]
+
+    # ------------------------------------------------------------------ protocol: names
+
+    def action_name(self, action: int) -> str:
+        return "(init)" if action == INIT else self.action_names[action]
+
+    def action_index(self, name: str) -> int:
+        key = name.strip()
+        if not key.startswith("("):
+            key = f"({key})"
+        key = "(" + " ".join(key[1:-1].lower().split()) + ")"
+        if key not in self._action_index:
+            raise KeyError(f"no ground action {name!r}")
+        return self._action_index[key]
+
+    def atom_index(self, name: str) -> int:
+        """Id of a fluent atom written ``"in a b"`` or ``"(in a b)"``."""
+        key = name.strip()
+        if key.startswith("(") and key.endswith(")"):
+            key = key[1:-1]
+        key = "(" + " ".join(key.lower().split()) + ")"
+        if key not in self._atom_index:
+            raise KeyError(f"no fluent atom {name!r} (static or unreachable atoms are folded away)")
+        return self._atom_index[key]
+
+    def describe_state(self, state: np.ndarray) -> str:
+        return " ".join(self.atoms_of(state)) or "(no fluent atom true)"
+
+    def atoms_of(self, state: np.ndarray) -> list[str]:
+        row = np.asarray(state, dtype=np.uint64).reshape(-1)
+        return [n for i, n in enumerate(self.atom_names) if (int(row[i >> 6]) >> (i & 63)) & 1]
+
+    def state_from_atoms(self, names) -> np.ndarray:
+        return ids_to_words([self.atom_index(n) for n in names], self.state_words)
+
+    def observation_name(self, observation: int) -> str:
+        rep, val = self._decode(observation)
+        parts = []
+        for i, n in enumerate(self.observable_names):
+            if (rep >> i) & 1:
+                parts.append(n if (val >> i) & 1 else f"(not {n})")
+        return " ".join(parts) if parts else "(nothing)"
+
+    def observation_assignment(self, observation: int) -> dict[str, bool]:
+        rep, val = self._decode(observation)
+        return {n: bool((val >> i) & 1) for i, n in enumerate(self.observable_names) if (rep >> i) & 1}
+
+    def observation_id(self, assignment: dict[str, bool]) -> int:
+        """The id of a partial assignment ``{"(obs-hear d_left)": True, ...}``."""
+        index = {n: i for i, n in enumerate(self.observable_names)}
+        rep = val = 0
+        for name, v in assignment.items():
+            key = name.strip()
+            key = key if key.startswith("(") else f"({key})"
+            i = index[key]
+            rep |= 1 << i
+            if v:
+                val |= 1 << i
+        return self._encode_int(rep, val)
+
+    # ------------------------------------------------------------------ observation ids
+
+    def _intern_key(self, rep: int, val: int) -> int:
+        key = (rep, val)
+        i = self._intern.get(key)
+        if i is None:
+            i = len(self._intern_keys)
+            self._intern[key] = i
+            self._intern_keys.append(key)
+        return i
+
+    def _encode_int(self, rep: int, val: int) -> int:
+        if self._packed:
+            return rep | (val << self.num_observables)
+        return self._intern_key(rep, val)
+
+    def _decode(self, observation: int) -> tuple[int, int]:
+        o = int(observation)
+        if o < 0:
+            raise ValueError(f"invalid observation id {o}")
+        if self._packed:
+            k = self.num_observables
+            rep, val = o & ((1 << k) - 1), o >> k
+            if val & ~rep:
+                raise ValueError(f"invalid observation id {o}")
+            return rep, val
+        if o >= len(self._intern_keys):
+            raise ValueError(f"unknown observation id {o}")
+        return self._intern_keys[o]
+
+    def _encode_rows(self, rep: np.ndarray, val: np.ndarray) -> np.ndarray:
+        if self._packed:
+            k = np.uint64(self.num_observables)
+            return (rep[:, 0] | (val[:, 0] << k)).astype(np.int64)
+        both = np.concatenate([rep, val], axis=1)
+        uniq, inv = np.unique(both, axis=0, return_inverse=True)
+        ids = np.array([
+            self._intern_key(words_to_int(u[: self.obs_words]), words_to_int(u[self.obs_words:]))
+            for u in uniq], dtype=np.int64)
+        return ids[inv.reshape(-1)]
+
+    # ------------------------------------------------------------------ protocol: kernels
+
+    def initial_belief(self) -> CompiledBelief:
+        return self._belief
+
+    def true_initial_state(self, rng: np.random.Generator) -> np.ndarray:
+        """The simulator's true s0 (``(state_words,)``): from ``:init`` if present, else b0."""
+        src = self._init if self._init is not None else self._belief
+        return src.sample(1, rng)[0]
+
+    def _states(self, states) -> np.ndarray:
+        s = np.asarray(states, dtype=np.uint64)
+        if s.ndim == 1:
+            s = s.reshape(1, -1)
+        if s.shape[1] != self.state_words:
+            raise ValueError(f"states must have {self.state_words} words, got {s.shape[1]}")
+        return s
+
+    def applicable(self, states: np.ndarray) -> np.ndarray:
+        s = self._states(states)
+        n = s.shape[0]
+        q = self._pre.pos.shape[0]
+        step = max(1, _CHUNK // max(1, q * self.state_words))
+        if n <= step:
+            return self._pre.eval(s)
+        return np.concatenate([self._pre.eval(s[i:i + step]) for i in range(0, n, step)], axis=0)
+
+    def applicable_action(self, states: np.ndarray, action: int) -> np.ndarray:
+        """``bool (n,)``: the precondition of one action."""
+        s = self._states(states)
+        a0, a1 = self._pre_start[action], self._pre_end[action]
+        return clause_sat(s, self._pre.pos[a0:a1], self._pre.neg[a0:a1]).any(axis=1)
+
+    def is_terminal(self, states: np.ndarray) -> np.ndarray:
+        s = self._states(states)
+        if self._goal is None:
+            return np.zeros(s.shape[0], dtype=bool)
+        return self._goal.eval(s)[:, 0]
+
+    def _effects(self, s: np.ndarray, action: int, k: np.ndarray):
+        """Add/delete masks and rewards of local outcome ``k[i]`` in state ``s[i]``."""
+        o0 = self.out_start[action]
+        add = self.out_add[o0 + k]
+        dele = self.out_del[o0 + k]
+        rew = self.out_reward[o0 + k].copy()
+        p0, p1 = self.part_start[action], self.part_start[action + 1]
+        if p1 > p0:
+            c0 = self._part_cond.starts[p0]
+            c1 = self._part_clause_end[p1 - 1]
+            sat = clause_sat(s, self._part_cond.pos[c0:c1], self._part_cond.neg[c0:c1])
+            starts = self._part_cond.starts[p0:p1] - c0
+            held = np.logical_or.reduceat(sat, starts, axis=1)
+            active = held & (k[:, None] == self.part_outcome[p0:p1][None, :])
+            m = active[:, :, None]
+            add = add | np.bitwise_or.reduce(np.where(m, self.part_add[p0:p1][None], np.uint64(0)), axis=1)
+            dele = dele | np.bitwise_or.reduce(np.where(m, self.part_del[p0:p1][None], np.uint64(0)), axis=1)
+            rew += active @ self.part_reward[p0:p1]
+        return add, dele, rew
+
+    def step(self, states: np.ndarray, action: int, seeds: np.ndarray) -> StepBatch:
+        s = self._states(states)
+        ctx = self._context(action)
+        u = uniforms(seeds, 1 + len(ctx.rules))
+        ok = self.applicable_action(s, action)
+        o0, o1 = self.out_start[action], self.out_start[action + 1]
+        k = np.minimum(np.searchsorted(self._out_cum[o0:o1], u[:, 0], side="right"), o1 - o0 - 1)
+        add, dele, rew = self._effects(s, action, k)
+        nxt = (s & ~dele) | add
+        if not ok.all():
+            bad = ~ok
+            nxt[bad] = s[bad]
+            rew[bad] = self.inapplicable_reward
+            k = np.where(ok, k, -1)
+        term = self.is_terminal(nxt)
+        if self.goal_reward:
+            rew = rew + np.where(term & ok, self.goal_reward, 0.0)
+        obs = self._sample_obs(nxt, ctx, u[:, 1:])
+        return StepBatch(nxt, rew.astype(np.float64), obs, term, k.astype(np.int32))
+
+    def observe(self, states: np.ndarray, action: int, seeds: np.ndarray) -> np.ndarray:
+        s = self._states(states)
+        ctx = self._context(action)
+        # draw 0 of each seed picks the outcome in step; observations use draws 1.., so
+        # step(...).observations == observe(step(...).next_states, action, same seeds)
+        u = uniforms(seeds, len(ctx.rules), offset=1)
+        return self._sample_obs(s, ctx, u)
+
+    def _sample_obs(self, s: np.ndarray, ctx: _ObsContext, u: np.ndarray) -> np.ndarray:
+        n = s.shape[0]
+        m = len(ctx.rules)
+        if m == 0:
+            return np.zeros(n, dtype=np.int64)  # the empty observation is id 0 either way
+        en = ctx.cond.eval(s)  # (n, m)
+        choice = (u[:, :, None] >= ctx.cum[None, :, :]).sum(axis=2)  # (n, m)
+        ridx = np.arange(m)[None, :]
+        zero = np.uint64(0)
+        rep = np.bitwise_or.reduce(np.where(en[:, :, None], ctx.rep[ridx, choice], zero), axis=1)
+        val = np.bitwise_or.reduce(np.where(en[:, :, None], ctx.val[ridx, choice], zero), axis=1)
+        if self._nothing >= 0:
+            w, b = self._nothing >> 6, np.uint64(self._nothing & 63)
+            nbit = _U1 << b
+            others = val.copy()
+            others[:, w] &= ~nbit
+            drop = ((val[:, w] & nbit) != 0) & (others != 0).any(axis=1)
+            rep[drop, w] &= ~nbit
+            val[drop, w] &= ~nbit
+        return self._encode_rows(rep, val)
+
+    def _pattern_dist(self, ctx_id: int, ctx: _ObsContext, pattern: tuple) -> dict:
+        """Exact distribution {(rep, val): p} when the rules flagged in ``pattern`` fire."""
+        key = (ctx_id, pattern)
+        hit = self._dist_cache.get(key)
+        if hit is not None:
+            return hit
+        dist = {(0, 0): 1.0}
+        for j, on in enumerate(pattern):
+            if not on:
+                continue
+            nxt: dict = {}
+            for (r0, v0), p0 in dist.items():
+                for p, r, v in ctx.branches[j]:
+                    if p <= 0:
+                        continue
+                    kk = (r0 | r, v0 | v)
+                    nxt[kk] = nxt.get(kk, 0.0) + p0 * p
+            dist = nxt
+            if len(dist) > self.max_observation_support:
+                raise PopddlError(Diagnostic(
+                    "error", "G031", "observation distribution too large to enumerate",
+                    breadcrumb=(f"after {self.action_name(-1) if ctx_id == len(self._contexts) - 1 else self.schema_names[ctx_id]}",),
+                    expected=f"at most {self.max_observation_support} observations",
+                    found=f"more than {len(dist)}"))
+        if self._nothing >= 0:
+            nb = 1 << self._nothing
+            final: dict = {}
+            for (r, v), p in dist.items():
+                if v & nb and v & ~nb:
+                    r, v = r & ~nb, v & ~nb
+                final[(r, v)] = final.get((r, v), 0.0) + p
+            dist = final
+        if len(self._dist_cache) > 65536:
+            self._dist_cache.clear()
+        self._dist_cache[key] = dist
+        return dist
+
+    def _patterns(self, s: np.ndarray, ctx: _ObsContext):
+        en = ctx.cond.eval(s)
+        uniq, inv = np.unique(en, axis=0, return_inverse=True)
+        return [tuple(bool(x) for x in row) for row in uniq], inv.reshape(-1)
+
+    def _ctx_id(self, action: int) -> int:
+        return len(self._contexts) - 1 if action == INIT else int(self.action_schema[action])
+
+    def observation_likelihood(self, states: np.ndarray, action: int, observation: int) -> np.ndarray:
+        s = self._states(states)
+        ctx = self._context(action)
+        key = self._decode(observation)
+        if len(ctx.rules) == 0:
+            return np.full(s.shape[0], 1.0 if key == (0, 0) else 0.0)
+        pats, inv = self._patterns(s, ctx)
+        cid = self._ctx_id(action)
+        probs = np.array([self._pattern_dist(cid, ctx, p).get(key, 0.0) for p in pats])
+        return probs[inv]
+
+    def observation_distribution(self, state: np.ndarray, action: int) -> tuple[np.ndarray, np.ndarray]:
+        s = self._states(state)[:1]
+        ctx = self._context(action)
+        if len(ctx.rules) == 0:
+            return np.zeros(1, dtype=np.int64), np.ones(1)
+        pats, _ = self._patterns(s, ctx)
+        dist = self._pattern_dist(self._ctx_id(action), ctx, pats[0])
+        items = sorted(dist.items())
+        ids = np.array([self._encode_int(r, v) for (r, v), _ in items], dtype=np.int64)
+        probs = np.array([p for _, p in items])
+        order = np.argsort(ids, kind="stable")
+        return ids[order], probs[order]
+
+    def successors(self, states: np.ndarray, action: int):
+        s = self._states(states)
+        n = s.shape[0]
+        o0, o1 = self.out_start[action], self.out_start[action + 1]
+        K = max(1, o1 - o0)
+        ok = self.applicable_action(s, action)
+        nxt = np.empty((n, K, self.state_words), dtype=np.uint64)
+        rew = np.zeros((n, K))
+        for j in range(o1 - o0):
+            add, dele, r = self._effects(s, action, np.full(n, j, dtype=np.int64))
+            nxt[:, j] = (s & ~dele) | add
+            rew[:, j] = r
+        probs = np.tile(self.out_prob[o0:o1], (n, 1))
+        if self.goal_reward:
+            term = self.is_terminal(nxt.reshape(-1, self.state_words)).reshape(n, K)
+            rew += np.where(term, self.goal_reward, 0.0)
+        if not ok.all():
+            bad = ~ok
+            nxt[bad] = s[bad][:, None, :]
+            probs[bad] = 0.0
+            probs[bad, 0] = 1.0
+            rew[bad] = 0.0
+            rew[bad, 0] = self.inapplicable_reward
+        return nxt, probs, rew
+
+    # ------------------------------------------------------------------ convenience
+
+    def outcome_count(self, action: int) -> int:
+        return int(self.out_start[action + 1] - self.out_start[action])
+
+    def rules_for(self, action: int) -> list[str]:
+        return [self.rule_names[r] for r in self._context(action).rules]
+
+
+def _where(span) -> dict:
+    if span is None:
+        return {}
+    return {"file": span.file, "line": span.line, "column": span.column}
+
+
+def check_model(model: CompiledModel, *, raise_errors: bool = False, tol: float = 1e-9) -> list[Diagnostic]:
+    """Every distribution of ``model`` sums to 1 with non-negative entries: outcome tables,
+    observation rules and initial-belief factors. Returns the findings (errors, located at
+    the source action, rule or belief entry) and raises them if ``raise_errors``."""
+    found: list[Diagnostic] = []
+
+    def bad(what, span, crumbs, total, negative):
+        found.append(Diagnostic(
+            "error", "G040", f"{what} is not a probability distribution",
+            breadcrumb=crumbs, expected="non-negative entries summing to 1",
+            found=f"sum {total:.12g}" + (", a negative entry" if negative else ""), **_where(span)))
+
+    for a in range(model.num_actions):
+        p = model.out_prob[model.out_start[a]:model.out_start[a + 1]]
+        if len(p) == 0 or abs(p.sum() - 1.0) > tol or (p < 0).any():
+            bad(f"outcome table of {model.action_names[a]}", model.spans["actions"][a],
+                (f"action {model.action_names[a]}",), float(p.sum()), bool((p < 0).any()))
+    for r, br in enumerate(model._rule_branches):
+        p = np.array([b[0] for b in br])
+        if len(p) == 0 or abs(p.sum() - 1.0) > tol or (p < 0).any():
+            bad(f"distribution of observation {model.rule_names[r]}", model.spans["rules"][r],
+                (f"observation {model.rule_names[r]}",), float(p.sum()), bool((p < 0).any()))
+    for label, belief in (("initial belief", model._belief), (":init", model._init)):
+        if belief is None:
+            continue
+        for i, (_, probs, kind) in enumerate(belief.factors):
+            if abs(probs.sum() - 1.0) > tol or (probs < 0).any():
+                bad(f"{label} factor {i} ({kind})", belief.spans[i], (label,), float(probs.sum()),
+                    bool((probs < 0).any()))
+    if raise_errors and found:
+        raise PopddlError(found)
+    return found
