@@ -1130,26 +1130,32 @@ def _pick(defs, kind, name, path, word):
     return found[0], notes
 
 
-def load(
+def analyze(
     domain_path: str | Path, problem_path: str | Path | None = None, dialect: str = "auto"
-) -> tuple[ast.Domain, ast.Problem | None, list[Diagnostic]]:
-    """Parse and check a domain (and problem) file; raise :class:`PopddlError` on errors.
-
-    The domain file may also hold the problem (mdpsim style). The problem takes the
-    domain's dialect unless ``dialect`` is given.
-    """
-    dfile = parse_file(domain_path, dialect=dialect)
-    diags: list[Diagnostic] = list(dfile.diagnostics)
+) -> tuple[ast.Domain | None, ast.Problem | None, list[Diagnostic]]:
+    """Like :func:`load` but never raises for bad input: what could be read, and every
+    diagnostic (parse errors included)."""
+    diags: list[Diagnostic] = []
+    try:
+        dfile = parse_file(domain_path, dialect=dialect)
+    except PopddlError as exc:
+        return None, None, list(exc.diagnostics)
+    diags.extend(dfile.diagnostics)
     pfile = None
     if problem_path is not None:
-        pfile = parse_file(problem_path, dialect=dialect)
-        diags.extend(pfile.diagnostics)
+        try:
+            pfile = parse_file(problem_path, dialect=dialect)
+        except PopddlError as exc:
+            diags.extend(exc.diagnostics)
+            pfile = ast.PddlFile((), path=str(problem_path))
+        else:
+            diags.extend(pfile.diagnostics)
     problems = (pfile or dfile).problems
     wanted = problems[0].domain_name if len(problems) == 1 else None
     domain, notes = _pick(dfile.definitions, ast.Domain, wanted, domain_path, "domain")
     diags.extend(notes)
     if domain is None:
-        raise PopddlError(
+        diags.append(
             Diagnostic(
                 "error",
                 "C070",
@@ -1161,27 +1167,27 @@ def load(
                 found="only problem definitions" if dfile.definitions else "no definition",
             )
         )
+        return None, None, sorted(diags, key=_order)
     problem = None
     if pfile is not None or dfile.problems:
         source = pfile if pfile is not None else dfile
-        problem, notes = _pick(
-            source.definitions, ast.Problem, None, problem_path or domain_path, "problem"
-        )
+        where = problem_path or domain_path
+        problem, notes = _pick(source.definitions, ast.Problem, None, where, "problem")
         diags.extend(notes)
-        if problem is None:
-            raise PopddlError(
+        if problem is None and not has_errors(diags):
+            diags.append(
                 Diagnostic(
                     "error",
                     "C071",
                     "no problem definition in this file",
-                    file=str(problem_path),
+                    file=str(where),
                     line=1,
                     column=1,
                     expected="'(define (problem NAME) ...)'",
                     found="only domain definitions" if source.definitions else "no definition",
                 )
             )
-        if dialect == "auto" and problem.dialect != domain.dialect:
+        if problem is not None and dialect == "auto" and problem.dialect != domain.dialect:
             own, why = detect_dialect(problem)
             if own is not None and own != domain.dialect:
                 sp = problem.span
@@ -1200,7 +1206,20 @@ def load(
             problem = replace(problem, dialect=domain.dialect)
     diags.extend(check(domain, problem))
     diags.sort(key=_order)
-    if has_errors(diags):
+    return domain, problem, diags
+
+
+def load(
+    domain_path: str | Path, problem_path: str | Path | None = None, dialect: str = "auto"
+) -> tuple[ast.Domain, ast.Problem | None, list[Diagnostic]]:
+    """Parse and check a domain (and problem) file; raise :class:`PopddlError` on errors.
+
+    The domain file may also hold the problem (mdpsim style); then it is used when no
+    problem path is given. The problem takes the domain's dialect unless ``dialect`` is
+    given. Returns the warnings and hints with the trees.
+    """
+    domain, problem, diags = analyze(domain_path, problem_path, dialect)
+    if has_errors(diags) or domain is None:
         raise PopddlError(diags)
     return domain, problem, diags
 
