@@ -24,9 +24,9 @@ FPS = 5
 FRAMES = 25  # 5 s; frame i has brightness 20 + 8 i, so a decoded frame tells its time
 
 
-def write_video(path, frames=FRAMES, size=(64, 48)):
+def write_video(path, frames=FRAMES, size=(64, 48), fps=FPS):
     with av.open(str(path), mode="w") as container:
-        stream = container.add_stream("libx264", rate=FPS)
+        stream = container.add_stream("libx264", rate=fps)
         stream.width, stream.height, stream.pix_fmt = size[0], size[1], "yuv420p"
         stream.options = {"crf": "0"}  # lossless, so a frame's brightness survives decoding
         for i in range(frames):

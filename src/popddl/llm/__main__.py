@@ -1,0 +1,5 @@
+import sys
+
+from popddl.llm.cli import main
+
+sys.exit(main())

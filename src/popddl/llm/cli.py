@@ -1,0 +1,154 @@
+"""``popddl llm ...`` (also ``python -m popddl.llm ...``): check the endpoint, read what a
+cached run cost, and turn episode videos into frame manifests."""
+
+from __future__ import annotations
+
+import json
+import sys
+from collections import defaultdict
+from pathlib import Path
+
+import click
+
+from popddl.diagnostics import PopddlError
+
+_config_option = click.option(
+    "--config", "config_path", type=click.Path(dir_okay=False, path_type=Path), default=None,
+    help="TOML or JSON settings file (default: $POPDDL_LLM_CONFIG).",
+)
+
+
+@click.group(context_settings={"help_option_names": ["-h", "--help"]})
+def llm() -> None:
+    """The LLM/VLM endpoint, its answer cache and video frames."""
+
+
+@llm.command("config")
+@_config_option
+def show_config(config_path: Path | None) -> None:
+    """Print the settings in effect (the API key shown only as set/unset)."""
+    from popddl.llm.config import load_config
+
+    click.echo(json.dumps(load_config(config_path).redacted(), indent=2))
+
+
+@llm.command("ping")
+@_config_option
+@click.option("--role", type=click.Choice(["text", "vision"]), default="text", show_default=True)
+def ping(config_path: Path | None, role: str) -> None:
+    """Ask the endpoint one small structured question (not cached) and report on it."""
+    from pydantic import BaseModel
+
+    from popddl.llm.client import LLMClient
+    from popddl.llm.config import load_config
+    from popddl.llm.messages import user_message
+
+    class Pong(BaseModel):
+        answer: int
+
+    config = load_config(config_path).model_copy(update={"cache_dir": None, "replay_only": False})
+    client = LLMClient(config)
+    value = client.ask("ping", [user_message("What is 2 + 3? Reply as {\"answer\": <number>}.")],
+                       Pong, role=role)  # type: ignore[arg-type]
+    usage = client.accounting.summary()["stages"]["ping"]
+    click.echo(
+        f"model {config.model_for(role)} at {config.base_url or 'api.openai.com'}: "  # type: ignore[arg-type]
+        f"answer {value.answer} ({'right' if value.answer == 5 else 'wrong'}), "
+        f"{usage['http_requests']} request(s), {usage['repairs']} repair(s), "
+        f"{usage['input_tokens']} input + {usage['output_tokens']} output tokens, "
+        f"{usage['wall_seconds']:.2f} s, schema sent as {client.response_mode}"
+    )
+
+
+@llm.command("usage")
+@click.argument("cache_dir", type=click.Path(file_okay=False, exists=True, path_type=Path))
+@click.option("--json", "as_json", is_flag=True, help="Print JSON instead of a table.")
+def usage(cache_dir: Path, as_json: bool) -> None:
+    """What the answers recorded in CACHE_DIR cost, per stage (each entry counted once)."""
+    from popddl.llm.accounting import cost_equivalent
+    from popddl.llm.cache import ResponseCache
+
+    cache = ResponseCache(cache_dir)
+    rows: dict[str, dict[str, int]] = defaultdict(lambda: {"calls": 0, "input_tokens": 0,
+                                                           "output_tokens": 0})
+    for path in sorted(cache_dir.glob("??/*.json")):
+        key = path.stem
+        answer = cache.get(key)
+        entry = json.loads(path.read_text(encoding="utf-8"))
+        row = rows[str(entry.get("stage", "?"))]
+        row["calls"] += 1
+        row["input_tokens"] += answer.input_tokens
+        row["output_tokens"] += answer.output_tokens
+    result = {
+        stage: {**row, "cost_equivalent_tokens": round(
+            cost_equivalent(row["input_tokens"], row["output_tokens"]), 1)}
+        for stage, row in sorted(rows.items())
+    }
+    if as_json:
+        click.echo(json.dumps(result, indent=2))
+        return
+    click.echo(f"{'stage':<24}{'calls':>7}{'input':>10}{'output':>10}{'cost-eq.':>11}")
+    for stage, row in result.items():
+        click.echo(f"{stage:<24}{row['calls']:>7}{row['input_tokens']:>10}"
+                   f"{row['output_tokens']:>10}{row['cost_equivalent_tokens']:>11.1f}")
+    totals = [sum(r[k] for r in result.values()) for k in ("calls", "input_tokens", "output_tokens")]
+    click.echo(f"{'total':<24}{totals[0]:>7}{totals[1]:>10}{totals[2]:>10}"
+               f"{cost_equivalent(totals[1], totals[2]):>11.1f}")
+
+
+@llm.command("frames")
+@click.argument("episode_dir", type=click.Path(file_okay=False, exists=True, path_type=Path))
+@click.option("--camera", default="head", show_default=True)
+@click.option("--per-step", type=click.IntRange(1, 32), default=2, show_default=True)
+@click.option("--format", "image_format", type=click.Choice(["jpeg", "png"]), default="jpeg",
+              show_default=True)
+@click.option("--max-side", type=click.IntRange(16, 8192), default=768, show_default=True)
+@click.option("--out", "out_dir", type=click.Path(file_okay=False, path_type=Path), default=None,
+              help="Where to write (default: the episode folder).")
+def frames(episode_dir: Path, camera: str, per_step: int, image_format: str, max_side: int,
+           out_dir: Path | None) -> None:
+    """Sample frames per step from video_<camera>.mp4 and write them with a
+    frames_<camera>.json manifest, the form the VLM stages read."""
+    from popddl.dataset.load import load_episode
+    from popddl.llm.video import frames_from_video, manifest_path
+    from popddl.util.io import atomic_write_bytes, atomic_write_json
+
+    episode = load_episode(episode_dir)
+    per = frames_from_video(episode_dir, episode, camera, per_step=per_step,
+                            image_format=image_format, max_side=max_side)  # type: ignore[arg-type]
+    out_dir = out_dir or episode_dir
+    suffix = ".jpg" if image_format == "jpeg" else ".png"
+    manifest: list[list[str]] = []
+    count = 0
+    for index in range(max(per) + 1):
+        names = []
+        for k, image in enumerate(per.get(index, [])):
+            name = f"frames_{camera}/step{index:02d}_{k}{suffix}"
+            atomic_write_bytes(out_dir / name, image.data)
+            names.append(name)
+            count += 1
+        manifest.append(names)
+    target = manifest_path(out_dir, camera)
+    atomic_write_json(target, manifest)
+    click.echo(f"wrote {count} frames for {len(per)} steps and {target}")
+
+
+def main(argv: list[str] | None = None) -> int:
+    try:
+        llm.main(args=argv, prog_name="python -m popddl.llm", standalone_mode=False)
+    except click.ClickException as exc:
+        exc.show()
+        return exc.exit_code
+    except click.exceptions.Exit as exc:
+        return exc.exit_code
+    except click.exceptions.Abort:
+        return 130
+    except PopddlError as exc:
+        for diagnostic in exc.diagnostics:
+            click.echo(diagnostic.format(), err=True)
+        return 1
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
