@@ -339,3 +339,99 @@ class RockSample:
 
     def east_policy_action(self) -> int:
         return self.EAST
+
+
+# ---------------------------------------------------------------------------------------
+# A random tabular model, for differential tests of beliefs and solvers
+
+
+class TableModel:
+    """A random enumerable POMDP from explicit tables (seeded), with awkward corners.
+
+    ``k`` successor columns per (action, state) may repeat a successor (beliefs must merge
+    them); one state is terminal; observations are noisy in every state; the INIT
+    observation is informative too. States are packed as ``id * 7 + 3`` so that code
+    relying on states being small integers would fail.
+    """
+
+    def __init__(self, S: int = 6, A: int = 3, num_obs: int = 3, k: int = 3, seed: int = 0,
+                 terminal: bool = True):
+        rng = np.random.default_rng(seed)
+        self.S, self.num_actions, self.O = S, A, num_obs
+        self.state_words = 1
+        self.inapplicable_reward = -5.0
+        self.next = rng.integers(0, S, size=(A, S, k))
+        self.next[:, :, 1] = self.next[:, :, 0]  # a duplicate successor in every row
+        self.P = rng.dirichlet(np.ones(k), size=(A, S))
+        self.R = rng.normal(0, 3, size=(A, S, k)).round(2)
+        self.Z = rng.dirichlet(np.ones(num_obs), size=(A + 1, S))  # row A is INIT
+        self.terminal_id = S - 1 if terminal else -1
+        support = np.arange(min(3, S - 1))
+        self.b0 = (support, rng.dirichlet(np.ones(len(support))))
+        self.allowed = rng.random((S, A)) < 0.85
+        self.allowed[:, 0] = True
+        self.r_max = float(self.R.max())
+
+    def _ids(self, states):
+        return ((states[:, 0] - np.uint64(3)) // np.uint64(7)).astype(np.int64)
+
+    def _pack(self, ids):
+        return (np.asarray(ids, dtype=np.uint64) * np.uint64(7) + np.uint64(3)).reshape(-1, 1)
+
+    def action_name(self, action):
+        return f"a{action}"
+
+    def observation_name(self, observation):
+        return f"o{observation}"
+
+    def describe_state(self, state):
+        return f"s{self._ids(np.asarray(state, dtype=np.uint64).reshape(1, -1))[0]}"
+
+    def initial_belief(self):
+        return TableBelief(self._pack(self.b0[0]), self.b0[1])
+
+    def applicable(self, states):
+        return self.allowed[self._ids(states)]
+
+    def is_terminal(self, states):
+        return self._ids(states) == self.terminal_id
+
+    def _zrow(self, action):
+        return self.num_actions if action == INIT else action
+
+    def successors(self, states, action):
+        ids = self._ids(states)
+        ok = self.allowed[ids, action]
+        nxt = np.where(ok[:, None], self.next[action, ids], ids[:, None])
+        probs = np.where(ok[:, None], self.P[action, ids], 0.0)
+        probs[~ok, 0] = 1.0
+        rewards = np.where(ok[:, None], self.R[action, ids], self.inapplicable_reward)
+        return self._pack(nxt.reshape(-1)).reshape(len(ids), -1, 1), probs, rewards
+
+    def step(self, states, action, seeds):
+        ids = self._ids(states)
+        u = uniforms(seeds, 2)
+        nxt, probs, rewards = self.successors(states, action)
+        col = np.minimum((u[:, :1] >= np.cumsum(probs, axis=1)).sum(axis=1), probs.shape[1] - 1)
+        rows = np.arange(len(ids))
+        ok = self.allowed[ids, action]
+        nxt_states = nxt[rows, col]
+        obs = self._sample_obs(nxt_states, action, u[:, 1])
+        outcomes = np.where(ok, col, -1).astype(np.int32)
+        return StepBatch(nxt_states, rewards[rows, col], obs, self.is_terminal(nxt_states), outcomes)
+
+    def _sample_obs(self, states, action, u):
+        z = self.Z[self._zrow(action), self._ids(states)]
+        return np.minimum((u[:, None] >= np.cumsum(z, axis=1)).sum(axis=1), self.O - 1).astype(np.int64)
+
+    def observe(self, states, action, seeds):
+        return self._sample_obs(states, action, uniforms(seeds, 2)[:, 1])
+
+    def observation_likelihood(self, states, action, observation):
+        if not 0 <= observation < self.O:
+            return np.zeros(len(states))
+        return self.Z[self._zrow(action), self._ids(states), observation]
+
+    def observation_distribution(self, state, action):
+        z = self.Z[self._zrow(action), self._ids(np.asarray(state, dtype=np.uint64).reshape(1, -1))[0]]
+        return np.arange(self.O, dtype=np.int64), z.copy()
