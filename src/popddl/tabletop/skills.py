@@ -76,28 +76,28 @@ _KNOCK = 0.01  # rare: the paper's irreversible failure
 # exist; our estimates (marked) for skills their data never shows. Success: left-drawer block
 # grasps 7 in 11 as in their data; the rest high but not certain (our choice).
 DEFAULT_SKILL_TABLE: tuple[tuple[str, SkillParameters], ...] = (
-    ("open_object_on_left", SkillParameters(0.97, 25.6)),
-    ("open_object_on_right", SkillParameters(0.97, 24.5)),
-    ("close_object_on_left", SkillParameters(0.98, 22.9)),
-    ("close_object_on_right", SkillParameters(0.98, 22.9)),
-    ("pick_up_object_in_front_of_object_on_left", SkillParameters(0.96, 22.6, knock_over=_KNOCK)),
-    ("pick_up_object_in_front_of_object_on_right", SkillParameters(0.96, 22.4, knock_over=_KNOCK)),
-    ("place_object_in_front_of_object_on_left", SkillParameters(0.96, 23.0, knock_over=_KNOCK)),  # est.
-    ("place_object_in_front_of_object_on_right", SkillParameters(0.96, 23.0, knock_over=_KNOCK)),  # est.
-    ("pick_up_object_on_top_of_object_on_left", SkillParameters(0.95, 23.0, knock_over=_KNOCK)),  # est.
-    ("pick_up_object_on_top_of_object_on_right", SkillParameters(0.95, 23.0, knock_over=_KNOCK)),  # est.
-    ("place_object_on_top_of_object_on_left", SkillParameters(0.97, 20.7, knock_over=_KNOCK)),
-    ("place_object_on_top_of_object_on_right", SkillParameters(0.96, 24.1, knock_over=_KNOCK)),
+    ("open_object_on_left", SkillParameters(0.98, 25.6)),
+    ("open_object_on_right", SkillParameters(0.98, 24.5)),
+    ("close_object_on_left", SkillParameters(0.99, 22.9)),
+    ("close_object_on_right", SkillParameters(0.99, 22.9)),
+    ("pick_up_object_in_front_of_object_on_left", SkillParameters(0.97, 22.6, knock_over=_KNOCK)),
+    ("pick_up_object_in_front_of_object_on_right", SkillParameters(0.97, 22.4, knock_over=_KNOCK)),
+    ("place_object_in_front_of_object_on_left", SkillParameters(0.97, 23.0, knock_over=_KNOCK)),  # est.
+    ("place_object_in_front_of_object_on_right", SkillParameters(0.97, 23.0, knock_over=_KNOCK)),  # est.
+    ("pick_up_object_on_top_of_object_on_left", SkillParameters(0.97, 23.0, knock_over=_KNOCK)),  # est.
+    ("pick_up_object_on_top_of_object_on_right", SkillParameters(0.97, 23.0, knock_over=_KNOCK)),  # est.
+    ("place_object_on_top_of_object_on_left", SkillParameters(0.98, 20.7, knock_over=_KNOCK)),
+    ("place_object_on_top_of_object_on_right", SkillParameters(0.97, 24.1, knock_over=_KNOCK)),
     ("pick_up_object_in_object_on_left", SkillParameters(7 / 11, 23.5)),
-    ("pick_up_object_in_object_on_right", SkillParameters(0.95, 23.5)),
-    ("place_object_into_object_on_left", SkillParameters(0.97, 20.9)),
-    ("place_object_into_object_on_right", SkillParameters(0.97, 22.7)),
-    ("push_object_on_object_on_right_to_object_on_left", SkillParameters(0.95, 21.9)),
-    ("push_object_on_object_on_left_to_object_on_right", SkillParameters(0.95, 21.9)),  # est.
-    ("look_into_object_in_front_of_object_on_left", SkillParameters(0.98, 15.0, 0.0)),
-    ("look_into_object_in_front_of_object_on_right", SkillParameters(0.98, 15.0, 0.0)),
-    ("look_into_object_on_left", SkillParameters(0.98, 15.0, 0.0)),
-    ("look_into_object_on_right", SkillParameters(0.98, 15.0, 0.0)),
+    ("pick_up_object_in_object_on_right", SkillParameters(0.97, 23.5)),
+    ("place_object_into_object_on_left", SkillParameters(0.98, 20.9)),
+    ("place_object_into_object_on_right", SkillParameters(0.98, 22.7)),
+    ("push_object_on_object_on_right_to_object_on_left", SkillParameters(0.97, 21.9)),
+    ("push_object_on_object_on_left_to_object_on_right", SkillParameters(0.97, 21.9)),  # est.
+    ("look_into_object_in_front_of_object_on_left", SkillParameters(0.99, 15.0, 0.0)),
+    ("look_into_object_in_front_of_object_on_right", SkillParameters(0.99, 15.0, 0.0)),
+    ("look_into_object_on_left", SkillParameters(0.99, 15.0, 0.0)),
+    ("look_into_object_on_right", SkillParameters(0.99, 15.0, 0.0)),
 )
 
 

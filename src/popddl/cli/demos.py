@@ -1,0 +1,74 @@
+"""``popddl demos``: generate, validate and replay demonstration datasets."""
+
+from __future__ import annotations
+
+import time
+
+import click
+
+
+@click.group("demos")
+def demos() -> None:
+    """Generate or inspect demonstration datasets."""
+
+
+@demos.command("generate")
+@click.option("--out", "out", required=True, type=click.Path(file_okay=False),
+              help="Dataset folder to write (new, empty, or an earlier dataset).")
+@click.option("--seed", default=0, show_default=True, type=int, help="Seed of the simulation.")
+@click.option("--scale", default=1.0, show_default=True, type=float,
+              help="Multiply the 29-episode dataset (10, 100, 1000 for scaling runs).")
+def generate(out: str, seed: int, scale: float) -> None:
+    """Simulate the paper's 29 demonstrations (x SCALE) and write them to OUT."""
+    from popddl.dataset import load_dataset
+    from popddl.tabletop.demos import generate_dataset
+
+    started = time.perf_counter()
+    count = generate_dataset(out, seed=seed, scale=scale)
+    elapsed = time.perf_counter() - started
+    if count <= 2000:
+        data = load_dataset(out)
+        click.echo(f"wrote {count} episodes, {data.num_steps} steps "
+                   f"({data.num_failures} failed attempts) to {out} in {elapsed:.2f} s")
+    else:
+        click.echo(f"wrote {count} episodes to {out} in {elapsed:.2f} s")
+
+
+@demos.command("validate")
+@click.argument("directory", type=click.Path())
+def validate(directory: str) -> None:
+    """Load DIRECTORY strictly and print its counts."""
+    from popddl.dataset import load_dataset
+
+    data = load_dataset(directory)
+    with_scene = sum(1 for e in data if e.has_scene_data)
+    click.echo(f"{directory}: {len(data)} episodes, {data.num_steps} steps, "
+               f"{data.num_failures} failed attempts, {with_scene} with scene data")
+    for group, count in data.groups().items():
+        click.echo(f"  {group}: {count}")
+
+
+@demos.command("replay")
+@click.argument("directory", type=click.Path())
+@click.option("--seed", default=0, show_default=True, type=int,
+              help="The seed the dataset was generated with.")
+def replay(directory: str, seed: int) -> None:
+    """Re-run every episode's actions in the world and compare with the recorded outcomes."""
+    from popddl.dataset import load_dataset
+    from popddl.diagnostics import Diagnostic, PopddlError
+    from popddl.tabletop.demos import replay_episode
+
+    data = load_dataset(directory)
+    problems = []
+    for index, (episode, path) in enumerate(zip(data.episodes, data.paths, strict=True)):
+        if episode.episode_name != f"episode{index}":
+            problems.append(Diagnostic("error", "B405", "not a generated dataset episode",
+                                       file=str(path), expected=f"episode{index}",
+                                       found=episode.episode_name))
+            continue
+        for text in replay_episode(episode, seed, index):
+            problems.append(Diagnostic("error", "B406", text, file=str(path),
+                                       breadcrumb=(episode.episode_name,)))
+    if problems:
+        raise PopddlError(problems)
+    click.echo(f"{len(data)} episodes replay to their recorded outcomes (seed {seed})")
