@@ -94,7 +94,7 @@ def _found_words(tok: Token) -> str:
     }.get(tok.type)
     if kind:
         return f"{kind} '{tok.value}'"
-    if tok.value and tok.value[0].isalpha():
+    if tok.value and (tok.value[0].isalpha() or tok.value[0] == ":"):
         return f"keyword '{tok.value}'"
     return f"'{tok.value}'"
 
@@ -358,11 +358,13 @@ class _Builder(Transformer):
                     "P020",
                     f"{kind} has a second '{_section_word(key)}'",
                     meta.start_pos,
-                    expected=f"at most one '{_section_word(key)}' in a {kind}",
+                    expected=f"at most one '{_section_word(key)}' in {_article(kind)} {kind}",
                     found=f"a second '{_section_word(key)}'",
                 )
             if key not in allowed:  # the grammar prevents this; keep the guard explicit
-                raise _BuildError("P020", f"'{key}' is not allowed in a {kind}", meta.start_pos)
+                raise _BuildError(
+                    "P020", f"'{key}' is not allowed in {_article(kind)} {kind}", meta.start_pos
+                )
             seen[key] = None if value is _EMPTY else value
         return seen
 
@@ -408,14 +410,6 @@ class _Builder(Transformer):
                         imeta.start_pos,
                         expected=f"one ':{key}' section",
                         found=f"a second ':{key}' section",
-                    )
-                if key == "objects":
-                    raise _BuildError(
-                        "P024",
-                        "':objects' belongs in a problem; a domain declares ':constants'",
-                        imeta.start_pos,
-                        expected="':constants'",
-                        found="':objects'",
                     )
                 sections[key] = value
         return ast.Domain(
@@ -620,6 +614,10 @@ class _Builder(Transformer):
         return tuple(children)
 
 
+def _article(word: str) -> str:
+    return "an" if word[0] in "aeiou" else "a"
+
+
 def _section_word(key: str) -> str:
     return ":" + key.replace("_", "-")
 
@@ -784,7 +782,6 @@ def _syntax_error(exc: UnexpectedInput, text: str, file: str) -> PopddlError:
         pos = exc.pos_in_stream
         char = text[pos] if pos < len(text) else ""
         found = f"character {char!r}" if char.isprintable() else f"character U+{ord(char):04X}"
-        allowed = exc.allowed or ()
         return PopddlError(
             Diagnostic(
                 "error",
@@ -794,7 +791,8 @@ def _syntax_error(exc: UnexpectedInput, text: str, file: str) -> PopddlError:
                 line=exc.line,
                 column=exc.column,
                 breadcrumb=breadcrumb(text, pos),
-                expected=_expected_words(allowed) if allowed else None,
+                expected="PDDL text: parentheses, names, ?variables, numbers or :keywords "
+                "(';' starts a comment)",
                 found=found,
             )
         )
@@ -821,6 +819,8 @@ def parse_text(text: str, file: str = "<string>", dialect: str = "auto") -> ast.
         raise ValueError(f"dialect must be one of {', '.join(DIALECTS)}, not {dialect!r}")
     if text.startswith("\ufeff"):
         text = text[1:]
+    if text.count("(") > MAX_DEPTH:
+        _check_depth(text, file)
     try:
         tree = grammar().parse(text)
     except UnexpectedInput as exc:
@@ -849,6 +849,35 @@ def parse_text(text: str, file: str = "<string>", dialect: str = "auto") -> ast.
     warnings = builder.warnings
     defs = _choose_dialects(defs, dialect, file, warnings)
     return ast.PddlFile(defs, path=file, diagnostics=tuple(warnings))
+
+
+MAX_DEPTH = 200  # nesting limit: the tree passes are recursive, and no real model nests deeper
+_PARENS = re.compile(r";[^\n]*|[()]")
+
+
+def _check_depth(text: str, file: str) -> None:
+    depth = 0
+    for m in _PARENS.finditer(text):
+        c = m.group()
+        if c == "(":
+            depth += 1
+            if depth > MAX_DEPTH:
+                line, col = _line_col(text, m.start())
+                raise PopddlError(
+                    Diagnostic(
+                        "error",
+                        "P014",
+                        f"expressions nest deeper than {MAX_DEPTH} levels",
+                        file=file,
+                        line=line,
+                        column=col,
+                        breadcrumb=breadcrumb(text, m.start()),
+                        expected=f"at most {MAX_DEPTH} nested parentheses",
+                        found=f"level {depth}",
+                    )
+                )
+        elif c == ")":
+            depth = max(0, depth - 1)
 
 
 def _decode(data: bytes, file: str) -> str:
@@ -888,6 +917,11 @@ def read_source(path: str | Path) -> str:
             )
         ) from None
     return _decode(data, file)
+
+
+def parse_bytes(data: bytes, file: str = "<bytes>", dialect: str = "auto") -> ast.PddlFile:
+    """Parse raw file contents; input that is not UTF-8 gets a located P001 diagnostic."""
+    return parse_text(_decode(data, file), file=file, dialect=dialect)
 
 
 def parse_file(path: str | Path, dialect: str = "auto") -> ast.PddlFile:

@@ -1,0 +1,28 @@
+"""Shared paths for the language tests."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[2]
+REFERENCE = Path("/work/shared/reference")
+EXAMPLES = ROOT / "examples"
+
+REFERENCE_PDDL = sorted(REFERENCE.rglob("*.pddl"))
+EXAMPLE_PDDL = sorted((EXAMPLES / "tiger").glob("*.pddl")) + sorted(
+    (EXAMPLES / "hidden-item").glob("*.pddl")
+)
+
+
+def dialect_of(path: Path) -> str:
+    """Reference PPDDL files are read in the PPDDL dialect, everything else automatically."""
+    return "ppddl" if "ppddl" in path.parts else "auto"
+
+
+def ref(rel: str) -> Path:
+    path = REFERENCE / rel
+    if not path.exists():
+        pytest.skip(f"reference file {rel} is not available")
+    return path
