@@ -1,0 +1,96 @@
+"""The backend interface: one method per learning stage.
+
+The offline backend (:mod:`popddl.learn.offline`) implements every stage with deterministic
+algorithms over the structured scene data. An LLM backend implements the same methods by
+prompting for the same JSON artifacts; the pipeline (:mod:`popddl.learn.pipeline`) does not
+care which one produced a stage's output, and it may mix them (e.g. LLM concepts and goals,
+offline reconstruction), because every boundary is one of the models in
+:mod:`popddl.learn.artifacts`.
+"""
+
+from __future__ import annotations
+
+from typing import Protocol, runtime_checkable
+
+from popddl.dataset.schema import EpisodeRecord
+from popddl.learn.artifacts import (
+    Concepts,
+    Grounding,
+    Observability,
+    ObservationModel,
+    Operators,
+    Reconstruction,
+    Review,
+)
+from popddl.learn.options import LearnOptions
+
+Episodes = list[tuple[EpisodeRecord, str]]  # record and the file it came from
+
+
+@runtime_checkable
+class LearningBackend(Protocol):
+    name: str
+
+    def concepts(self, episodes: Episodes, options: LearnOptions) -> Concepts:
+        """Stage 1: types, predicate schemas, operator interfaces and their kinds."""
+        ...
+
+    def grounding(self, episodes: Episodes, concepts: Concepts, options: LearnOptions) -> Grounding:
+        """Stage 2: each step an operator with arguments; a goal per episode."""
+        ...
+
+    def reconstruction(
+        self, grounding: Grounding, concepts: Concepts, options: LearnOptions
+    ) -> Reconstruction:
+        """Stage 3: effects, completed initial states, replayed trajectories, goal check."""
+        ...
+
+    def operators(
+        self,
+        grounding: Grounding,
+        reconstruction: Reconstruction,
+        concepts: Concepts,
+        options: LearnOptions,
+    ) -> Operators:
+        """Stage 4: preconditions, effect modes with probabilities, rewards."""
+        ...
+
+    def review(
+        self,
+        grounding: Grounding,
+        reconstruction: Reconstruction,
+        operators: Operators,
+        concepts: Concepts,
+        options: LearnOptions,
+    ) -> Review:
+        """Stage 5: replay every step against the learned operators and revise."""
+        ...
+
+    def observability(
+        self, grounding: Grounding, review: Review, concepts: Concepts, options: LearnOptions
+    ) -> Observability:
+        """Stage 6: which predicates are partially observable."""
+        ...
+
+    def observation(
+        self,
+        grounding: Grounding,
+        review: Review,
+        observability: Observability,
+        concepts: Concepts,
+        options: LearnOptions,
+    ) -> ObservationModel:
+        """Stage 7: passive, initial and active observation rules with likelihoods."""
+        ...
+
+
+def get_backend(name: str) -> LearningBackend:
+    from popddl.learn.data import learn_error
+
+    if name == "offline":
+        from popddl.learn.offline import OfflineBackend
+
+        return OfflineBackend()
+    raise learn_error(
+        "L002", "unknown learning backend", expected="offline", found=repr(name)
+    )

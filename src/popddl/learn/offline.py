@@ -1,0 +1,1245 @@
+"""The offline backend: every stage as a deterministic algorithm over structured data.
+
+Where the paper asks an LLM for a judgement (goal from the instruction, which quantified
+constraint matters, whether a rare effect is a perception glitch, the intent of a look) this
+backend applies a fixed, documented rule (see ``docs/learning.md``). Per-episode numeric
+work runs on numpy arrays: readings are ``int8 (T+1, F)`` with -1 for unknown, states are
+``bool (T+1, F)``.
+"""
+
+from __future__ import annotations
+
+import itertools
+from collections import Counter, defaultdict
+from dataclasses import dataclass
+
+import numpy as np
+
+from popddl.learn.artifacts import (
+    Concepts,
+    EpisodeGrounding,
+    EpisodeTrajectory,
+    Grounding,
+    GroundLiteral,
+    GroundStep,
+    LiftedLiteral,
+    Mode,
+    Observability,
+    ObservationModel,
+    ObservationRuleSpec,
+    OperatorModel,
+    Operators,
+    OperatorSpec,
+    PredicateObservability,
+    PredicateSpec,
+    QuantifiedConstraint,
+    Reconstruction,
+    Review,
+    Revision,
+    StepMode,
+    TypeSpec,
+)
+from popddl.learn.backend import Episodes
+from popddl.learn.data import Fact, fact_key, learn_error, parse_fact
+from popddl.learn.lifting import is_perception, lift_action, tokens
+from popddl.learn.options import LearnOptions
+
+MOVABLE = "movable_item"
+FIXED = "fixed_item"
+
+
+# ---------------------------------------------------------------------------------------
+# Types
+
+
+class TypeTree:
+    def __init__(self, types: list[TypeSpec]):
+        self.parent = {t.name: t.parent for t in types}
+
+    def ancestors(self, name: str) -> list[str]:
+        out = [name]
+        seen = {name}
+        while name in self.parent and self.parent[name] not in seen:
+            name = self.parent[name]
+            out.append(name)
+            seen.add(name)
+        if out[-1] != "object":
+            out.append("object")
+        return out
+
+    def is_sub(self, sub: str, sup: str) -> bool:
+        return sup in self.ancestors(sub)
+
+    def lca(self, names) -> str:
+        names = sorted(set(names))
+        if not names:
+            return "object"
+        common = self.ancestors(names[0])
+        for n in names[1:]:
+            anc = set(self.ancestors(n))
+            common = [a for a in common if a in anc]
+        return common[0] if common else "object"
+
+    def subtypes(self, name: str) -> list[str]:
+        return sorted(t for t in self.parent if t != name and self.is_sub(t, name))
+
+
+def _norm_visual(
+    visual: dict[str, int | None] | None, episode: str, step: int, objects: dict[str, str] | None
+) -> dict[str, int | None] | None:
+    if visual is None:
+        return None
+    out: dict[str, int | None] = {}
+    for key, value in visual.items():
+        try:
+            fact = parse_fact(key)
+        except ValueError:
+            raise learn_error(
+                "L104",
+                "cannot read a visual-state fact",
+                episode=episode,
+                step=step,
+                expected="pred(arg1,arg2) with object names",
+                found=repr(key),
+            ) from None
+        if objects is not None:
+            for a in fact[1]:
+                if a not in objects:
+                    raise learn_error(
+                        "L104",
+                        "visual-state fact names an object the episode does not list",
+                        episode=episode,
+                        step=step,
+                        expected="one of: " + ", ".join(sorted(objects)),
+                        found=f"{a!r} in {key!r}",
+                    )
+        out[fact_key(fact)] = value
+    return out
+
+
+def _action_steps(rec, path):
+    indices = [s.step_index for s in rec.steps]
+    if any(b <= a for a, b in itertools.pairwise(indices)):
+        raise learn_error(
+            "L105",
+            "step indices are not increasing",
+            episode=rec.episode_name,
+            file=path,
+            expected="0, 1, 2, ...",
+            found=", ".join(map(str, indices)),
+        )
+    steps = [s for s in rec.steps if s.step_index >= 1]
+    if not steps:
+        raise learn_error(
+            "L101",
+            "episode has no steps",
+            episode=rec.episode_name,
+            file=path,
+            expected="at least one step with step_index >= 1",
+            found=f"{len(rec.steps)} step record(s), none an action",
+        )
+    for s in steps:
+        if not s.action_text or not s.action_text.strip():
+            raise learn_error(
+                "L102",
+                "step has no action text",
+                episode=rec.episode_name,
+                step=s.step_index,
+                file=path,
+                expected="action_text such as 'open the yellow drawer on the left'",
+                found=repr(s.action_text),
+            )
+    return steps
+
+
+def _objects(rec) -> dict[str, str] | None:
+    if rec.objects is None:
+        return None
+    return {k.lower(): v.lower() for k, v in rec.objects.items()}
+
+
+# ---------------------------------------------------------------------------------------
+# Per-episode arrays
+
+
+@dataclass
+class _Arrays:
+    facts: list[str]
+    parsed: list[Fact]
+    index: dict[str, int]
+    readings: np.ndarray  # int8 (T+1, F), -1 unknown
+    covers: np.ndarray  # bool (T, F): step t+1 has every object of fact f among its args
+    touches: np.ndarray  # bool (T, F): step t+1 has some object of fact f among its args
+
+
+def _arrays(ep: EpisodeGrounding, extra: list[str] = ()) -> _Arrays:
+    keys: dict[str, None] = {}
+    visuals = [ep.initial_visual] + [s.visual for s in ep.steps]
+    for v in visuals:
+        if v:
+            keys.update(dict.fromkeys(v))
+    keys.update(dict.fromkeys(extra))
+    facts = list(keys)
+    parsed = [parse_fact(f) for f in facts]
+    index = {f: i for i, f in enumerate(facts)}
+    T = len(ep.steps)
+    readings = np.full((T + 1, len(facts)), -1, dtype=np.int8)
+    for t, v in enumerate(visuals):
+        if v:
+            for k, val in v.items():
+                if val is not None:
+                    readings[t, index[k]] = val
+    covers = np.zeros((T, len(facts)), dtype=bool)
+    touches = np.zeros((T, len(facts)), dtype=bool)
+    for t, s in enumerate(ep.steps):
+        args = set(s.args)
+        for j, (_, fargs) in enumerate(parsed):
+            covers[t, j] = all(a in args for a in fargs)
+            touches[t, j] = any(a in args for a in fargs)
+    return _Arrays(facts, parsed, index, readings, covers, touches)
+
+
+def _states_from(initial: np.ndarray, effects: list[dict[int, bool]]) -> np.ndarray:
+    states = np.zeros((len(effects) + 1, initial.shape[0]), dtype=bool)
+    states[0] = initial
+    for t, eff in enumerate(effects, start=1):
+        states[t] = states[t - 1]
+        for j, v in eff.items():
+            states[t, j] = v
+    return states
+
+
+def _lift_literal(fact: Fact, value: bool, args: list[str]) -> LiftedLiteral:
+    pos = {}
+    for k, a in enumerate(args):
+        pos.setdefault(a, f"?arg{k}")
+    return LiftedLiteral(predicate=fact[0], args=[pos[a] for a in fact[1]], value=value)
+
+
+def _ground_literal(lit: LiftedLiteral, args: list[str]) -> Fact:
+    return lit.predicate, tuple(args[int(a[4:])] if a.startswith("?arg") else a for a in lit.args)
+
+
+# ---------------------------------------------------------------------------------------
+# The backend
+
+
+class OfflineBackend:
+    name = "offline"
+
+    # -- stage 1 ------------------------------------------------------------------------
+    def concepts(self, episodes: Episodes, options: LearnOptions) -> Concepts:
+        has_scene = any(rec.has_scene_data for rec, _ in episodes)
+        categories: dict[str, str] = {}
+        pred_arity: dict[str, int] = {}
+        pred_cats: dict[str, list[set[str]]] = {}
+        movable: set[str] = set()
+        op_cats: dict[str, list[set[str]]] = {}
+        op_kind: dict[str, str] = {}
+        op_phrases: dict[str, dict[str, None]] = defaultdict(dict)
+
+        def add_category(name, cat, rec, path):
+            old = categories.setdefault(name, cat)
+            if old != cat:
+                raise learn_error(
+                    "L104",
+                    "object has two categories across episodes",
+                    episode=rec.episode_name,
+                    file=path,
+                    expected=f"{name} - {old}",
+                    found=f"{name} - {cat}",
+                )
+
+        for rec, path in episodes:
+            steps = _action_steps(rec, path)
+            objs = _objects(rec)
+            if rec.has_scene_data and objs is None:
+                raise learn_error(
+                    "L104",
+                    "episode has visual states but no objects map",
+                    episode=rec.episode_name,
+                    file=path,
+                    expected='"objects": {"pink_cup": "cup", ...}',
+                    found="no objects",
+                )
+            for name, cat in (objs or {}).items():
+                add_category(name, cat, rec, path)
+            seen_values: dict[str, set[int]] = defaultdict(set)
+            for s in rec.steps:
+                visual = _norm_visual(s.visual_state, rec.episode_name, s.step_index, objs)
+                for key, value in (visual or {}).items():
+                    pred, args = parse_fact(key)
+                    arity = pred_arity.setdefault(pred, len(args))
+                    if arity != len(args):
+                        raise learn_error(
+                            "L104",
+                            "predicate used with two arities",
+                            episode=rec.episode_name,
+                            step=s.step_index,
+                            expected=f"{pred} with {arity} argument(s)",
+                            found=key,
+                        )
+                    cats = pred_cats.setdefault(pred, [set() for _ in args])
+                    for i, a in enumerate(args):
+                        cats[i].add(objs[a])
+                    if value is not None:
+                        seen_values[key].add(value)
+            for key, vals in seen_values.items():
+                pred, args = parse_fact(key)
+                if len(vals) == 2 and len(args) == 2:
+                    movable.add(objs[args[0]])
+            for s in steps:
+                lifted, cats = lift_action(
+                    s.action_text,
+                    objs,
+                    episode=rec.episode_name,
+                    step=s.step_index,
+                    nouns=options.category_nouns,
+                )
+                if objs is None:
+                    for name, cat in cats.items():
+                        add_category(name, cat, rec, path)
+                slots = op_cats.setdefault(lifted.operator, [set() for _ in lifted.args])
+                for i, a in enumerate(lifted.args):
+                    slots[i].add(categories[a])
+                perception = is_perception(lifted.operator, s.step_name)
+                if perception or lifted.operator not in op_kind:
+                    op_kind[lifted.operator] = "perception" if perception else "manipulation"
+                op_phrases[lifted.operator][lifted.template] = None
+
+        cats_used = sorted(set(categories.values()))
+        types: list[TypeSpec] = []
+        fixed = [c for c in cats_used if c not in movable]
+        if has_scene and movable and fixed:
+            types += [TypeSpec(name=MOVABLE), TypeSpec(name=FIXED)]
+            types += [TypeSpec(name=c, parent=MOVABLE) for c in cats_used if c in movable]
+            types += [TypeSpec(name=c, parent=FIXED) for c in fixed]
+        else:
+            types += [TypeSpec(name=c) for c in cats_used]
+        tree = TypeTree(types)
+        predicates = [
+            PredicateSpec(name=p, param_types=[tree.lca(c) for c in pred_cats[p]])
+            for p in sorted(pred_cats)
+        ]
+        operators = [
+            OperatorSpec(
+                name=op,
+                param_types=[tree.lca(c) for c in op_cats[op]],
+                kind=op_kind[op],
+                phrases=list(op_phrases[op]),
+            )
+            for op in sorted(op_cats)
+        ]
+        return Concepts(
+            types=types,
+            categories=dict(sorted(categories.items())),
+            predicates=predicates,
+            operators=operators,
+            has_scene_data=has_scene,
+        )
+
+    # -- stage 2 ------------------------------------------------------------------------
+    def grounding(self, episodes: Episodes, concepts: Concepts, options: LearnOptions) -> Grounding:
+        known_ops = {o.name: o for o in concepts.operators}
+        out = []
+        for rec, path in episodes:
+            steps = _action_steps(rec, path)
+            objs = _objects(rec)
+            ground_steps = []
+            objects: dict[str, str] = dict(objs or {})
+            for s in steps:
+                lifted, cats = lift_action(
+                    s.action_text,
+                    objs,
+                    episode=rec.episode_name,
+                    step=s.step_index,
+                    nouns=options.category_nouns,
+                )
+                op = known_ops.get(lifted.operator)
+                if op is None:
+                    raise learn_error(
+                        "L103",
+                        "unknown action phrase: no operator interface matches it",
+                        episode=rec.episode_name,
+                        step=s.step_index,
+                        expected="one of: " + ", ".join(sorted(known_ops)),
+                        found=f"{lifted.operator} from {s.action_text!r}",
+                    )
+                for name, cat in cats.items():
+                    objects.setdefault(name, cat)
+                ground_steps.append(
+                    GroundStep(
+                        index=s.step_index,
+                        text=s.action_text,
+                        operator=op.name,
+                        args=list(lifted.args),
+                        kind=op.kind,
+                        failed=s.failed,
+                        duration=s.duration_sec,
+                        visual=_norm_visual(s.visual_state, rec.episode_name, s.step_index, objs),
+                    )
+                )
+            first = rec.steps[0]
+            initial = (
+                _norm_visual(first.visual_state, rec.episode_name, 0, objs)
+                if first.step_index == 0
+                else None
+            )
+            ep = EpisodeGrounding(
+                name=rec.episode_name,
+                instruction=rec.instruction,
+                source=path,
+                objects=objects,
+                initial_visual=initial,
+                steps=ground_steps,
+                goal=[],
+            )
+            goal, rule = self._goal(ep)
+            out.append(ep.model_copy(update={"goal": goal, "goal_rule": rule}))
+        return Grounding(episodes=out)
+
+    @staticmethod
+    def _goal(ep: EpisodeGrounding) -> tuple[list[GroundLiteral], str]:
+        """Offline goal: the changed facts of the final scene that involve a mentioned object."""
+        visuals = [ep.initial_visual] + [s.visual for s in ep.steps]
+        final = next((v for v in reversed(visuals) if v), None)
+        if final is None:
+            return [], "no scene data: goal not derived"
+        words = tokens(ep.instruction)
+        text = " " + " ".join(words) + " "
+        mentioned = {
+            o for o in ep.objects if " " + " ".join(tokens(o.replace("_", " "))) + " " in text
+        }
+        initial = ep.initial_visual or {}
+        goal = []
+        for key, value in final.items():
+            if value is None:
+                continue
+            _, args = parse_fact(key)
+            if not args or (mentioned and not any(a in mentioned for a in args)):
+                continue
+            if initial.get(key) == value:
+                continue
+            goal.append(GroundLiteral(fact=key, value=bool(value)))
+        rule = (
+            "final-scene facts that changed since the initial scene and involve an object "
+            "the instruction mentions (" + ", ".join(sorted(mentioned)) + ")"
+            if mentioned
+            else "final-scene facts that changed since the initial scene (instruction "
+            "mentions no known object)"
+        )
+        return goal, rule
+
+    # -- stage 3 ------------------------------------------------------------------------
+    def reconstruction(
+        self, grounding: Grounding, concepts: Concepts, options: LearnOptions
+    ) -> Reconstruction:
+        episodes = []
+        revisions: list[Revision] = []
+        for ep in grounding.episodes:
+            traj, revs = self._reconstruct(ep)
+            episodes.append(traj)
+            revisions += revs
+        return Reconstruction(episodes=episodes, revisions=revisions)
+
+    def _reconstruct(self, ep: EpisodeGrounding) -> tuple[EpisodeTrajectory, list[Revision]]:
+        arr = _arrays(ep, [g.fact for g in ep.goal])
+        R = arr.readings
+        T, F = len(ep.steps), len(arr.facts)
+        manip = np.array([s.kind == "manipulation" for s in ep.steps], dtype=bool)
+        # Forward-backward inference per fact. Only a manipulation step whose arguments
+        # include every object of the fact can change it, so the fact is constant between
+        # two such steps: each of those segments takes one value, voted by its readings
+        # (readings right after a look that touches the fact win). A segment with no reading
+        # keeps the value before it; leading ones take the first later value (backward
+        # pass); an effect is a change of value between segments.
+        known = R >= 0
+        changed = known[:-1] & known[1:] & (R[:-1] != R[1:])
+        unexplained = [
+            f"step {ep.steps[t].index}: {arr.facts[j]} {R[t, j]}->{R[t + 1, j]}"
+            for t, j in zip(*np.nonzero(changed & ~(arr.covers & manip[:, None])), strict=True)
+        ]
+        perception = ~manip
+        effects: list[dict[int, bool]] = [{} for _ in range(T)]
+        initial = np.zeros(F, dtype=bool)
+        source: dict[str, str] = {}
+        can_change = arr.covers & manip[:, None]
+        reveal = arr.touches & perception[:, None]
+        for j in range(F):
+            col = R[:, j]
+            cuts = np.nonzero(can_change[:, j])[0]
+            bounds = [0, *(int(t) + 1 for t in cuts), T + 1]
+            values: list[bool | None] = []
+            for a, b in itertools.pairwise(bounds):
+                seg = col[a:b]
+                revealed = [int(col[t]) for t in range(max(a, 1), b) if reveal[t - 1, j] and col[t] >= 0]
+                values.append(_vote(revealed or [int(v) for v in seg if v >= 0]))
+            first = next((v for v in values if v is not None), None)
+            if first is None:
+                source[arr.facts[j]] = "default"
+                continue
+            prev = first
+            filled = []
+            for v in values:
+                prev = prev if v is None else v
+                filled.append(prev)
+            initial[j] = filled[0]
+            for i in range(1, len(filled)):
+                if filled[i] != filled[i - 1]:
+                    effects[int(cuts[i - 1])][j] = filled[i]
+            if col[0] >= 0 and bool(col[0]) == initial[j]:
+                source[arr.facts[j]] = "observed"
+            else:
+                source[arr.facts[j]] = "backward"
+        revisions: list[Revision] = []
+        dropped: list[GroundLiteral] = []
+        # goal consistency: s_T must satisfy the goal; revise s_0 or the effects, else fail
+        for lit in ep.goal:
+            j = arr.index[lit.fact]
+            states = _states_from(initial, effects)
+            if states[T, j] == lit.value:
+                continue
+            eff_steps = [t for t in range(T) if j in effects[t]]
+            last = eff_steps[-1] if eff_steps else -1
+            if last < 0 and source[lit.fact] == "default":
+                initial[j] = lit.value
+                revisions.append(
+                    Revision(
+                        stage="reconstruction",
+                        episode=ep.name,
+                        kind="initial state revised",
+                        detail=f"{lit.fact} set to {int(lit.value)} in s_0 (no reading; goal)",
+                    )
+                )
+                continue
+            # a step after the last effect that touches the fact and whose after-reading
+            # agrees with the goal, seen after a gap in the readings, carries the effect
+            gap = [
+                t
+                for t in range(last + 1, T)
+                if arr.covers[t, j]
+                and manip[t]
+                and R[t, j] < 0
+                and (R[t + 1, j] < 0 or bool(R[t + 1, j]) == lit.value)
+            ]
+            if gap:
+                t = gap[-1]
+                effects[t][j] = lit.value
+                revisions.append(
+                    Revision(
+                        stage="reconstruction",
+                        episode=ep.name,
+                        step=ep.steps[t].index,
+                        kind="effect revised",
+                        detail=f"effect {lit.fact}={int(lit.value)} added (unseen before; goal)",
+                    )
+                )
+                continue
+            if last >= 0:
+                s = ep.steps[last]
+                raise learn_error(
+                    "L301",
+                    "a step's observed effect contradicts the episode goal",
+                    episode=ep.name,
+                    step=s.index,
+                    expected=f"{lit.fact} = {int(lit.value)} at the end (goal)",
+                    found=f"step {s.index} ({s.text!r}) sets {lit.fact} = "
+                    f"{int(not lit.value)} and no later step changes it",
+                )
+            # nothing changed the fact and s_0 saw it: the goal literal is the suspect
+            # (a misread final scene); revise the goal
+            dropped.append(lit)
+            revisions.append(
+                Revision(
+                    stage="reconstruction",
+                    episode=ep.name,
+                    kind="goal revised",
+                    detail=f"dropped {lit.fact}={int(lit.value)}: no step changes it and "
+                    f"s_0 observed {int(not lit.value)}",
+                )
+            )
+        states = _states_from(initial, effects)
+        traj = EpisodeTrajectory(
+            name=ep.name,
+            facts=arr.facts,
+            initial=[arr.facts[j] for j in np.nonzero(initial)[0]],
+            initial_source=source,
+            effects=[
+                [GroundLiteral(fact=arr.facts[j], value=v) for j, v in sorted(eff.items())]
+                for eff in effects
+            ],
+            states=[[arr.facts[j] for j in np.nonzero(row)[0]] for row in states],
+            unexplained=unexplained,
+            goal=[g for g in ep.goal if g not in dropped],
+        )
+        return traj, revisions
+
+    # -- stage 4 ------------------------------------------------------------------------
+    def operators(
+        self,
+        grounding: Grounding,
+        reconstruction: Reconstruction,
+        concepts: Concepts,
+        options: LearnOptions,
+    ) -> Operators:
+        tree = TypeTree(concepts.types)
+        trajs = {t.name: t for t in reconstruction.episodes}
+        instances: dict[str, list[tuple]] = defaultdict(list)
+        for ep in grounding.episodes:
+            traj = trajs.get(ep.name)
+            for t, s in enumerate(ep.steps):
+                pre = set(traj.states[t]) if traj else set()
+                eff = traj.effects[t] if traj else []
+                instances[s.operator].append((ep, s, pre, eff, traj, t))
+        models = []
+        step_modes = []
+        revisions: list[Revision] = []
+        for spec in concepts.operators:
+            inst = instances.get(spec.name, [])
+            model, smodes, revs = self._operator(spec, inst, concepts, tree, options)
+            models.append(model)
+            step_modes += smodes
+            revisions += revs
+        return Operators(operators=models, step_modes=step_modes, revisions=revisions)
+
+    def _operator(self, spec, inst, concepts, tree, options):
+        revisions = []
+        n = len(inst)
+        # effect modes: cluster identical lifted effects, then merge rare near-duplicates
+        keyed = []
+        for _ep, s, _, eff, *_ in inst:
+            lits = frozenset(
+                (lit.predicate, tuple(lit.args), lit.value)
+                for lit in (_lift_literal(parse_fact(g.fact), g.value, s.args) for g in eff)
+            )
+            keyed.append((not s.failed, lits))
+        counts = Counter(keyed)
+        target = {k: k for k in counts}
+        order = sorted(counts, key=lambda k: (-counts[k], not k[0], sorted(k[1])))
+        for k in reversed(order):
+            for r in order:
+                if r == k or target[r] != r or r[0] != k[0] or counts[r] <= counts[k]:
+                    continue
+                rare = counts[k] <= options.mode_merge_ratio * counts[r] or (
+                    counts[k] == 1 and counts[r] >= 2
+                )
+                if len(k[1] ^ r[1]) <= 1 and rare:
+                    target[k] = r
+                    break
+        merged = Counter(target[k] for k in keyed)
+        if options.deterministic and merged:
+            top = max(merged, key=lambda k: (merged[k], k[0]))
+            target = {k: top for k in target}
+            merged = Counter({top: n})
+        mode_keys = sorted(merged, key=lambda k: (not k[0], -merged[k], sorted(k[1])))
+        labels = {}
+        succ = fail = 0
+        for k in mode_keys:
+            if k[0]:
+                labels[k] = f"success_{succ}"
+                succ += 1
+            else:
+                labels[k] = f"fail_{fail}"
+                fail += 1
+        probs = _rounded_probabilities([merged[k] for k in mode_keys])
+        modes = [
+            Mode(
+                label=labels[k],
+                success=k[0],
+                effect=[
+                    LiftedLiteral(predicate=p, args=list(a), value=v) for p, a, v in sorted(k[1])
+                ],
+                count=merged[k],
+                probability=p,
+            )
+            for k, p in zip(mode_keys, probs, strict=True)
+        ]
+        step_modes = []
+        for (ep, s, *_), k in zip(inst, keyed, strict=True):
+            step_modes.append(
+                StepMode(episode=ep.name, step=s.index, operator=spec.name, mode=labels[target[k]])
+            )
+            if target[k] != k:
+                revisions.append(
+                    Revision(
+                        stage="operators",
+                        episode=ep.name,
+                        step=s.index,
+                        kind="effect revised",
+                        detail=f"effect {_fmt(k[1])} merged into mode {labels[target[k]]} "
+                        f"{_fmt(target[k][1])} (rare, one literal apart)",
+                    )
+                )
+        changed_atoms = {(p, a) for k in mode_keys for p, a, _ in k[1]}
+        precondition, constraints = [], []
+        if concepts.has_scene_data and inst:
+            precondition = self._precondition(spec, inst, concepts, tree, changed_atoms)
+            constraints = self._constraints(spec, inst, concepts, tree)
+        durations = [s.duration for _, s, *_ in inst if s.duration is not None]
+        mean = round(float(np.mean(durations)), 6) if durations else None
+        model = OperatorModel(
+            name=spec.name,
+            param_types=spec.param_types,
+            kind=spec.kind,
+            precondition=precondition,
+            constraints=constraints,
+            modes=modes,
+            reward=None if mean is None else -mean,
+            instances=n,
+            mean_duration=mean,
+        )
+        return model, step_modes, revisions
+
+    @staticmethod
+    def _candidate_atoms(spec, concepts, tree):
+        params = [f"?arg{k}" for k in range(len(spec.param_types))]
+        for pred in concepts.predicates:
+            for combo in itertools.permutations(range(len(params)), len(pred.param_types)):
+                if all(
+                    tree.is_sub(spec.param_types[k], t)
+                    for k, t in zip(combo, pred.param_types, strict=True)
+                ):
+                    yield pred.name, tuple(params[k] for k in combo)
+
+    def _precondition(self, spec, inst, concepts, tree, changed_atoms):
+        """Literals over the parameters that hold in every pre-state.
+
+        Kept: positive literals, and negative ones on atoms the operator changes (its
+        effects' own preconditions, e.g. ``(not (open ?arg0))`` for opening).
+        """
+        out = []
+        for pred, vargs in self._candidate_atoms(spec, concepts, tree):
+            values = set()
+            for _, s, pre, *_ in inst:
+                fact = fact_key((pred, tuple(s.args[int(v[4:])] for v in vargs)))
+                values.add(fact in pre)
+                if len(values) > 1:
+                    break
+            if len(values) != 1:
+                continue
+            value = values.pop()
+            if value or (pred, vargs) in changed_atoms:
+                out.append(LiftedLiteral(predicate=pred, args=list(vargs), value=value))
+        return out
+
+    def _constraints(self, spec, inst, concepts, tree):
+        """``forall ?v - T: not p(?v, ?argK)`` ("no cup in front of the drawer").
+
+        Proposed when the demonstrations show the ordering: in some episode an object stood
+        in relation p to the operator's argument earlier and was moved away before the
+        operator ran (a cup picked from in front of the drawer, then the drawer opened; the
+        box pushed off the drawer top, then a cup placed there). T is the common type of
+        those blockers; the constraint must hold in every pre-state of the operator.
+        """
+        out = []
+        for pred in concepts.predicates:
+            if len(pred.param_types) != 2:
+                continue
+            param_decl = pred.param_types[1]
+            for k, ptype in enumerate(spec.param_types):
+                if not tree.is_sub(ptype, param_decl):
+                    continue
+                blockers: set[str] = set()
+                support = 0
+                for ep, s, pre, _, traj, t in inst:
+                    if traj is None:
+                        continue
+                    target = s.args[k]
+                    found = False
+                    for st in traj.states[:t]:
+                        for fact in st:
+                            p, args = parse_fact(fact)
+                            if p == pred.name and args[1] == target and fact not in pre:
+                                blockers.add(ep.objects.get(args[0], "object"))
+                                found = True
+                    support += found
+                if not blockers:
+                    continue
+                common = tree.lca(blockers)
+                for vtype in [common] if self._constraint_holds(pred.name, common, k, inst, tree) else sorted(blockers):
+                    if self._constraint_holds(pred.name, vtype, k, inst, tree):
+                        out.append(
+                            QuantifiedConstraint(
+                                var_type=vtype,
+                                predicate=pred.name,
+                                var_position=0,
+                                param=f"?arg{k}",
+                                support=support,
+                            )
+                        )
+        return out
+
+    @staticmethod
+    def _constraint_holds(pred, vtype, k, inst, tree):
+        for ep, s, pre, *_ in inst:
+            target = s.args[k]
+            for fact in pre:
+                p, args = parse_fact(fact)
+                if p == pred and args[1] == target and tree.is_sub(ep.objects.get(args[0], "object"), vtype):
+                    return False
+        return True
+
+    # -- stage 5 ------------------------------------------------------------------------
+    def review(
+        self,
+        grounding: Grounding,
+        reconstruction: Reconstruction,
+        operators: Operators,
+        concepts: Concepts,
+        options: LearnOptions,
+    ) -> Review:
+        """Replay every step with its operator's mode; revise, re-derive, verify.
+
+        A mode literal that is already true in the replayed pre-state, on a fact no earlier
+        step changed, means s_0 had it wrong (the evidence that the step changed the fact is
+        the operator's mode): s_0 is revised and the episode replayed again. Preconditions
+        and constraints are then derived again from the replayed pre-states (a literal that a
+        revised pre-state violates is dropped, one that now holds everywhere is added), and
+        every step is checked: applicable in its pre-state, effect one of the modes.
+        """
+        tree = TypeTree(concepts.types)
+        models = {m.name: m for m in operators.operators}
+        step_mode = {(sm.episode, sm.step): sm.mode for sm in operators.step_modes}
+        trajs = {t.name: t for t in reconstruction.episodes}
+        revisions: list[Revision] = []
+        unresolved: list[Revision] = []
+        replayed: list[EpisodeTrajectory] = []
+        instances: dict[str, list[tuple]] = defaultdict(list)
+        for ep in grounding.episodes:
+            traj = trajs.get(ep.name)
+            if traj is None:
+                continue
+            modes = []
+            for s in ep.steps:
+                label = step_mode.get((ep.name, s.index))
+                mode = next((m for m in models[s.operator].modes if m.label == label), None)
+                if mode is None:
+                    unresolved.append(
+                        Revision(
+                            stage="review",
+                            episode=ep.name,
+                            step=s.index,
+                            kind="effect not a mode",
+                            detail=f"no mode {label!r} in {s.operator}",
+                        )
+                    )
+                modes.append(mode)
+            initial = set(traj.initial)
+            facts = list(traj.facts)
+            flipped: set[str] = set()
+            while True:
+                states, effects, noop = _replay(ep, traj, modes, initial)
+                if noop is None or noop[0] in flipped:
+                    break
+                fact, value, step = noop
+                flipped.add(fact)
+                (initial.discard if value else initial.add)(fact)
+                revisions.append(
+                    Revision(
+                        stage="review",
+                        episode=ep.name,
+                        step=step,
+                        kind="initial state revised",
+                        detail=f"{fact} set to {int(not value)} in s_0: the step's mode sets it "
+                        f"to {int(value)}, so it held the other value before",
+                    )
+                )
+            for eff in effects:
+                for g in eff:
+                    if g.fact not in facts:
+                        facts.append(g.fact)
+            for t in range(len(ep.steps)):
+                if sorted(states[t + 1]) != sorted(traj.states[t + 1]):
+                    revisions.append(
+                        Revision(
+                            stage="review",
+                            episode=ep.name,
+                            step=ep.steps[t].index,
+                            kind="trajectory replayed",
+                            detail="state after the step differs from the reconstruction",
+                        )
+                    )
+                    break
+            new = traj.model_copy(
+                update={
+                    "facts": facts,
+                    "initial": sorted(initial),
+                    "effects": effects,
+                    "states": [sorted(st) for st in states],
+                }
+            )
+            replayed.append(new)
+            for t, s in enumerate(ep.steps):
+                instances[s.operator].append((ep, s, set(states[t]), effects[t], new, t))
+            goal = []
+            for lit in traj.goal:
+                if (lit.fact in states[-1]) == lit.value:
+                    goal.append(lit)
+                    continue
+                # the replayed model contradicts the goal literal read from the final scene
+                revisions.append(
+                    Revision(
+                        stage="review",
+                        episode=ep.name,
+                        kind="goal revised",
+                        detail=f"dropped {lit.fact}={int(lit.value)}: the replayed trajectory "
+                        f"ends with {int(not lit.value)}",
+                    )
+                )
+            replayed[-1] = new.model_copy(update={"goal": goal})
+        revised_models = []
+        checked = 0
+        for model in operators.operators:
+            inst = instances.get(model.name, [])
+            spec = OperatorSpec(name=model.name, param_types=model.param_types, kind=model.kind)
+            pre, cons = model.precondition, model.constraints
+            if inst and concepts.has_scene_data:
+                changed = {(lit.predicate, tuple(lit.args)) for m in model.modes for lit in m.effect}
+                pre = self._precondition(spec, inst, concepts, tree, changed)
+                cons = self._constraints(spec, inst, concepts, tree)
+                old_p = {_fmt_lifted(x) for x in model.precondition}
+                new_p = {_fmt_lifted(x) for x in pre}
+                old_c = {_fmt_constraint(c) for c in model.constraints}
+                new_c = {_fmt_constraint(c) for c in cons}
+                for what, items in (
+                    ("dropped", sorted(old_p - new_p) + sorted(old_c - new_c)),
+                    ("added", sorted(new_p - old_p) + sorted(new_c - old_c)),
+                ):
+                    for item in items:
+                        revisions.append(
+                            Revision(
+                                stage="review",
+                                kind="precondition revised",
+                                detail=f"{model.name}: {what} {item} (replayed pre-states)",
+                            )
+                        )
+            new_model = model.model_copy(update={"precondition": pre, "constraints": cons})
+            for ep, s, state, _eff, _, _ in inst:
+                checked += 1
+                bad = [
+                    _fmt_lifted(lit)
+                    for lit in pre
+                    if (fact_key(_ground_literal(lit, s.args)) in state) != lit.value
+                ]
+                bad += [_fmt_constraint(c) for c in cons if _blocked(c, s, state, ep, tree)]
+                if bad:
+                    unresolved.append(
+                        Revision(
+                            stage="review",
+                            episode=ep.name,
+                            step=s.index,
+                            kind="step not applicable",
+                            detail=f"{model.name}: " + ", ".join(bad),
+                        )
+                    )
+            revised_models.append(new_model)
+        return Review(
+            operators=revised_models,
+            trajectories=replayed,
+            revisions=revisions,
+            unresolved=unresolved,
+            checked_steps=checked,
+        )
+
+    # -- stage 6 ------------------------------------------------------------------------
+    def observability(
+        self, grounding: Grounding, review: Review, concepts: Concepts, options: LearnOptions
+    ) -> Observability:
+        trajs = {t.name: t for t in review.trajectories}
+        readings = Counter()
+        unknown = Counter()
+        contra = Counter()
+        for ep in grounding.episodes:
+            traj = trajs.get(ep.name)
+            if traj is None:
+                continue
+            arr = _arrays(ep)
+            pred = np.array([p for p, _ in arr.parsed] or [""], dtype=object)[: len(arr.parsed)]
+            R = arr.readings
+            if options.open_pass:
+                # one stage, no reconstruction: the raw readings are the evidence; a
+                # predicate is suspect when a reading is unknown or changes where no step
+                # touches it
+                known = R >= 0
+                flips = known[:-1] & known[1:] & (R[:-1] != R[1:]) & ~arr.covers
+                bad = flips.sum(axis=0)
+                for j, p in enumerate(pred):
+                    readings[p] += int(known[:, j].sum())
+                    unknown[p] += int((~known[:, j]).sum())
+                    contra[p] += int(bad[j])
+                continue
+            truth = np.zeros(R.shape, dtype=bool)
+            col = {f: j for j, f in enumerate(arr.facts)}
+            for t, st in enumerate(traj.states):
+                for f in st:
+                    if f in col:
+                        truth[t, col[f]] = True
+            known = R >= 0
+            wrong = known & (R.astype(bool) != truth)
+            for j, p in enumerate(pred):
+                readings[p] += int(known[:, j].sum())
+                unknown[p] += int((~known[:, j]).sum())
+                contra[p] += int(wrong[:, j].sum())
+        stats = []
+        observables = []
+        for spec in concepts.predicates:
+            p = spec.name
+            n, c, u = readings[p], contra[p], unknown[p]
+            rate = c / n if n else 0.0
+            if options.open_pass:
+                obs = u > 0 or c > 0
+            else:
+                obs = c >= options.min_contradictions and rate >= options.observability_threshold
+            if options.deterministic:
+                obs = False
+            stats.append(
+                PredicateObservability(
+                    predicate=p,
+                    readings=n,
+                    unknown=u,
+                    contradictions=c,
+                    rate=round(rate, 6),
+                    observable=obs,
+                )
+            )
+            if obs:
+                observables.append(p)
+        return Observability(
+            method="open-pass" if options.open_pass else "contradiction",
+            threshold=options.observability_threshold,
+            min_contradictions=options.min_contradictions,
+            predicates=stats,
+            observables=observables,
+        )
+
+    # -- stage 7 ------------------------------------------------------------------------
+    def observation(
+        self,
+        grounding: Grounding,
+        review: Review,
+        observability: Observability,
+        concepts: Concepts,
+        options: LearnOptions,
+    ) -> ObservationModel:
+        hidden = set(observability.observables)
+        if not hidden or options.deterministic:
+            return ObservationModel(rules=[], skipped=[])
+        trajs = {t.name: t for t in review.trajectories}
+        models = {m.name: m for m in review.operators}
+        pred_types = {p.name: p.param_types for p in concepts.predicates}
+        raw_truth = observability.method == "open-pass"
+        # samples[(op or None, pred, pattern)] = [n_steps, n_known, {truth: [n, n_pos]}]
+        samples: dict[tuple, list] = {}
+        for ep in grounding.episodes:
+            traj = trajs.get(ep.name)
+            if traj is None:
+                continue
+            arr = _arrays(ep)
+            for t in range(len(ep.steps) + 1):
+                step = ep.steps[t - 1] if t else None
+                args = step.args if step else []
+                op = step.operator if step else None
+                state = set(traj.states[t])
+                for j, (p, fargs) in enumerate(arr.parsed):
+                    if p not in hidden:
+                        continue
+                    pattern = _pattern(fargs, args)
+                    entry = samples.setdefault((op, p, pattern), [0, 0, {True: [0, 0], False: [0, 0]}])
+                    entry[0] += 1
+                    r = int(arr.readings[t, j])
+                    if r < 0:
+                        continue
+                    entry[1] += 1
+                    truth = bool(r) if raw_truth else (arr.facts[j] in state)
+                    entry[2][truth][0] += 1
+                    entry[2][truth][1] += r
+        pooled = {True: Counter(), False: Counter()}  # passive evidence per predicate
+        for (op, p, _), (_, _, by) in samples.items():
+            if op is None or models[op].kind == "manipulation":
+                for truth in (True, False):
+                    pooled[truth][(p, "n")] += by[truth][0]
+                    pooled[truth][(p, "pos")] += by[truth][1]
+        rules: list[ObservationRuleSpec] = []
+        skipped: list[str] = []
+        ops = [None, *sorted(models)]
+        for op in ops:
+            for p in sorted(hidden):
+                cands = [(k, v) for k, v in samples.items() if k[0] == op and k[1] == p]
+                if not cands:
+                    continue
+                active = op is not None and models[op].kind == "perception"
+                as_passive = active and options.no_active_obs
+                cands.sort(key=lambda kv: (-sum(a.startswith("?arg") for a in kv[0][2]), -kv[1][0]))
+                chosen = None
+                for key, (n, k, _) in cands:
+                    if active and not as_passive and not any(a.startswith("?arg") for a in key[2]):
+                        continue
+                    if n and k / n >= options.known_fraction:
+                        chosen = (key, samples[key])
+                        break
+                label = op or "init"
+                if chosen is None:
+                    skipped.append(
+                        f"{label}/{p}: no pattern has a known reading in "
+                        f"{options.known_fraction:.0%} of its steps"
+                    )
+                    continue
+                (_, _, pattern), (_, _, by) = chosen
+                kind = "init" if op is None else ("active" if active and not as_passive else "passive")
+                var_types = _var_types(pattern, pred_types[p], models.get(op))
+                context = _context(models[op], pattern) if op else []
+                for lit in context:
+                    for a in lit.args:
+                        if a not in var_types:
+                            var_types[a] = models[op].param_types[int(a[4:])]
+                if not as_passive and min(by[True][0], by[False][0]) == 0:
+                    skipped.append(
+                        f"{label}/{p}: samples only where the fact is "
+                        f"{'true' if by[True][0] else 'false'}; a one-sided rule would claim "
+                        "evidence the data cannot support"
+                    )
+                    continue
+                for truth in (True, False):
+                    n, pos = by[truth]
+                    if as_passive:
+                        n, pos = pooled[truth][(p, "n")], pooled[truth][(p, "pos")]
+                    if n == 0:
+                        skipped.append(f"{label}/{p}/{'true' if truth else 'false'}: no samples")
+                        continue
+                    rules.append(
+                        ObservationRuleSpec(
+                            name=f"{kind}_{label}_{p}_{'true' if truth else 'false'}",
+                            kind=kind,
+                            operator=op,
+                            predicate=p,
+                            pattern=list(pattern),
+                            var_types=dict(sorted(var_types.items())),
+                            context=context,
+                            truth=truth,
+                            p_positive=round(pos / n, 6),
+                            samples=n,
+                        )
+                    )
+        return ObservationModel(rules=rules, skipped=skipped)
+
+
+# ---------------------------------------------------------------------------------------
+# helpers
+
+
+def _vote(pool: list[int]) -> bool | None:
+    """A segment's value: its latest reading. Readings of hidden facts are wrong mostly
+    early (a closed drawer reported empty) and right later (after opening or looking), so
+    the later evidence wins, as in the paper's backward pass; an isolated wrong reading of a
+    visible fact is caught later, by effect-mode clustering."""
+    return bool(pool[-1]) if pool else None
+
+
+def _pattern(fargs: tuple[str, ...], args: list[str]) -> tuple[str, ...]:
+    out = []
+    others: dict[str, str] = {}
+    for a in fargs:
+        if a in args:
+            out.append(f"?arg{args.index(a)}")
+        else:
+            out.append(others.setdefault(a, f"?obs{len(others)}"))
+    return tuple(out)
+
+
+def _var_types(pattern, types, model) -> dict[str, str]:
+    out = {}
+    for v, t in zip(pattern, types, strict=True):
+        if v.startswith("?arg") and model is not None:
+            out[v] = model.param_types[int(v[4:])]
+        else:
+            out[v] = t
+    return out
+
+
+def _context(model: OperatorModel, pattern) -> list[LiftedLiteral]:
+    """Successor-state literals the operator guarantees, connected to the pattern's
+    parameters: what lets a ``:last-action`` rule pick out the objects the action used."""
+    changed = {(lit.predicate, tuple(lit.args)) for m in model.modes for lit in m.effect}
+    common = None
+    for m in model.modes:
+        lits = {(lit.predicate, tuple(lit.args), lit.value) for lit in m.effect}
+        common = lits if common is None else common & lits
+    pool = [
+        lit for lit in model.precondition if (lit.predicate, tuple(lit.args)) not in changed
+    ] + [LiftedLiteral(predicate=p, args=list(a), value=v) for p, a, v in sorted(common or ())]
+    pool = [lit for lit in pool if lit.args and lit.value]
+    vars_ = {v for v in pattern if v.startswith("?arg")}
+    if not vars_:
+        return []
+    chosen: list[LiftedLiteral] = []
+    grew = True
+    while grew:
+        grew = False
+        for lit in pool:
+            if lit in chosen:
+                continue
+            if vars_ & set(lit.args):
+                chosen.append(lit)
+                vars_ |= set(lit.args)
+                grew = True
+    return sorted(chosen, key=lambda lit: (lit.predicate, lit.args))
+
+
+def _rounded_probabilities(counts: list[int]) -> list[float]:
+    """Empirical frequencies with six decimals that sum to exactly 1."""
+    total = sum(counts)
+    if total == 0:
+        return [round(1.0 / len(counts), 6)] * len(counts) if counts else []
+    probs = [round(c / total, 6) for c in counts]
+    drift = round(1.0 - sum(probs), 6)
+    if drift:
+        i = max(range(len(probs)), key=lambda k: probs[k])
+        probs[i] = round(probs[i] + drift, 6)
+    return probs
+
+
+def _fmt(lits) -> str:
+    return "{" + ", ".join(("" if v else "not ") + f"{p}({','.join(a)})" for p, a, v in sorted(lits)) + "}"
+
+
+def _replay(ep, traj, modes, initial):
+    """States and effects of an episode replayed with the steps' modes from ``initial``.
+
+    Also returns the first mode literal that is a no-op on a fact no earlier step changed
+    (fact, value, step index), or None."""
+    state = set(initial)
+    states = [set(state)]
+    effects = []
+    touched: set[str] = set()
+    noop = None
+    for t, (s, mode) in enumerate(zip(ep.steps, modes, strict=True)):
+        if mode is None:
+            eff = [(g.fact, g.value) for g in traj.effects[t]]
+        else:
+            eff = [(fact_key(_ground_literal(lit, s.args)), lit.value) for lit in mode.effect]
+        for fact, value in eff:
+            if noop is None and fact not in touched and (fact in state) == value:
+                noop = (fact, value, s.index)
+        for fact, value in eff:
+            (state.add if value else state.discard)(fact)
+            touched.add(fact)
+        effects.append([GroundLiteral(fact=f, value=v) for f, v in sorted(eff)])
+        states.append(set(state))
+    return states, effects, noop
+
+
+def _blocked(c, s, state, ep, tree) -> bool:
+    target = s.args[int(c.param[4:])]
+    for f in state:
+        p, args = parse_fact(f)
+        if p == c.predicate and args[1] == target and tree.is_sub(ep.objects.get(args[0], "object"), c.var_type):
+            return True
+    return False
+
+
+def _fmt_constraint(c) -> str:
+    return f"forall ?v - {c.var_type}: not {c.predicate}(?v,{c.param})"
+
+
+def _fmt_lifted(lit: LiftedLiteral) -> str:
+    return ("" if lit.value else "not ") + f"{lit.predicate}({','.join(lit.args)})"

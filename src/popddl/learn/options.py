@@ -1,0 +1,48 @@
+"""Learning options, including the ablation hooks used by the bench."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Literal
+
+from popddl.learn.lifting import DEFAULT_CATEGORY_NOUNS
+
+Encoding = Literal["last-action", "marker"]
+
+
+@dataclass(frozen=True)
+class LearnOptions:
+    backend: str = "offline"
+    observation_encoding: Encoding = "last-action"
+    # Stage 6: a predicate gets an observable when at least ``min_contradictions`` of its
+    # known visual readings contradict the reconstructed state and they are at least
+    # ``observability_threshold`` of its readings (so a rare glitch does not count).
+    observability_threshold: float = 0.01
+    min_contradictions: int = 2
+    # Stage 4: a rare effect set that differs from a frequent one (same outcome label) by
+    # one literal and is at most this fraction as frequent (or seen once, against a mode
+    # seen at least twice) is merged into it: a misread scene, not a mode.
+    mode_merge_ratio: float = 0.5
+    # Stage 7: a rule is learned for a (operator, predicate, pattern) only when the
+    # pattern's facts have a known visual reading in at least this fraction of the steps.
+    known_fraction: float = 0.9
+    # Ablations (paper, section 6.4) and the UniDomain*-style baseline.
+    open_pass: bool = False
+    no_active_obs: bool = False
+    deterministic: bool = False
+    domain_name: str | None = None
+    category_nouns: tuple[str, ...] = field(default=DEFAULT_CATEGORY_NOUNS)
+
+    def to_json(self) -> dict:
+        return {
+            "backend": self.backend,
+            "observation_encoding": self.observation_encoding,
+            "observability_threshold": self.observability_threshold,
+            "min_contradictions": self.min_contradictions,
+            "mode_merge_ratio": self.mode_merge_ratio,
+            "known_fraction": self.known_fraction,
+            "open_pass": self.open_pass,
+            "no_active_obs": self.no_active_obs,
+            "deterministic": self.deterministic,
+            "domain_name": self.domain_name,
+        }

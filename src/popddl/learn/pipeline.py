@@ -1,0 +1,428 @@
+"""The learning pipeline: stages in order, each saved, resumable and timed.
+
+Run directory layout::
+
+    RUN_DIR/stages/01_concepts.json ... 07_observation.json   stage outputs
+    RUN_DIR/domain.pddl            the learned domain (popddl.lang writer)
+    RUN_DIR/initial_state_prior.json   reconstructed initial states + hidden-fact marginals
+    RUN_DIR/report.json            counts, timings, revisions, which stages ran (and why not)
+
+``from_stage=NAME`` reloads the saved outputs of the stages before NAME from RUN_DIR and runs
+NAME and the later ones. ``extend=SOURCE_RUN`` adds the source run's grounded evidence to
+the new dataset's, so operators already known get their statistics updated and unseen ones
+are learned; the source run is only read.
+"""
+
+from __future__ import annotations
+
+import json
+import re
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from pydantic import BaseModel, ValidationError
+
+from popddl.diagnostics import Diagnostic, PopddlError
+from popddl.learn.artifacts import (
+    STAGE_MODELS,
+    STAGES,
+    Concepts,
+    Grounding,
+    ObservationModel,
+    OperatorSpec,
+    PredicateSpec,
+    TypeSpec,
+)
+from popddl.learn.backend import get_backend
+from popddl.learn.data import learn_error, load_episodes
+from popddl.learn.emit import build_domain
+from popddl.learn.options import LearnOptions
+from popddl.util.io import atomic_write_json, atomic_write_text
+
+SCHEMA_VERSION = 1
+SCENE_STAGES = ("reconstruction", "review", "observability", "observation")
+
+
+def stage_path(run_dir: Path, name: str) -> Path:
+    return run_dir / "stages" / f"{STAGES.index(name) + 1:02d}_{name}.json"
+
+
+def save_stage(run_dir: Path, name: str, artifact: BaseModel) -> Path:
+    return atomic_write_json(
+        stage_path(run_dir, name),
+        {"stage": name, "schema_version": SCHEMA_VERSION, "data": artifact.model_dump(mode="json")},
+    )
+
+
+def load_stage(run_dir: Path, name: str) -> BaseModel:
+    path = stage_path(run_dir, name)
+    if not path.is_file():
+        raise learn_error(
+            "L001",
+            f"cannot resume: the saved output of stage '{name}' is missing",
+            file=str(path),
+            expected=f"a run directory where stage '{name}' has run",
+            found="no file",
+        )
+    try:
+        doc = json.loads(path.read_text(encoding="utf-8"))
+    except json.JSONDecodeError as exc:
+        raise PopddlError(
+            Diagnostic(
+                "error",
+                "L001",
+                f"saved stage output is not valid JSON: {exc.msg}",
+                file=str(path),
+                line=exc.lineno,
+                column=exc.colno,
+            )
+        ) from None
+    if not isinstance(doc, dict) or doc.get("stage") != name or "data" not in doc:
+        raise learn_error(
+            "L001",
+            "saved stage output has the wrong shape",
+            file=str(path),
+            expected=f'{{"stage": "{name}", "data": ...}}',
+            found=str(doc)[:60],
+        )
+    try:
+        return STAGE_MODELS[name].model_validate(doc["data"])
+    except ValidationError as exc:
+        first = exc.errors()[0]
+        raise PopddlError(
+            Diagnostic(
+                "error",
+                "L001",
+                f"saved stage output does not match its schema: {first['msg']}",
+                file=str(path),
+                breadcrumb=tuple(str(x) for x in first["loc"]),
+            )
+        ) from None
+
+
+@dataclass
+class LearnResult:
+    run_dir: Path
+    domain_text: str
+    report: dict
+    artifacts: dict[str, BaseModel] = field(default_factory=dict)
+
+
+def _domain_name(dataset_dir: Path, options: LearnOptions) -> str:
+    if options.domain_name:
+        base = options.domain_name
+    else:
+        base = "learned_" + (dataset_dir.resolve().name or "domain")
+    base = re.sub(r"[^a-z0-9_\-]+", "_", base.lower()).strip("_-") or "learned"
+    return base if base[0].isalpha() else "d_" + base
+
+
+def _merge_concepts(old: Concepts, new: Concepts) -> Concepts:
+    """Union of two vocabularies; a parameter typed differently gets the common type."""
+    from popddl.learn.offline import TypeTree
+
+    types = {t.name: t for t in old.types}
+    for t in new.types:
+        types.setdefault(t.name, t)
+    type_list = list(types.values())
+    tree = TypeTree(type_list)
+
+    def merge_sig(a: list[str], b: list[str]) -> list[str]:
+        return [tree.lca([x, y]) for x, y in zip(a, b, strict=True)]
+
+    preds = {p.name: p for p in old.predicates}
+    for p in new.predicates:
+        if p.name in preds:
+            q = preds[p.name]
+            preds[p.name] = PredicateSpec(name=p.name, param_types=merge_sig(q.param_types, p.param_types))
+        else:
+            preds[p.name] = p
+    ops = {o.name: o for o in old.operators}
+    for o in new.operators:
+        if o.name in ops:
+            q = ops[o.name]
+            ops[o.name] = OperatorSpec(
+                name=o.name,
+                param_types=merge_sig(q.param_types, o.param_types),
+                kind="perception" if "perception" in (q.kind, o.kind) else "manipulation",
+                phrases=list(dict.fromkeys(q.phrases + o.phrases)),
+            )
+        else:
+            ops[o.name] = o
+    return Concepts(
+        types=[TypeSpec(name=t.name, parent=t.parent) for t in type_list],
+        categories={**old.categories, **new.categories},
+        predicates=[preds[k] for k in sorted(preds)],
+        operators=[ops[k] for k in sorted(ops)],
+        has_scene_data=old.has_scene_data or new.has_scene_data,
+    )
+
+
+def learn(
+    dataset_dir: str | Path,
+    out: str | Path,
+    options: LearnOptions | None = None,
+    *,
+    from_stage: str | None = None,
+    extend: str | Path | None = None,
+) -> LearnResult:
+    options = options or LearnOptions()
+    run_dir = Path(out)
+    dataset_dir = Path(dataset_dir)
+    if from_stage is not None and from_stage not in STAGES:
+        raise learn_error(
+            "L002", "unknown stage", expected=", ".join(STAGES), found=repr(from_stage)
+        )
+    source_run = Path(extend) if extend is not None else None
+    if source_run is not None:
+        if not source_run.is_dir():
+            raise learn_error("L003", "run to extend not found", file=str(source_run))
+        if source_run.resolve() == run_dir.resolve():
+            raise learn_error(
+                "L003",
+                "--extend must write a new run directory (the source run is never modified)",
+                file=str(run_dir),
+                expected="an --out different from the run being extended",
+                found=str(source_run),
+            )
+    backend = get_backend(options.backend)
+    start = STAGES.index(from_stage) if from_stage else 0
+    timings: dict[str, float] = {}
+    ran: list[str] = []
+    reloaded: list[str] = []
+    not_run: dict[str, str] = {}
+    artifacts: dict[str, BaseModel] = {}
+    episodes = None
+    renamed: list[str] = []
+
+    def need_episodes():
+        nonlocal episodes
+        if episodes is None:
+            t0 = time.perf_counter()
+            episodes = load_episodes(dataset_dir)
+            timings["load"] = round(time.perf_counter() - t0, 6)
+        return episodes
+
+    for name in STAGES[:start]:
+        artifacts[name] = load_stage(run_dir, name)
+        reloaded.append(name)
+
+    scene = None
+    for idx, name in enumerate(STAGES):
+        if idx < start:
+            if name == "concepts":
+                scene = artifacts[name].has_scene_data
+            continue
+        if name in SCENE_STAGES and scene is False:
+            not_run[name] = (
+                "the dataset has no scene data (no visual_state): without perceived states "
+                "there is nothing to reconstruct, review or compare"
+            )
+            continue
+        t0 = time.perf_counter()
+        if name == "concepts":
+            result = backend.concepts(need_episodes(), options)
+            if source_run is not None:
+                result = _merge_concepts(load_stage(source_run, "concepts"), result)
+            scene = result.has_scene_data
+        elif name == "grounding":
+            result = backend.grounding(need_episodes(), artifacts["concepts"], options)
+            if source_run is not None:
+                old = load_stage(source_run, "grounding")
+                taken = {e.name for e in old.episodes}
+                fresh = []
+                for e in result.episodes:
+                    if e.name in taken:
+                        k = 2
+                        while f"{e.name}_{k}" in taken:
+                            k += 1
+                        renamed.append(f"{e.name} -> {e.name}_{k}")
+                        e = e.model_copy(update={"name": f"{e.name}_{k}"})
+                    taken.add(e.name)
+                    fresh.append(e)
+                result = Grounding(episodes=list(old.episodes) + fresh)
+        elif name == "reconstruction":
+            result = backend.reconstruction(artifacts["grounding"], artifacts["concepts"], options)
+        elif name == "operators":
+            result = backend.operators(
+                artifacts["grounding"], artifacts.get("reconstruction"), artifacts["concepts"], options
+            )
+        elif name == "review":
+            result = backend.review(
+                artifacts["grounding"],
+                artifacts["reconstruction"],
+                artifacts["operators"],
+                artifacts["concepts"],
+                options,
+            )
+        elif name == "observability":
+            result = backend.observability(
+                artifacts["grounding"], artifacts["review"], artifacts["concepts"], options
+            )
+        else:
+            result = backend.observation(
+                artifacts["grounding"],
+                artifacts["review"],
+                artifacts["observability"],
+                artifacts["concepts"],
+                options,
+            )
+        timings[name] = round(time.perf_counter() - t0, 6)
+        artifacts[name] = result
+        save_stage(run_dir, name, result)
+        ran.append(name)
+
+    t0 = time.perf_counter()
+    concepts: Concepts = artifacts["concepts"]
+    final_ops = (artifacts["review"].operators if "review" in artifacts else artifacts["operators"].operators)
+    observables = artifacts["observability"].observables if "observability" in artifacts else []
+    observations: ObservationModel | None = artifacts.get("observation")
+    domain = build_domain(
+        _domain_name(dataset_dir, options),
+        concepts,
+        final_ops,
+        observables,
+        observations,
+        options.observation_encoding,
+    )
+    text, diagnostics = write_and_check(domain)
+    timings["output"] = round(time.perf_counter() - t0, 6)
+    report = _report(
+        artifacts, options, timings, ran, reloaded, not_run, diagnostics, source_run, renamed
+    )
+    if "review" in artifacts:
+        atomic_write_json(run_dir / "initial_state_prior.json", initial_state_prior(artifacts))
+        report["outputs"].append("initial_state_prior.json")
+    atomic_write_text(run_dir / "domain.pddl", text)
+    atomic_write_json(run_dir / "report.json", report)
+    return LearnResult(run_dir=run_dir, domain_text=text, report=report, artifacts=artifacts)
+
+
+def write_and_check(domain) -> tuple[str, list[Diagnostic]]:
+    """Canonical text through the project's writer; the checker's verdict, when present."""
+    from popddl.lang.writer import write
+
+    text = write(domain)
+    diagnostics: list[Diagnostic] = []
+    try:
+        from popddl.lang import parse_text
+
+        parsed = parse_text(text, file="domain.pddl").domains[0]
+    except PopddlError as exc:  # our own output must read back: a bug, say so clearly
+        raise PopddlError(
+            [Diagnostic("error", "L900", "the learned domain does not parse back"), *exc.diagnostics]
+        ) from None
+    check = _checker()
+    if check is not None:
+        diagnostics = list(check(parsed))
+        errors = [d for d in diagnostics if d.is_error]
+        if errors:
+            raise PopddlError(
+                [Diagnostic("error", "L901", "the learned domain fails popddl check"), *errors]
+            )
+    return text, diagnostics
+
+
+def _checker():
+    try:
+        from popddl.lang.check import check  # type: ignore[import-not-found]
+    except ImportError:
+        try:
+            from popddl.lang import check  # type: ignore[attr-defined]
+        except ImportError:
+            return None
+    if not callable(check):
+        return getattr(check, "check", None)
+    return check
+
+
+def initial_state_prior(artifacts) -> dict:
+    """The problem generator's empirical prior (read by popddl.problems.prior).
+
+    ``initial_states``: each episode's reconstructed s_0 over its hidden facts (1/0, null
+    where no evidence reached the fact and it was assumed false); ``facts``: each hidden
+    fact's frequency of being true among the episodes that had evidence for it.
+    """
+    hidden = set(artifacts["observability"].observables) if "observability" in artifacts else set()
+    states = []
+    counts: dict[str, list[int]] = {}
+    for traj in artifacts["review"].trajectories:
+        true = set(traj.initial)
+        row = {}
+        for f in traj.facts:
+            pred = f.split("(", 1)[0]
+            if pred not in hidden:
+                continue
+            if traj.initial_source.get(f) == "default":
+                row[f] = None
+                continue
+            v = int(f in true)
+            row[f] = v
+            c = counts.setdefault(f, [0, 0])
+            c[0] += 1
+            c[1] += v
+        states.append(row)
+    return {
+        "hidden_predicates": sorted(hidden),
+        "episodes": [t.name for t in artifacts["review"].trajectories],
+        "initial_states": states,
+        "facts": {f: round(p / n, 6) for f, (n, p) in sorted(counts.items())},
+    }
+
+
+def _report(artifacts, options, timings, ran, reloaded, not_run, diagnostics, source_run, renamed):
+    concepts = artifacts["concepts"]
+    grounding = artifacts.get("grounding")
+    revisions = []
+    unresolved = []
+    for name in ("reconstruction", "operators", "review"):
+        art = artifacts.get(name)
+        if art is not None:
+            revisions += [r.model_dump() for r in art.revisions]
+    if "review" in artifacts:
+        unresolved = [r.model_dump() for r in artifacts["review"].unresolved]
+    ops = artifacts["review"].operators if "review" in artifacts else artifacts["operators"].operators
+    report = {
+        "backend": options.backend,
+        "options": options.to_json(),
+        "stages_run": ran,
+        "stages_reloaded": reloaded,
+        "stages_not_run": not_run,
+        "extended_from": str(source_run) if source_run else None,
+        "renamed_episodes": renamed,
+        "timings_sec": timings,
+        "total_sec": round(sum(timings.values()), 6),
+        "counts": {
+            "episodes": len(grounding.episodes) if grounding else 0,
+            "steps": sum(len(e.steps) for e in grounding.episodes) if grounding else 0,
+            "types": len(concepts.types),
+            "predicates": len(concepts.predicates),
+            "operators": len(ops),
+            "perception_operators": sum(o.kind == "perception" for o in ops),
+            "effect_modes": sum(len(o.modes) for o in ops),
+            "observables": len(artifacts["observability"].observables)
+            if "observability" in artifacts
+            else 0,
+            "observation_rules": len(artifacts["observation"].rules) if "observation" in artifacts else 0,
+            "revisions": len(revisions),
+            "unresolved": len(unresolved),
+        },
+        "operators": [
+            {
+                "name": o.name,
+                "kind": o.kind,
+                "instances": o.instances,
+                "reward": o.reward,
+                "success_probability": round(sum(m.probability for m in o.modes if m.success), 6),
+                "modes": {m.label: m.probability for m in o.modes},
+            }
+            for o in ops
+        ],
+        "observables": artifacts["observability"].observables if "observability" in artifacts else [],
+        "revisions": revisions,
+        "unresolved": unresolved,
+        "check": [d.to_json() for d in diagnostics],
+        "outputs": ["domain.pddl", "report.json", "stages/"],
+    }
+    return report
