@@ -7,8 +7,14 @@ from collections import defaultdict
 
 import numpy as np
 import pytest
-from ground.helpers import RandomDomain, example_pairs, parse_pair, reachable_states, reference_pairs
 
+from ground.helpers import (
+    RandomDomain,
+    example_pairs,
+    parse_pair,
+    reachable_states,
+    reference_pairs,
+)
 from popddl.ground import compile_model, ground, ground_naive
 from popddl.lang import load
 from popddl.model.protocol import INIT

@@ -470,9 +470,9 @@ class CompiledModel:
             val[drop, w] &= ~nbit
         return self._encode_rows(rep, val)
 
-    def _pattern_dist(self, ctx_id: int, ctx: _ObsContext, pattern: tuple) -> dict:
+    def _pattern_dist(self, ctx_id: int, ctx: _ObsContext, pattern: tuple, drop_nothing=True) -> dict:
         """Exact distribution {(rep, val): p} when the rules flagged in ``pattern`` fire."""
-        key = (ctx_id, pattern)
+        key = (ctx_id, pattern, drop_nothing)
         hit = self._dist_cache.get(key)
         if hit is not None:
             return hit
@@ -494,7 +494,7 @@ class CompiledModel:
                     breadcrumb=(f"after {self.action_name(-1) if ctx_id == len(self._contexts) - 1 else self.schema_names[ctx_id]}",),
                     expected=f"at most {self.max_observation_support} observations",
                     found=f"more than {len(dist)}"))
-        if self._nothing >= 0:
+        if self._nothing >= 0 and drop_nothing:
             nb = 1 << self._nothing
             final: dict = {}
             for (r, v), p in dist.items():
@@ -515,15 +515,73 @@ class CompiledModel:
     def _ctx_id(self, action: int) -> int:
         return len(self._contexts) - 1 if action == INIT else int(self.action_schema[action])
 
+    def _components(self, ctx_id: int, ctx: _ObsContext, pattern: tuple) -> list:
+        """Enabled rules grouped by overlapping scope (obs-nothing aside): groups are
+        independent, so the likelihood factorizes over them."""
+        key = ("components", ctx_id, pattern)
+        hit = self._dist_cache.get(key)
+        if hit is not None:
+            return hit
+        nb = (1 << self._nothing) if self._nothing >= 0 else 0
+        groups: list[tuple[int, list[int]]] = []
+        for j, on in enumerate(pattern):
+            if not on:
+                continue
+            scope = 0
+            for _, r, _ in ctx.branches[j]:
+                scope |= r
+            scope &= ~nb
+            merged = [j]
+            rest = []
+            for g_scope, g_rules in groups:
+                if g_scope & scope:
+                    scope |= g_scope
+                    merged.extend(g_rules)
+                else:
+                    rest.append((g_scope, g_rules))
+            groups = [*rest, (scope, sorted(merged))]
+        out = []
+        for scope, rules in groups:
+            sub = tuple(j in rules for j in range(len(pattern)))
+            out.append((scope, self._pattern_dist(ctx_id, ctx, sub, drop_nothing=False)))
+        self._dist_cache[key] = out
+        return out
+
+    def _likelihood(self, ctx_id: int, ctx: _ObsContext, pattern: tuple, rep: int, val: int) -> float:
+        nb = (1 << self._nothing) if self._nothing >= 0 else 0
+        comps = self._components(ctx_id, ctx, pattern)
+        covered = 0
+        for scope, _ in comps:
+            covered |= scope
+        if rep & ~nb & ~covered:
+            return 0.0
+        p_u = p_uf = p_all = 1.0
+        for scope, dist in comps:
+            rt, vt = rep & scope, val & scope
+            a = [0.0, 0.0, 0.0]  # obs-nothing unreported, false, true
+            for (r, v), p in dist.items():
+                if (r & ~nb) == rt and (v & ~nb) == vt:
+                    a[0 if not r & nb else (2 if v & nb else 1)] += p
+            p_u *= a[0]
+            p_uf *= a[0] + a[1]
+            p_all *= a[0] + a[1] + a[2]
+        if not nb:
+            return p_all
+        p_f, p_t = p_uf - p_u, p_all - p_uf
+        o_n = 0 if not rep & nb else (2 if val & nb else 1)
+        if val & ~nb:  # a positive observable: a true obs-nothing was dropped
+            return (p_u + p_t, p_f, 0.0)[o_n]
+        return (p_u, p_f, p_t)[o_n]
+
     def observation_likelihood(self, states: np.ndarray, action: int, observation: int) -> np.ndarray:
         s = self._states(states)
         ctx = self._context(action)
-        key = self._decode(observation)
+        rep, val = self._decode(observation)
         if len(ctx.rules) == 0:
-            return np.full(s.shape[0], 1.0 if key == (0, 0) else 0.0)
+            return np.full(s.shape[0], 1.0 if (rep, val) == (0, 0) else 0.0)
         pats, inv = self._patterns(s, ctx)
         cid = self._ctx_id(action)
-        probs = np.array([self._pattern_dist(cid, ctx, p).get(key, 0.0) for p in pats])
+        probs = np.array([self._likelihood(cid, ctx, p, rep, val) for p in pats])
         return probs[inv]
 
     def observation_distribution(self, state: np.ndarray, action: int) -> tuple[np.ndarray, np.ndarray]:
