@@ -269,3 +269,16 @@ def test_replay_server_recordings_by_key():
         with pytest.raises(PopddlError) as exc:
             client.ask_text("s", [user_message("other")])
         assert "no recorded answer for request key" in exc.value.diagnostics[0].found
+
+
+def test_caller_check_problems_are_repaired(server, make_client):
+    server.on("predicates", Reply.json({"predicates": ["flying(cup)"], "reason": "r"}),
+              Reply.json(GOOD))
+
+    def known(value: Predicates) -> list[str]:
+        return [f"unknown predicate {p.split('(')[0]!r}" for p in value.predicates
+                if p.split("(")[0] not in ("open", "holding")]
+
+    client = make_client()
+    assert client.ask("c", [user_message("predicates?")], Predicates, check=known) == Predicates(**GOOD)
+    assert "unknown predicate 'flying'" in server.requests[1].body["messages"][-1]["content"]

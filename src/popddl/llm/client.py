@@ -133,8 +133,12 @@ class LLMClient:
         schema: type[T],
         *,
         role: Role = "text",
+        check: Callable[[T], Sequence[str]] | None = None,
     ) -> T:
-        """The answer to ``messages`` as an instance of ``schema``, repaired if need be."""
+        """The answer to ``messages`` as an instance of ``schema``, repaired if need be.
+
+        ``check`` adds the caller's own rules (names must exist, arities match, ...): it
+        returns problems in words, and a non-empty list is repaired like a schema error."""
         json_schema = schema.model_json_schema()
         convo = list(messages)
         problems = ""
@@ -143,7 +147,12 @@ class LLMClient:
             answer = self.complete(stage, convo, role=role, schema=json_schema, repair=turn > 0)
             turns.append(answer)
             try:
-                return parse_structured(answer.text, schema, finish_reason=answer.finish_reason)
+                value = parse_structured(answer.text, schema, finish_reason=answer.finish_reason)
+                found = list(check(value)) if check is not None else []
+                if not found:
+                    return value
+                more = f"; and {len(found) - 8} more" if len(found) > 8 else ""
+                raise StructuredAnswerError("; ".join(found[:8]) + more)
             except StructuredAnswerError as exc:
                 problems = str(exc)
                 log.info("stage %s: answer %s unusable (%s)", stage, answer.key[:12], problems)

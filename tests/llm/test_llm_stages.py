@@ -1,0 +1,106 @@
+"""The prototype LLM backend in the learning pipeline, against recorded answers over HTTP."""
+
+from __future__ import annotations
+
+import pytest
+
+from popddl.cli import main as popddl_main
+from popddl.learn import pipeline
+from popddl.learn.offline import OfflineBackend
+from popddl.learn.options import LearnOptions
+from popddl.learn.synthetic import generate
+from popddl.llm.stages import LLMBackend
+from popddl.llm.testing import Reply
+
+
+@pytest.fixture(scope="module")
+def dataset(tmp_path_factory):
+    root = tmp_path_factory.mktemp("demos")
+    generate(root / "data", episodes=6, seed=1)
+    from popddl.learn.data import load_episodes
+
+    episodes = load_episodes(root / "data")
+    offline = OfflineBackend()
+    concepts = offline.concepts(episodes, LearnOptions())
+    return root / "data", episodes, concepts, offline.grounding(episodes, concepts, LearnOptions())
+
+
+def record_answers(server, offline_grounding, *, wrong_first=None):
+    """The answers a good model gives: the steps as the offline grounder reads them, and the
+    goal as the instruction's positive conditions (a different goal from the offline rule,
+    so the test can tell whose goal the pipeline used)."""
+    goals = {}
+    for ep in offline_grounding.episodes:
+        grounding = Reply.json({"steps": [{"index": s.index, "operator": s.operator,
+                                           "args": s.args} for s in ep.steps]})
+        if ep.name == wrong_first:
+            bad = {"steps": [{"index": s.index, "operator": "teleport", "args": s.args}
+                             for s in ep.steps]}
+            server.on(f"Steps of episode {ep.name}:", Reply.json(bad), grounding)
+        else:
+            server.on(f"Steps of episode {ep.name}:", grounding)
+        goals[ep.name] = [{"fact": g.fact, "value": True} for g in ep.goal if g.value]
+        server.on(f"(episode {ep.name})", Reply.json({"goal": goals[ep.name]}))
+    return goals
+
+
+def test_grounding_and_goal_from_the_model(server, make_client, dataset, tmp_path):
+    _, episodes, concepts, offline = dataset
+    first = offline.episodes[0].name
+    goals = record_answers(server, offline, wrong_first=first)
+    backend = LLMBackend(make_client(text_model="local-llm"))
+    grounding = backend.grounding(episodes, concepts, LearnOptions())
+    for ours, theirs in zip(grounding.episodes, offline.episodes, strict=True):
+        assert [(s.operator, s.args, s.kind) for s in ours.steps] == \
+            [(s.operator, s.args, s.kind) for s in theirs.steps]
+        assert [g.model_dump() for g in ours.goal] == goals[ours.name]
+        assert "local-llm" in ours.goal_rule
+    # the unknown operator went back to the model once, with the reason
+    repair = [r for r in server.requests if "teleport" in str(r.body["messages"])]
+    assert len(repair) == 1
+    assert "no operator named 'teleport'" in repair[0].body["messages"][-1]["content"]
+    usage = backend.usage()["stages"]
+    assert usage["grounding"]["calls"] == len(episodes) + 1
+    assert usage["grounding"]["repairs"] == 1
+    assert usage["goal"]["calls"] == len(episodes)
+
+
+def test_goal_with_unknown_names_exhausts_repairs(server, make_client, dataset):
+    _, episodes, concepts, offline = dataset
+    name = offline.episodes[1].name
+    # the first matching rule answers: this one shadows the good answer recorded below
+    server.on(f"(episode {name})",
+              Reply.json({"goal": [{"fact": "levitating(pink_cup)", "value": True}]}))
+    record_answers(server, offline)
+    backend = LLMBackend(make_client(repair_attempts=1))
+    from popddl.diagnostics import PopddlError
+
+    with pytest.raises(PopddlError) as exc:
+        backend.grounding(episodes, concepts, LearnOptions())
+    assert [d.code for d in exc.value.diagnostics] == ["M030"]
+    assert "no predicate named 'levitating'" in exc.value.diagnostics[0].found
+
+
+def test_pipeline_writes_a_checked_domain_and_replays_from_cache(
+    server, make_client, dataset, tmp_path, monkeypatch, capsys
+):
+    data, episodes, _, offline = dataset
+    record_answers(server, offline)
+    cache = tmp_path / "cache"
+    backend = LLMBackend(make_client(cache_dir=cache))
+    monkeypatch.setattr(pipeline, "get_backend", lambda name: backend)
+    first = pipeline.learn(data, tmp_path / "run1", LearnOptions(backend="llm"))
+    assert popddl_main(["check", str(tmp_path / "run1" / "domain.pddl")]) == 0
+    sent = server.request_count
+    assert sent == 2 * len(episodes)
+    goal_of = {e.name: e.goal for e in first.artifacts["grounding"].episodes}
+    assert all(g and all(lit.value for lit in g) for g in goal_of.values())
+
+    replay = LLMBackend(make_client(cache_dir=cache, replay_only=True))
+    monkeypatch.setattr(pipeline, "get_backend", lambda name: replay)
+    second = pipeline.learn(data, tmp_path / "run2", LearnOptions(backend="llm"))
+    assert server.request_count == sent  # the rerun cost nothing
+    assert second.domain_text == first.domain_text
+    total = replay.usage()["total"]
+    assert total["cache_hits"] == total["calls"] == 2 * len(episodes)
+    assert total["sent_input_tokens"] == 0 and total["input_tokens"] > 0
