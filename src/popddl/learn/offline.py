@@ -436,13 +436,21 @@ class OfflineBackend:
     ) -> Reconstruction:
         episodes = []
         revisions: list[Revision] = []
+        hidden_preds = set()
         for ep in grounding.episodes:
-            traj, revs = self._reconstruct(ep)
+            for v in [ep.initial_visual] + [st.visual for st in ep.steps]:
+                for key, val in (v or {}).items():
+                    if val is None:
+                        hidden_preds.add(key.split("(", 1)[0])
+        for ep in grounding.episodes:
+            traj, revs = self._reconstruct(ep, hidden_preds)
             episodes.append(traj)
             revisions += revs
         return Reconstruction(episodes=episodes, revisions=revisions)
 
-    def _reconstruct(self, ep: EpisodeGrounding) -> tuple[EpisodeTrajectory, list[Revision]]:
+    def _reconstruct(
+        self, ep: EpisodeGrounding, hidden_preds: set[str] = frozenset()
+    ) -> tuple[EpisodeTrajectory, list[Revision]]:
         arr = _arrays(ep, [g.fact for g in ep.goal])
         R = arr.readings
         T, F = len(ep.steps), len(arr.facts)
@@ -460,10 +468,13 @@ class OfflineBackend:
             for t, j in zip(*np.nonzero(changed & ~(arr.covers & manip[:, None])), strict=True)
         ]
         perception = ~manip
+        # a step labelled failure left the state as it was (the paper's failure mode): it
+        # neither cuts a segment nor carries an effect
+        failed = np.array([s.failed for s in ep.steps], dtype=bool)
         effects: list[dict[int, bool]] = [{} for _ in range(T)]
         initial = np.zeros(F, dtype=bool)
         source: dict[str, str] = {}
-        can_change = arr.covers & manip[:, None]
+        can_change = arr.covers & (manip & ~failed)[:, None]
         reveal = arr.touches & perception[:, None]
         for j in range(F):
             col = R[:, j]
@@ -473,7 +484,8 @@ class OfflineBackend:
             for a, b in itertools.pairwise(bounds):
                 seg = col[a:b]
                 revealed = [int(col[t]) for t in range(max(a, 1), b) if reveal[t - 1, j] and col[t] >= 0]
-                values.append(_vote(revealed or [int(v) for v in seg if v >= 0]))
+                pool = revealed or [int(v) for v in seg if v >= 0]
+                values.append(_vote(pool, latest=arr.parsed[j][0] in hidden_preds))
             first = next((v for v in values if v is not None), None)
             if first is None:
                 source[arr.facts[j]] = "default"
@@ -1127,12 +1139,22 @@ class OfflineBackend:
 # helpers
 
 
-def _vote(pool: list[int]) -> bool | None:
-    """A segment's value: its latest reading. Readings of hidden facts are wrong mostly
-    early (a closed drawer reported empty) and right later (after opening or looking), so
-    the later evidence wins, as in the paper's backward pass; an isolated wrong reading of a
-    visible fact is caught later, by effect-mode clustering."""
-    return bool(pool[-1]) if pool else None
+def _vote(pool: list[int], latest: bool) -> bool | None:
+    """A segment's value from its readings.
+
+    For a predicate the perceiver sometimes cannot see (some reading is unknown), the
+    latest reading: such readings are wrong mostly early (a closed drawer reported empty)
+    and right later (after opening or looking), so later evidence wins, as in the paper's
+    backward pass. For a predicate always seen, the majority (a tie to the latest), so an
+    isolated misreading does not flip the segment."""
+    if not pool:
+        return None
+    if latest:
+        return bool(pool[-1])
+    ones = sum(pool)
+    if 2 * ones == len(pool):
+        return None  # no clear evidence: the segment keeps its neighbour's value (no change)
+    return 2 * ones > len(pool)
 
 
 def _pattern(fargs: tuple[str, ...], args: list[str]) -> tuple[str, ...]:

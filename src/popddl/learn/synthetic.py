@@ -104,18 +104,20 @@ def _episode(rng: np.random.Generator, group: int, k: int, glitch: float):
         return DRAWERS[d]
 
     def open_(d):
-        act(
+        while not act(
             f"open the {_w(d)} on the {side(d)}",
             "manipulation",
             lambda: "gripper_empty()" in s and f"open({d})" not in s
             and not any(f"in_front_of({c},{d})" in s for c in CUPS),
             {f"open({d})"},
             set(),
-        )
+        ):
+            pass
 
     def close(d):
-        act(f"close the {_w(d)} on the {side(d)}", "manipulation",
-            lambda: f"open({d})" in s and "gripper_empty()" in s, set(), {f"open({d})"})
+        while not act(f"close the {_w(d)} on the {side(d)}", "manipulation",
+                      lambda: f"open({d})" in s and "gripper_empty()" in s, set(), {f"open({d})"}):
+            pass
 
     def pick_cup(c, d):
         while not act(f"pick up the {_w(c)} in front of the {_w(d)} on the {side(d)}", "manipulation",
