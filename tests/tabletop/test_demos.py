@@ -1,0 +1,137 @@
+import json
+
+import pytest
+
+from popddl.cli import main
+from popddl.dataset import load_dataset
+from popddl.diagnostics import PopddlError
+from popddl.tabletop.demos import GROUPS, generate_dataset, replay_episode
+from popddl.tabletop.skills import parse_action_text
+
+
+@pytest.fixture(scope="module")
+def dataset(tmp_path_factory):
+    out = tmp_path_factory.mktemp("demos") / "data"
+    generate_dataset(out, seed=11)
+    return out, load_dataset(out)
+
+
+def test_groups_counts_and_steps(dataset):
+    _, data = dataset
+    assert len(data) == 29
+    assert data.groups() == dict(GROUPS)
+    assert 95 <= data.num_steps <= 125
+    assert data.num_failures >= 1
+    for episode in data:
+        assert episode.objects is not None and episode.has_scene_data
+        first = episode.steps[0]
+        assert first.step_index == 0 and first.action_text is None
+        assert first.visual_state and first.scene_description
+
+
+def test_times_are_contiguous_and_totals_consistent(dataset):
+    _, data = dataset
+    for episode in data:
+        clock = 0.0
+        for step in episode.steps[1:]:
+            assert step.start_time_sec == pytest.approx(clock)
+            assert step.end_time_sec > step.start_time_sec
+            clock = step.end_time_sec
+        assert episode.total_duration_sec == pytest.approx(clock)
+        assert episode.total_frames == round(clock * episode.fps)
+
+
+def test_failures_are_followed_by_a_retry(dataset):
+    _, data = dataset
+    for episode in data:
+        steps = episode.steps[1:]
+        for i, step in enumerate(steps):
+            if step.failed and i + 1 < len(steps):
+                assert steps[i + 1].action_text == step.action_text
+            assert step.step_name == ("observe" if step.action_text.startswith("look") else "manipulation")
+            parse_action_text(step.action_text)
+
+
+def test_block_pick_failures_happen_in_the_left_drawer_most():
+    # over many seeds, left-drawer block picks fail about 4 in 11
+    from popddl.tabletop.demos import record_episode
+
+    left = [0, 0]
+    for seed in range(12):
+        for index in range(16, 27):
+            for step in record_episode(seed, index).data["steps"][1:]:
+                if step["action_text"].startswith("pick up") and "in the yellow drawer" in step["action_text"]:
+                    left[0] += 1
+                    left[1] += step["extra_info"] == "failure"
+    assert 0.25 < left[1] / left[0] < 0.48
+
+
+def test_every_demonstration_replays(dataset):
+    _, data = dataset
+    for index, episode in enumerate(data):
+        assert replay_episode(episode, 11, index) == []
+    # and a different seed does not
+    assert replay_episode(data.episodes[0], 12, 0) != []
+
+
+def test_same_seed_byte_identical(tmp_path, dataset):
+    out, _ = dataset
+    again = tmp_path / "again"
+    generate_dataset(again, seed=11)
+    for k in range(29):
+        a = (out / f"episode{k}" / "annotations.json").read_bytes()
+        assert a == (again / f"episode{k}" / "annotations.json").read_bytes()
+    other = tmp_path / "other"
+    generate_dataset(other, seed=12)
+    assert any((out / f"episode{k}" / "annotations.json").read_bytes()
+               != (other / f"episode{k}" / "annotations.json").read_bytes() for k in range(29))
+
+
+def test_scale_and_rewrite(tmp_path):
+    out = tmp_path / "scaled"
+    assert generate_dataset(out, seed=1, scale=3) == 87
+    data = load_dataset(out)
+    assert len(data) == 87 and data.episodes[-1].episode_name == "episode86"
+    assert data.groups()["open_drawers_pick_and_place_constrained"] == 33
+    # regenerating a smaller dataset in the same folder leaves exactly the new one
+    assert generate_dataset(out, seed=1, scale=1) == 29
+    assert len(load_dataset(out)) == 29
+    assert not list(tmp_path.rglob("*.tmp"))
+
+
+def test_refuses_a_foreign_folder(tmp_path):
+    (tmp_path / "notes.txt").write_text("mine")
+    with pytest.raises(PopddlError) as err:
+        generate_dataset(tmp_path, seed=0)
+    assert err.value.diagnostics[0].code == "D011"
+    assert (tmp_path / "notes.txt").read_text() == "mine"
+    assert not (tmp_path / "episode0").exists()
+
+
+def test_cli_generate_validate_replay(tmp_path, capsys):
+    out = tmp_path / "cli"
+    assert main(["demos", "generate", "--out", str(out), "--seed", "4"]) == 0
+    assert "wrote 29 episodes" in capsys.readouterr().out
+    assert main(["demos", "validate", str(out)]) == 0
+    text = capsys.readouterr().out
+    assert "29 episodes" in text and "close_drawer_constrained: 2" in text
+    assert main(["demos", "replay", str(out), "--seed", "4"]) == 0
+    assert main(["demos", "replay", str(out), "--seed", "5"]) == 1
+    assert "B406" in capsys.readouterr().err
+    assert main(["demos", "generate", "--out", str(out), "--scale", "0"]) == 1
+    bad = tmp_path / "bad"
+    (bad / "episode0").mkdir(parents=True)
+    (bad / "episode0" / "annotations.json").write_text("{")
+    assert main(["demos", "validate", str(bad)]) == 1
+    assert "D001" in capsys.readouterr().err
+
+
+def test_episode_json_layout(dataset):
+    out, _ = dataset
+    data = json.loads((out / "episode0" / "annotations.json").read_text())
+    assert list(data) == ["episode_name", "task_group", "fps", "total_frames",
+                          "total_duration_sec", "instruction", "objects", "steps"]
+    assert data["instruction"].startswith("push the black box to the yellow drawer on the left")
+    assert list(data["steps"][1]) == ["step_index", "step_name", "task_index", "start_time_sec",
+                                      "end_time_sec", "action_text", "extra_info", "visual_state",
+                                      "scene_description"]
