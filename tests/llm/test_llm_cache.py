@@ -131,3 +131,13 @@ def test_refusals_and_failures_are_not_cached(server, make_client, tmp_path):
     assert len(client.cache) == 0
     assert client.ask_text("s", [user_message("q")]) == "fine"
     assert len(client.cache) == 1
+
+
+def test_twin_questions_in_flight_are_sent_once(server, make_client, tmp_path):
+    server.on("same", Reply.text("one answer").after(0.2))
+    client = make_client(cache_dir=tmp_path / "c", max_concurrency=4)
+    answers = client.map(lambda _: client.ask_text("s", [user_message("same question")]), range(4))
+    assert answers == ["one answer"] * 4
+    assert server.request_count == 1
+    stage = client.accounting.summary()["stages"]["s"]
+    assert (stage["calls"], stage["cache_hits"], stage["http_requests"]) == (4, 3, 1)

@@ -111,6 +111,8 @@ class LLMClient:
         self._mode = self.config.response_format
         self._openai = None
         self._openai_lock = threading.Lock()
+        self._key_locks: dict[str, threading.Lock] = {}
+        self._key_locks_guard = threading.Lock()
 
     def __repr__(self) -> str:
         c = self.config
@@ -216,6 +218,18 @@ class LLMClient:
             "seed": self.config.seed,
         }
         key, canonical = request_key(model, messages, schema, params)
+        if self.cache is None:
+            return self._answer(stage, key, canonical, model, messages, schema, params, repair)
+        # one request per key at a time: a twin question asked concurrently waits for the
+        # first one's answer and then reads it from the cache instead of paying again
+        with self._key_lock(key):
+            return self._answer(stage, key, canonical, model, messages, schema, params, repair)
+
+    def _key_lock(self, key: str) -> threading.Lock:
+        with self._key_locks_guard:
+            return self._key_locks.setdefault(key, threading.Lock())
+
+    def _answer(self, stage, key, canonical, model, messages, schema, params, repair) -> Answer:
         started = self.accounting.now()
         extra = {"repairs": 1 if repair else 0}
         if self.cache is not None:
