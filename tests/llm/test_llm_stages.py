@@ -104,3 +104,13 @@ def test_pipeline_writes_a_checked_domain_and_replays_from_cache(
     total = replay.usage()["total"]
     assert total["cache_hits"] == total["calls"] == 2 * len(episodes)
     assert total["sent_input_tokens"] == 0 and total["input_tokens"] > 0
+
+
+def test_without_predicates_the_goal_is_not_asked(server, make_client, dataset):
+    _, episodes, concepts, offline = dataset
+    record_answers(server, offline)
+    bare = concepts.model_copy(update={"predicates": []})
+    grounding = LLMBackend(make_client()).grounding(episodes, bare, LearnOptions())
+    assert [e.goal for e in grounding.episodes] == [e.goal for e in offline.episodes]
+    assert all("Steps of episode" in r.user_text for r in server.requests)
+    assert server.request_count == len(episodes)

@@ -134,6 +134,13 @@ class LLMBackend:
 
         def one(episode):
             steps = self._ground_steps(episode, vocab)
+            if not vocab.predicates:
+                # no predicates to say it with (a dataset without scene data): keep the base
+                # backend's goal rather than ask for the impossible
+                return episode.model_copy(update={"steps": [
+                    s.model_copy(update={"operator": c.operator, "args": list(c.args),
+                                         "kind": vocab.operators[c.operator].kind})
+                    for s, c in zip(episode.steps, steps, strict=True)]})
             goal = self._goal(episode, vocab)
             new_steps = [
                 s.model_copy(update={"operator": c.operator, "args": list(c.args),
