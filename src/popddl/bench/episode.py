@@ -49,8 +49,9 @@ class TabletopEnvironment:
     reported (the learner's observable naming).
     """
 
-    def __init__(self, world, task, rewards, hidden_predicates):
+    def __init__(self, world, task, rewards, hidden_predicates, initial_scene=None):
         self.world = world
+        self.initial_scene = initial_scene
         self.task = task
         self.rewards = rewards
         self.hidden = set(hidden_predicates)
@@ -60,11 +61,12 @@ class TabletopEnvironment:
         self.reported = False
 
     def _skill(self, action: str):
-        if action == REPORT_ACTION:
+        skill, args = parse_fact(action)
+        if skill == REPORT_ACTION:
             from popddl.tabletop.skills import REPORT
 
             return REPORT, ()
-        return parse_fact(action)
+        return skill, args
 
     def execute(self, action: str) -> StepFeedback:
         from popddl.tabletop.tasks import ExecutedStep
@@ -84,7 +86,7 @@ class TabletopEnvironment:
             k for k, v in obs.visual_state.items() if v == 0 and parse_fact(k)[0] not in self.hidden
         )
         self.irreversible = self.irreversible or outcome.irreversible
-        self.reported = self.reported or action == REPORT_ACTION
+        self.reported = self.reported or parse_fact(action)[0] == REPORT_ACTION
         return StepFeedback(
             reward=reward,
             terminal=self.reported or outcome.irreversible,
@@ -96,9 +98,19 @@ class TabletopEnvironment:
             info={"status": outcome.status},
         )
 
+    def initial_observation(self) -> list[str]:
+        return (
+            self._literals(self.initial_scene.visual_state)
+            if self.initial_scene is not None
+            else []
+        )
+
     def observe(self, action: str) -> list[str]:
+        return self._literals(self.last_visual)
+
+    def _literals(self, visual) -> list[str]:
         out = []
-        for key, value in self.last_visual.items():
+        for key, value in visual.items():
             pred, args = parse_fact(key)
             if pred in self.hidden and value is not None:
                 lit = fact_key("obs_" + pred, args)
@@ -109,20 +121,22 @@ class TabletopEnvironment:
 def prepare(config, out: Path, methods) -> dict:
     """Demonstrations and learned domains, once per variant: ``{variant: {domain, prior}}``."""
     variants = sorted({m.domain_variant for m in methods} - {"reference"})
-    generate_demos = _need("popddl.tabletop.demos", "generate_dataset")
-    learn = _need("popddl.learn", "learn_dataset")
     work = Path(tempfile.mkdtemp(prefix="popddl-bench-"))
-    dataset = generate_demos(work / "demos", seed=config.seed)
     artifacts: dict = {"work": str(work)}
-    for v in variants:
-        run = learn(dataset, work / f"learn-{v}", variant=v)
-        artifacts[v] = {"domain": str(run.domain_path), "prior": str(run.prior_path)}
+    if variants:
+        generate_demos = _need("popddl.tabletop.demos", "generate_dataset")
+        learn = _need("popddl.learn", "learn_dataset")
+        dataset = generate_demos(work / "demos", seed=config.seed)
+        for v in variants:
+            run = learn(dataset, work / f"learn-{v}", variant=v)
+            artifacts[v] = {"domain": str(run.domain_path), "prior": str(run.prior_path)}
     if any(m.domain_variant == "reference" for m in methods):
-        reference_domain = _need("popddl.tabletop", "reference_domain")
+        reference_domain = _need("popddl.tabletop.domain", "reference_domain")
         from popddl.lang.writer import write
 
         path = work / "reference-domain.pddl"
-        path.write_text(write(reference_domain()), encoding="utf-8")
+        text = reference_domain()
+        path.write_text(text if isinstance(text, str) else write(text), encoding="utf-8")
         artifacts["reference"] = {"domain": str(path), "prior": None}
     return artifacts
 
@@ -163,7 +177,7 @@ def run_trial(job, artifacts: dict) -> EpisodeResult:
         time_per_move=s["time_per_move"],
     )
     agent = Agent(model, ParticleBelief.initial(model, max(s["K"], 1000), rng), planner, rng)
-    env = TabletopEnvironment(world, task, RewardScheme(), HIDDEN_PREDICATES)
+    env = TabletopEnvironment(world, task, RewardScheme(), HIDDEN_PREDICATES, scene_obs)
     trace = run_episode(agent, env, job.task.max_steps)
     goal = task.goal_holds(world.state)
     if env.reported and goal:

@@ -21,6 +21,7 @@ def make_despot(
     gamma: float = 0.95,
     r_max: float = 500.0,
     state_limit: int = 200_000,
+    exploit: float | None = 1.0,
 ):
     from popddl.solvers.bounds import MDPUpperBound, TrivialUpperBound
     from popddl.solvers.despot import Despot, DespotConfig
@@ -41,4 +42,39 @@ def make_despot(
             upper = None
     if upper is None:
         upper = TrivialUpperBound(r_max, gamma)
-    return Despot(model, config, upper)
+    policy = (
+        MDPExploitPolicy(upper, exploit) if exploit and isinstance(upper, MDPUpperBound) else None
+    )
+    return Despot(model, config, upper, policy)
+
+
+class MDPExploitPolicy:
+    """Rollout policy: with probability ``exploit`` the fully observable MDP policy's action
+    for the scenario's state, else uniform over the applicable actions.
+
+    This is the authors' runtime's default policy in spirit (``dp_exploit_prob: 0.7`` in
+    their ``hyperparams.yaml``). It reads the scenario state, so the rollout value is a
+    heuristic lower bound, not a sound one; it is what lets a 0.2 s search reach the
+    report action's +500 on long tasks (a uniform rollout almost never does).
+    """
+
+    def __init__(self, bound, exploit: float = 0.7):
+        from popddl.solvers.policies import RandomPolicy
+
+        self.bound = bound
+        self.exploit = float(exploit)
+        self.random = RandomPolicy()
+        self.name = f"mdp-exploit({self.exploit})"
+
+    def actions(self, model, states, u):
+        import numpy as np
+
+        idx = self.bound.index.lookup(states)
+        known = idx >= 0
+        greedy = self.bound.policy[np.maximum(idx, 0)]
+        # u < exploit: exploit; the rest of [0, 1) is rescaled for the random choice
+        use = u < self.exploit
+        rand = self.random.actions(
+            model, states, np.clip((u - self.exploit) / max(1e-12, 1 - self.exploit), 0, 0.999999)
+        )
+        return np.where(use & known, greedy, rand).astype(np.int64)

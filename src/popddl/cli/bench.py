@@ -90,6 +90,9 @@ def bench(
     if as_json:
         click.echo(json.dumps({"results": json_rows(rows)}, indent=2))
     else:
-        Console().print(render_table(rows, labels))
+        console = Console()
+        if not console.is_terminal:
+            console = Console(width=150)  # a piped table should not wrap
+        console.print(render_table(rows, labels))
         for p in written:
             click.echo(f"wrote {p}")

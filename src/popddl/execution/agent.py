@@ -30,7 +30,19 @@ import numpy as np
 from popddl.diagnostics import Diagnostic, PopddlError
 from popddl.execution.adaptation import DirichletAdaptation
 from popddl.execution.environment import StepFeedback
+from popddl.model.protocol import INIT
 from popddl.model.random import draw_seeds
+
+
+def _pddl_name(key: str) -> str:
+    """``"in(a,b)"`` -> ``"(in a b)"``, the compiled model's spelling."""
+    from popddl.problems.scene import parse_fact
+
+    try:
+        pred, args = parse_fact(key)
+    except ValueError:
+        return key
+    return "(" + " ".join((pred, *args)) + ")"
 
 
 def _masks(model, true_names, false_names):
@@ -44,7 +56,7 @@ def _masks(model, true_names, false_names):
     for names, mask in ((true_names, must_set), (false_names, must_clear)):
         for name in names:
             try:
-                i = index(name)
+                i = index(_pddl_name(name))
             except (KeyError, ValueError, PopddlError):
                 continue  # a fact the model has no atom for carries no evidence
             if i is None or i < 0:
@@ -99,6 +111,7 @@ class Agent:
         self.adaptation = adaptation
         self.informative_samples = informative_samples
         self.observation_calls = 0
+        self.warnings: list[str] = []
 
     # -- planning -----------------------------------------------------------------
     def plan(self) -> tuple[int, float]:
@@ -107,19 +120,65 @@ class Agent:
         return action, time.perf_counter() - start
 
     # -- perception ---------------------------------------------------------------
+    def reportable(
+        self, action: int, successors: np.ndarray | None = None
+    ) -> tuple[bool, set[str] | None]:
+        """Is ``action`` informative, and which observables may the model report after it?
+
+        No observation rule for the action (``rules_for``) means no call. Otherwise the
+        predicted belief is sampled: an action whose observation is empty (or, for a model
+        without observable names, always the same) in every sample is not informative.
+        The names (``None`` for models without them) bound what the VLM is asked about.
+        """
+        rules = getattr(self.model, "rules_for", None)
+        if rules is not None and not rules(action):
+            return False, set()
+        if successors is not None:
+            states = successors[: self.informative_samples * 4]
+        else:
+            states = self._sample(self.informative_samples)
+            if action != INIT:
+                states = self.model.step(
+                    states, action, draw_seeds(self.rng, len(states))
+                ).next_states
+        obs = np.unique(self.model.observe(states, action, draw_seeds(self.rng, len(states))))
+        assign = getattr(self.model, "observation_assignment", None)
+        if assign is None:
+            return len(obs) > 1, None
+        names: set[str] = set()
+        for o in obs:
+            names |= set(assign(int(o)))
+        return bool(names), names
+
     def informative(self, action: int) -> bool:
-        """Does the model have observation rules for ``action`` (under this belief)?"""
         hook = getattr(self.model, "action_observes", None)
         if hook is not None:
+            self._names = None
             return bool(hook(action))
-        states = self._sample(self.informative_samples)
-        nxt = self.model.step(states, action, draw_seeds(self.rng, len(states))).next_states
-        obs = self.model.observe(nxt, action, draw_seeds(self.rng, len(nxt)))
-        return len(np.unique(obs)) > 1
+        ok, self._names = self.reportable(action)
+        return ok
 
     def encode(self, observed) -> int:
+        """An observation id from what the observation module returned.
+
+        Literals (``"obs_in(a,b)"``, ``"not obs_in(a,b)"``) are kept only for observables the
+        model may report after this action: the module is asked about those, and a report
+        the model cannot produce would have zero likelihood for reasons of wording only.
+        """
         if isinstance(observed, (int, np.integer)):
             return int(observed)
+        to_id = getattr(self.model, "observation_id", None)
+        if to_id is not None:
+            from popddl.execution.feedback import parse_literal
+
+            wanted = getattr(self, "_names", None)
+            assignment = {}
+            for lit in observed:
+                positive, key = parse_literal(lit)
+                name = _pddl_name(key)
+                if wanted is None or name in wanted:
+                    assignment[name] = positive
+            return int(to_id(assignment))
         hook = getattr(self.model, "encode_observation", None)
         if hook is None:
             raise PopddlError(
@@ -127,11 +186,27 @@ class Agent:
                     "error",
                     "R020",
                     "the model cannot encode observed literals",
-                    expected="a model with encode_observation",
+                    expected="a model with observation_id or encode_observation",
                     found=type(self.model).__name__,
                 )
             )
         return int(hook(list(observed)))
+
+    def initial_update(self, observed) -> bool:
+        """Condition b0 on the initial observation when the model has ``init`` rules."""
+        ok, self._names = self.reportable(INIT)
+        if not ok:
+            return False
+        observation = self.encode(observed)
+        try:
+            self.belief = self.belief.update(
+                self.model, INIT, observation, self.rng, step="initial observation"
+            )
+        except TypeError:
+            self.belief = self.belief.update(
+                self.model, INIT, observation, step="initial observation"
+            )
+        return True
 
     def _sample(self, n):
         if hasattr(self.belief, "sample"):
@@ -160,6 +235,47 @@ class Agent:
             self.belief = self.belief.update(self.model, action, observation, self.rng, **kwargs)
         except TypeError:  # exact beliefs take no Generator
             self.belief = self.belief.update(self.model, action, observation, **kwargs)
+
+    def act_update(self, action: int, feedback: StepFeedback, observe, step: str | None = None):
+        """Update on one executed step, consulting the observation module only if useful.
+
+        Order matters: the predicted belief is first conditioned on the facts seen for
+        certain and the realized outcome; which observables the model can report is then
+        read off *that* belief, so a report about a drawer that stayed closed (the open
+        failed) is not taken as evidence the model cannot explain. Returns
+        ``(consulted, observation id or None)``.
+        """
+        self.update(action, feedback, None, step)
+        states = getattr(self.belief, "states", None)
+        hook = getattr(self.model, "action_observes", None)
+        if hook is not None:
+            ok, self._names = bool(hook(action)), None
+        else:
+            ok, self._names = self.reportable(action, states)
+        if not ok:
+            return False, None
+        self.observation_calls += 1
+        observation = self.encode(observe())
+        weights = getattr(self.belief, "weights", None)
+        attr = "weights"
+        if weights is None:
+            weights, attr = getattr(self.belief, "probs", None), "probs"
+        if states is None or weights is None:
+            return True, observation
+        lik = self.model.observation_likelihood(states, action, observation)
+        w = weights * lik
+        if not w.sum() > 0:
+            # The report contradicts every state we hold: keep the belief and say so.
+            self.warnings.append(
+                f"{step}: observation {self.model.observation_name(observation)} has zero "
+                "likelihood under the belief; ignored"
+            )
+            return True, observation
+        new = type(self.belief)(states, w / w.sum())
+        if attr == "weights" and hasattr(new, "ess") and new.ess() < 0.5 * len(new):
+            new = new.resample(self.rng)
+        self.belief = new
+        return True, observation
 
     def _adapt(self, action: int, mode: int) -> None:
         key_fn = getattr(self.model, "action_key", None)

@@ -24,6 +24,8 @@ class EpisodeTrace:
     discounted_reward: float = 0.0
     observation_calls: int = 0
     ended_by: str = "step_limit"  # "terminal" or "step_limit"
+    initial_conditioned: bool = False
+    warnings: list[str] = field(default_factory=list)
 
     @property
     def planning_times(self) -> list[float]:
@@ -41,16 +43,17 @@ def run_episode(
 ) -> EpisodeTrace:
     trace = EpisodeTrace()
     gamma = 1.0
+    initial = getattr(env, "initial_observation", None)
+    if initial is not None:
+        # The scene perceived before acting; the model's ``init`` rules say what it is worth.
+        trace.initial_conditioned = agent.initial_update(initial())
     for t in range(max_steps):
         action, elapsed = agent.plan()
         name = agent.model.action_name(action)
         feedback = env.execute(name)
-        observation = None
-        consulted = agent.informative(action)
-        if consulted:
-            observation = agent.encode(env.observe(name))
-            agent.observation_calls += 1
-        agent.update(action, feedback, observation, step=f"step {t + 1}")
+        consulted, observation = agent.act_update(
+            action, feedback, lambda n=name: env.observe(n), f"step {t + 1}"
+        )
         reward = feedback.reward - latency_cost * elapsed
         trace.total_reward += reward
         trace.discounted_reward += gamma * reward
@@ -72,4 +75,5 @@ def run_episode(
             trace.ended_by = "terminal"
             break
     trace.observation_calls = agent.observation_calls
+    trace.warnings = list(agent.warnings)
     return trace

@@ -26,6 +26,7 @@ prior, build the problem whose initial belief the planner starts from:
 from __future__ import annotations
 
 import itertools
+from collections.abc import Iterable
 from dataclasses import dataclass, field, replace
 
 import numpy as np
@@ -209,8 +210,15 @@ def generate_problem(
     name: str = "task",
     success_reward: float = SUCCESS_REWARD,
     false_report_reward: float = FALSE_REPORT_REWARD,
+    partially_observable: Iterable[str] | None = None,
 ) -> GeneratedProblem:
-    """Build the task domain and problem; raises :class:`PopddlError` on bad input."""
+    """Build the task domain and problem; raises :class:`PopddlError` on bad input.
+
+    ``partially_observable`` names the predicates whose scene values are not trusted
+    (default: every predicate ``p`` for which the domain declares an observable ``obs_p``,
+    the learner's naming). Their facts are hidden whatever the scene says, except location
+    facts about an object the scene shows somewhere for certain.
+    """
     if not 0.0 <= lam <= 1.0:
         raise _err(
             "lambda must lie in [0, 1]", "<options>", expected="0 <= lambda <= 1", found=str(lam)
@@ -240,6 +248,21 @@ def generate_problem(
             )
         types[obj] = cat
     ancestors = _type_ancestors(domain)
+    if partially_observable is None:
+        observed = {o.name for o in domain.observables}
+        partially_observable = {p.name for p in domain.predicates if f"obs_{p.name}" in observed}
+    partial = set(partially_observable)
+    # Objects the scene shows somewhere for certain (held, on a drawer, in front of one)
+    # are not hidden inside anything.
+    placed = {
+        f[1][0]
+        for f, v in scene.facts.items()
+        if v == 1
+        and f[0] not in partial
+        and f[1]
+        and f[1][0] in scene.objects
+        and f[0] in {p.name for p in domain.predicates}
+    }
     warnings: list[Diagnostic] = []
     certain: list[Fact] = []
     hidden: list[Fact] = []
@@ -258,7 +281,13 @@ def generate_problem(
                 )
             )
             continue
-        if value == 1:
+        if fact[0] in partial:
+            # A passive glance at a partially observable fact is evidence for the
+            # initial observation, not a certainty.
+            if len(fact[1]) >= 2 and fact[1][0] in placed:
+                continue  # e.g. a block seen on a drawer top is in no drawer
+            hidden.append(fact)
+        elif value == 1:
             certain.append(fact)
         elif value is None:
             hidden.append(fact)
