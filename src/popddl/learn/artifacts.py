@@ -188,6 +188,7 @@ class PredicateObservability(_Model):
     contradictions: int
     rate: float
     observable: bool
+    reason: str = ""
 
 
 class Observability(_Model):
@@ -196,6 +197,8 @@ class Observability(_Model):
     min_contradictions: int
     predicates: list[PredicateObservability]
     observables: list[str]  # predicate names that get an obs_<pred>
+    # perception operator -> [predicate, *pattern]: the fact its looks are meant to reveal
+    intents: dict[str, list[str]] = Field(default_factory=dict)
 
 
 class ObservationRuleSpec(_Model):

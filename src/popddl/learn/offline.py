@@ -992,18 +992,30 @@ class OfflineBackend:
                 readings[p] += int(known[:, j].sum())
                 unknown[p] += int((~known[:, j]).sum())
                 contra[p] += int(wrong[:, j].sum())
+        suspect = {p for p in readings if unknown[p] or contra[p]}
+        intents = (
+            {} if options.open_pass else _perception_intents(grounding, review, options, suspect)
+        )
+        intent_preds = {v[0]: op for op, v in intents.items()}
         stats = []
         observables = []
         for spec in concepts.predicates:
             p = spec.name
             n, c, u = readings[p], contra[p], unknown[p]
             rate = c / n if n else 0.0
+            reason = ""
             if options.open_pass:
                 obs = u > 0 or c > 0
+                reason = "open-pass: raw readings unknown or inconsistent" if obs else ""
             else:
                 obs = c >= options.min_contradictions and rate >= options.observability_threshold
+                if obs:
+                    reason = f"{c} contradictions in {n} readings"
+                elif p in intent_preds:
+                    obs = True
+                    reason = f"what {intent_preds[p]} is used to reveal"
             if options.deterministic:
-                obs = False
+                obs, reason = False, ""
             stats.append(
                 PredicateObservability(
                     predicate=p,
@@ -1012,6 +1024,7 @@ class OfflineBackend:
                     contradictions=c,
                     rate=round(rate, 6),
                     observable=obs,
+                    reason=reason,
                 )
             )
             if obs:
@@ -1022,6 +1035,7 @@ class OfflineBackend:
             min_contradictions=options.min_contradictions,
             predicates=stats,
             observables=observables,
+            intents={op: list(v) for op, v in intents.items()},
         )
 
     # -- stage 7 ------------------------------------------------------------------------
@@ -1036,35 +1050,10 @@ class OfflineBackend:
         hidden = set(observability.observables)
         if not hidden or options.deterministic:
             return ObservationModel(rules=[], skipped=[])
-        trajs = {t.name: t for t in review.trajectories}
         models = {m.name: m for m in review.operators}
         pred_types = {p.name: p.param_types for p in concepts.predicates}
         raw_truth = observability.method == "open-pass"
-        # samples[(op or None, pred, pattern)] = [n_steps, n_known, {truth: [n, n_pos]}]
-        samples: dict[tuple, list] = {}
-        for ep in grounding.episodes:
-            traj = trajs.get(ep.name)
-            if traj is None:
-                continue
-            arr = _arrays(ep)
-            for t in range(len(ep.steps) + 1):
-                step = ep.steps[t - 1] if t else None
-                args = step.args if step else []
-                op = step.operator if step else None
-                state = set(traj.states[t])
-                for j, (p, fargs) in enumerate(arr.parsed):
-                    if p not in hidden:
-                        continue
-                    pattern = _pattern(fargs, args)
-                    entry = samples.setdefault((op, p, pattern), [0, 0, {True: [0, 0], False: [0, 0]}])
-                    entry[0] += 1
-                    r = int(arr.readings[t, j])
-                    if r < 0:
-                        continue
-                    entry[1] += 1
-                    truth = bool(r) if raw_truth else (arr.facts[j] in state)
-                    entry[2][truth][0] += 1
-                    entry[2][truth][1] += r
+        samples = _observation_samples(grounding, review, hidden, raw_truth)
         pooled = {True: Counter(), False: Counter()}  # passive evidence per predicate
         for (op, p, _), (_, _, by) in samples.items():
             if op is None or models[op].kind == "manipulation":
@@ -1083,8 +1072,11 @@ class OfflineBackend:
                 as_passive = active and options.no_active_obs
                 cands.sort(key=lambda kv: (-sum(a.startswith("?arg") for a in kv[0][2]), -kv[1][0]))
                 chosen = None
+                intent = observability.intents.get(op) if active and not as_passive else None
                 for key, (n, k, _) in cands:
                     if active and not as_passive and not any(a.startswith("?arg") for a in key[2]):
+                        continue
+                    if intent is not None and (key[1], *key[2]) != tuple(intent):
                         continue
                     if n and k / n >= options.known_fraction:
                         chosen = (key, samples[key])
@@ -1137,6 +1129,79 @@ class OfflineBackend:
 
 # ---------------------------------------------------------------------------------------
 # helpers
+
+
+def _observation_samples(grounding, review, preds, raw_truth=False):
+    """Per (operator or None for s_0, predicate, pattern): [steps, known readings,
+    {truth: [n, n_reported_true]}], from the visual readings against the replayed states."""
+    trajs = {t.name: t for t in review.trajectories}
+    samples: dict[tuple, list] = {}
+    for ep in grounding.episodes:
+        traj = trajs.get(ep.name)
+        if traj is None:
+            continue
+        arr = _arrays(ep)
+        for t in range(len(ep.steps) + 1):
+            step = ep.steps[t - 1] if t else None
+            args = step.args if step else []
+            op = step.operator if step else None
+            state = set(traj.states[t])
+            for j, (p, fargs) in enumerate(arr.parsed):
+                if p not in preds:
+                    continue
+                entry = samples.setdefault(
+                    (op, p, _pattern(fargs, args)), [0, 0, {True: [0, 0], False: [0, 0]}]
+                )
+                entry[0] += 1
+                r = int(arr.readings[t, j])
+                if r < 0:
+                    continue
+                entry[1] += 1
+                truth = bool(r) if raw_truth else (arr.facts[j] in state)
+                entry[2][truth][0] += 1
+                entry[2][truth][1] += r
+    return samples
+
+
+def _perception_intents(grounding, review, options, suspect) -> dict[str, tuple[str, ...]]:
+    """What each active-perception operator is used to reveal.
+
+    Candidates: patterns that mention one of the operator's arguments, whose readings after
+    the operator are known (``known_fraction``), that are not fixed by its precondition,
+    and whose predicate either gave the perceiver trouble somewhere (an unknown reading or a
+    contradiction: ``suspect``) or is changed by no operator (a property the robot can only
+    find out, not bring about). The intent is the candidate whose true value varies most
+    across the demonstrations (highest entropy; a look whose outcome was predictable reveals
+    nothing), provided it varies at all.
+    """
+    models = {m.name: m for m in review.operators}
+    perception = {name for name, m in models.items() if m.kind == "perception"}
+    if not perception:
+        return {}
+    preds = {parse_fact(f)[0] for t in review.trajectories for f in t.facts}
+    changed = {lit.predicate for m in models.values() for mode in m.modes for lit in mode.effect}
+    preds = {p for p in preds if p in suspect or p not in changed}
+    samples = _observation_samples(grounding, review, preds)
+    out = {}
+    for op in sorted(perception):
+        fixed = {(lit.predicate, tuple(lit.args)) for lit in models[op].precondition}
+        best = None
+        for (o, p, pattern), (n, k, by) in samples.items():
+            if o != op or not any(a.startswith("?arg") for a in pattern) or (p, pattern) in fixed:
+                continue
+            if not n or k / n < options.known_fraction:
+                continue
+            n1, n0 = by[True][0], by[False][0]
+            if not n1 or not n0:
+                continue
+            q = n1 / (n1 + n0)
+            entropy = -(q * np.log2(q) + (1 - q) * np.log2(1 - q))
+            key = (entropy, sum(a.startswith("?arg") for a in pattern), p)
+            if best is None or key > best[0]:
+                best = (key, (p, *pattern))
+        if best is not None:
+            out[op] = best[1]
+    return out
 
 
 def _vote(pool: list[int], latest: bool) -> bool | None:
