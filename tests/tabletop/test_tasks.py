@@ -114,7 +114,7 @@ def test_task3_brace_group_in_any_order_and_goal():
     for order in ([look, push], [push, look]):
         steps, end = run_plan(start, order + rest)
         assert task.goal_holds(end) and task.progress(steps) == 1.0
-    steps, _ = run_plan(start, [push] + rest)  # never looked: the brace group is incomplete
+    steps, _ = run_plan(start, [push, *rest])  # never looked: the brace group is incomplete
     assert task.progress(steps) == pytest.approx(1 / 5)
     # the wrong cup on the drawer breaks the goal; a report then is false
     wrong = [push, ("pick_up_object_in_front_of_object_on_left", ("pink_cup", "yellow_drawer")),

@@ -242,7 +242,7 @@ def script(spec: DemoSpec, state: WorldState) -> Script:
                 return
         return
     if g == GROUPS[1][0]:
-        wanted_full, left_cup, first_side, first_wanted, extra = p
+        _wanted_full, left_cup, first_side, first_wanted, extra = p
         cups = {"left": left_cup, "right": _other_cup(left_cup)}
         first = cups[first_side]
         second_side = "right" if first_side == "left" else "left"
@@ -253,9 +253,8 @@ def script(spec: DemoSpec, state: WorldState) -> Script:
         if not (yield from _try(*look(first_side))):
             return
         target = first if first_wanted else cups[second_side]
-        if not first_wanted or extra == "before":
-            if not (yield from _try(*look(second_side))):
-                return
+        if (not first_wanted or extra == "before") and not (yield from _try(*look(second_side))):
+            return
         for skill, args in (cup_pick(target), (place_green, (target, G))):
             if not (yield from _try(skill, args)):
                 return
@@ -322,7 +321,7 @@ def record_episode(seed: int, index: int) -> RecordedEpisode:
             except StopIteration:
                 break
             outcome, observation = world.execute(skill, args)
-            tenths = int(round(outcome.duration * 10))
+            tenths = round(outcome.duration * 10)
             steps.append({
                 "step_index": len(steps),
                 "step_name": "observe" if SKILLS[skill].kind == "observe" else "manipulation",
@@ -359,7 +358,7 @@ def episode_count(scale: float) -> int:
     if not scale > 0:
         raise PopddlError(Diagnostic("error", "B404", "--scale must be positive",
                                      expected="a number > 0, e.g. 1, 10, 100", found=str(scale)))
-    return max(1, int(round(BASE_EPISODES * scale)))
+    return max(1, round(BASE_EPISODES * scale))
 
 
 def generate_dataset(out: str | Path, seed: int = 0, scale: float = 1.0, workers: int = 4) -> int:

@@ -76,23 +76,22 @@ def _pre_and_effect(name: str) -> tuple[list[str], list[str]]:
     grasp = ["(not (gripper_empty))", f"(gripper_holding {a0})"]
     release = ["(gripper_empty)", f"(not (gripper_holding {a0}))"]
     if name.startswith("pick_up_object_in_front_of_"):
-        return (pre + ["(gripper_empty)", f"(in_front_of {a0} {a1})"],
-                grasp + [f"(not (in_front_of {a0} {a1}))"])
+        return ([*pre, "(gripper_empty)", f"(in_front_of {a0} {a1})"],
+                [*grasp, f"(not (in_front_of {a0} {a1}))"])
     if name.startswith("place_object_in_front_of_"):
-        return (pre + [f"(gripper_holding {a0})", f"(not (open {a1}))",
-                       f"(forall (?c - cup) (not (in_front_of ?c {a1})))"],
-                release + [f"(in_front_of {a0} {a1})"])
+        return ([*pre, f"(gripper_holding {a0})", f"(not (open {a1}))", f"(forall (?c - cup) (not (in_front_of ?c {a1})))"],
+                [*release, f"(in_front_of {a0} {a1})"])
     if name.startswith("pick_up_object_on_top_of_"):
-        return (pre + ["(gripper_empty)", f"(on_top_of {a0} {a1})"],
-                grasp + [f"(not (on_top_of {a0} {a1}))"])
+        return ([*pre, "(gripper_empty)", f"(on_top_of {a0} {a1})"],
+                [*grasp, f"(not (on_top_of {a0} {a1}))"])
     if name.startswith("place_object_on_top_of_"):
-        return (pre + [f"(gripper_holding {a0})", f"(forall (?b - box) (not (on_top_of ?b {a1})))"],
-                release + [f"(on_top_of {a0} {a1})"])
+        return ([*pre, f"(gripper_holding {a0})", f"(forall (?b - box) (not (on_top_of ?b {a1})))"],
+                [*release, f"(on_top_of {a0} {a1})"])
     if name.startswith("pick_up_object_in_object_"):
-        return (pre + ["(gripper_empty)", f"(open {a1})", f"(in {a0} {a1})"],
-                grasp + [f"(not (in {a0} {a1}))"])
+        return ([*pre, "(gripper_empty)", f"(open {a1})", f"(in {a0} {a1})"],
+                [*grasp, f"(not (in {a0} {a1}))"])
     if name.startswith("place_object_into_object_"):
-        return (pre + [f"(gripper_holding {a0})", f"(open {a1})"], release + [f"(in {a0} {a1})"])
+        return ([*pre, f"(gripper_holding {a0})", f"(open {a1})"], [*release, f"(in {a0} {a1})"])
     raise KeyError(name)
 
 
@@ -111,7 +110,7 @@ def _action(name: str, params: SkillParameters) -> str:
         # Knocking over a cup that holds liquid: the liquid is lost, -300. A pick leaves the
         # cup where it stood; a placement drops it where it was going.
         moved = [] if name.startswith("pick_up") else eff
-        spill = moved + ["(not (has_dark_liquid ?c))", "(decrease (total-reward) 300)"]
+        spill = [*moved, "(not (has_dark_liquid ?c))", "(decrease (total-reward) 300)"]
         if types[0] == "cup":
             knock = f"(when (has_dark_liquid ?arg0) {_and([e.replace('?c', '?arg0') for e in spill])})"
         else:

@@ -409,7 +409,7 @@ def _name_of(mention: str) -> str | None:
 def _compile(spec: SkillSpec) -> re.Pattern:
     pattern = re.escape(spec.template)
     for i in range(len(spec.arg_kinds)):
-        pattern = pattern.replace(re.escape("{%d}" % i), f"(?P<a{i}>[a-z]+(?: [a-z]+)*?)")
+        pattern = pattern.replace(re.escape(f"{{{i}}}"), f"(?P<a{i}>[a-z]+(?: [a-z]+)*?)")
     return re.compile(pattern + r"$")
 
 
@@ -592,12 +592,12 @@ def execute(
     if u < params.success:
         return spec.effect(state, args), SkillOutcome(skill, args, "success", duration)
     cup = args[0]
-    if spec.handles_cup and category(cup) == "cup" and cup in state.liquid:
-        if u < params.success + params.knock_over:
-            # A grasp knocks the cup over where it stands; a placement drops it where it was
-            # being put. Either way its liquid is lost for good.
-            moved = state if skill.startswith("pick_up") else spec.effect(state, args)
-            after = moved.spilled(cup)
-            return after, SkillOutcome(skill, args, "irreversible", duration,
-                                       f"the {spoken(cup)} was knocked over and its liquid spilled")
+    knockable = spec.handles_cup and category(cup) == "cup" and cup in state.liquid
+    if knockable and u < params.success + params.knock_over:
+        # A grasp knocks the cup over where it stands; a placement drops it where it was
+        # being put. Either way its liquid is lost for good.
+        moved = state if skill.startswith("pick_up") else spec.effect(state, args)
+        after = moved.spilled(cup)
+        return after, SkillOutcome(skill, args, "irreversible", duration,
+                                   f"the {spoken(cup)} was knocked over and its liquid spilled")
     return state, SkillOutcome(skill, args, "failure", duration, "the skill did not succeed")
