@@ -114,3 +114,69 @@ def test_without_predicates_the_goal_is_not_asked(server, make_client, dataset):
     assert [e.goal for e in grounding.episodes] == [e.goal for e in offline.episodes]
     assert all("Steps of episode" in r.user_text for r in server.requests)
     assert server.request_count == len(episodes)
+
+
+def describe(visual: dict) -> str:
+    """A plain scene description of a perceived state (what a VLM describer would write)."""
+    seen = [f"{fact} is {'so' if value else 'not so'}" for fact, value in visual.items()
+            if value is not None]
+    return "; ".join(seen) + "."
+
+
+def test_whole_chain_from_scene_descriptions_matches_offline(
+    server, make_client, dataset, tmp_path, monkeypatch
+):
+    """Concepts, grounding, goals and visual states all by the model (recorded answers),
+    on a copy of the dataset whose steps carry scene descriptions instead of perceived
+    states: the learned domain equals the offline backend's on the original data."""
+    import json
+    import shutil
+
+    data, episodes, concepts, offline = dataset
+    text_only = tmp_path / "text_only"
+    shutil.copytree(data, text_only)
+    visuals = {}
+    for path in sorted(text_only.glob("*/annotations.json")):
+        doc = json.loads(path.read_text())
+        for step in doc["steps"]:
+            visual = step.pop("visual_state")
+            visuals[(doc["episode_name"], step["step_index"])] = visual
+            step["scene_description"] = describe(visual)
+        path.write_text(json.dumps(doc, indent=1))
+
+    server.on("Below are robot demonstrations", Reply.json(
+        concepts.model_dump(include={"types", "categories", "predicates", "operators"})))
+    for (name, index), visual in visuals.items():
+        server.on(f"Scene (episode {name}, after step {index}):", Reply.json({"facts": visual}))
+    for ep in offline.episodes:
+        server.on(f"Steps of episode {ep.name}:", Reply.json(
+            {"steps": [{"index": s.index, "operator": s.operator, "args": s.args} for s in ep.steps]}))
+        server.on(f"(episode {ep.name})", Reply.json(
+            {"goal": [{"fact": g.fact, "value": g.value} for g in ep.goal]}))
+
+    options = LearnOptions(backend="llm", domain_name="tabletop")
+    backend = LLMBackend(make_client(cache_dir=tmp_path / "cache"),
+                         stages=("concepts", "grounding", "goal", "visual_state"))
+    monkeypatch.setattr(pipeline, "get_backend", lambda name: backend)
+    ours = pipeline.learn(text_only, tmp_path / "llm_run", options)
+    monkeypatch.undo()
+    theirs = pipeline.learn(data, tmp_path / "offline_run", LearnOptions(domain_name="tabletop"))
+    assert ours.domain_text == theirs.domain_text
+    assert popddl_main(["check", str(tmp_path / "llm_run" / "domain.pddl")]) == 0
+    usage = backend.usage()["stages"]
+    steps = sum(len(rec.steps) for rec, _ in episodes)
+    assert usage["concepts"]["calls"] == 1
+    assert usage["visual_state"]["calls"] == steps  # step 0 included
+    assert usage["grounding"]["calls"] == usage["goal"]["calls"] == len(episodes)
+    # the concepts prompt showed the model the scene descriptions
+    concepts_request = next(r for r in server.requests if "Below are robot" in r.user_text)
+    assert "scene after: " in concepts_request.user_text
+
+
+def test_stage_names_are_checked(make_client):
+    from popddl.diagnostics import PopddlError
+
+    with pytest.raises(PopddlError, match="unknown LLM learning stage 'efects'"):
+        LLMBackend(make_client(), stages=("grounding", "efects"))
+    with pytest.raises(PopddlError, match="need LLM grounding too"):
+        LLMBackend(make_client(), stages=("concepts",))

@@ -1,26 +1,43 @@
 """A prototype LLM learning backend: the language stages by prompting, the rest offline.
 
-:class:`LLMBackend` implements :class:`popddl.learn.backend.LearningBackend`. For stage 2
-it asks the model, for each episode, which operator and objects each step carries out
-(prompt ``grounding``), and what the instruction's goal is in the domain's predicates
-(prompt ``goal``). Both answers are checked against the stage-1 vocabulary: operator names,
-arities, the episode's objects, argument types and predicates. Any problem goes back to the
-model through the client's repair loop. Every other stage, and stage 1 itself, is delegated
-to a base backend (the offline one by default), because they are statistics over perceived
-states, which the paper also computes without a model.
+:class:`LLMBackend` implements :class:`popddl.learn.backend.LearningBackend`. The stages it
+puts on the model are chosen with ``stages`` (default ``("grounding", "goal")``):
 
-The base backend's grounding supplies the data each step carries (outcome, duration,
-perceived state). The LLM replaces its ``operator``, ``args`` and ``kind`` and the episode
-goal. This is a prototype of issue 7 item 4; the other LLM stages (effects from frames,
-backward inference, review, visual parsing, observables, active-observation intent) have
-prompts in ``popddl/llm/prompts`` but are not wired here yet.
+``concepts``
+    Stage 1 (prompt ``concepts``): types, object categories, predicates and operator
+    interfaces from the instructions, step texts and scene descriptions (paper 4.1.1).
+``grounding``
+    Stage 2 action grounding (prompt ``grounding``): per step, the operator and objects.
+``goal``
+    Stage 2 goal formulation (prompt ``goal``): the instruction as ground facts.
+``visual_state``
+    Visual state parsing (prompt ``visual_state``, paper 4.2.1 a): a step that has a scene
+    description but no perceived ``visual_state`` gets one, fact by fact 1/0/unknown.
+
+Every answer is checked against what is known (operator and predicate names, arities, the
+episode's objects, argument types, step indices, the fact universe) and problems go back to
+the model through the client's repair loop. Stages 3-7 are delegated to a base backend (the
+offline one by default): they are statistics over the perceived states, which the paper
+also computes without a model.
+
+Without ``concepts`` the base backend's grounding supplies each step's data (outcome,
+duration, perceived state) and the model replaces ``operator``, ``args``, ``kind`` and the
+goal. With ``concepts`` the operator names are the model's, so the episodes are read here
+directly. The remaining LLM stages of issue 7 item 4 (effects from frames, backward
+inference, review, observables, active-observation intent) have prompts in
+``popddl/llm/prompts`` but are not wired yet.
 """
 
 from __future__ import annotations
 
+import itertools
+import re
+from typing import Literal, Optional
+
 from pydantic import BaseModel, ConfigDict
 
 from popddl.llm.client import LLMClient
+from popddl.llm.errors import llm_error
 from popddl.llm.messages import system_message, user_message
 from popddl.llm.prompts import render
 
@@ -46,6 +63,42 @@ class GoalLiteral(BaseModel):
 class GoalAnswer(BaseModel):
     model_config = ConfigDict(extra="forbid")
     goal: list[GoalLiteral]
+
+
+class TypeAnswer(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+    name: str
+    parent: str = "object"
+
+
+class PredicateAnswer(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+    name: str
+    param_types: list[str]
+
+
+class OperatorAnswer(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+    name: str
+    param_types: list[str]
+    kind: Literal["manipulation", "perception"]
+    phrases: list[str] = []
+
+
+class ConceptsAnswer(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+    types: list[TypeAnswer]
+    categories: dict[str, str]  # object name -> type
+    predicates: list[PredicateAnswer]
+    operators: list[OperatorAnswer]
+
+
+class VisualStateAnswer(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+    facts: dict[str, Optional[Literal[0, 1]]]
+
+
+STAGES = ("concepts", "grounding", "goal", "visual_state")
 
 
 class _Vocabulary:
@@ -78,6 +131,16 @@ class _Vocabulary:
         return problems
 
 
+    def universe(self, objects: dict[str, str]) -> list[str]:
+        """Every ground fact the predicates allow over ``objects``, type-correct."""
+        names = sorted(objects)
+        out = []
+        for pred in self.predicates.values():
+            slots = [[o for o in names if self.is_a(objects[o], t)] for t in pred.param_types]
+            out += [f"{pred.name}({','.join(args)})" for args in itertools.product(*slots)]
+        return out
+
+
 def _parse_fact(text: str) -> tuple[str, list[str]] | None:
     from popddl.learn.data import parse_fact
 
@@ -89,26 +152,33 @@ def _parse_fact(text: str) -> tuple[str, list[str]] | None:
 
 
 class LLMBackend:
-    """Stage 2 (action grounding, goal formulation) by an LLM; the rest by ``base``."""
+    """The stages named in ``stages`` by an LLM; the rest by ``base``."""
 
     name = "llm"
 
-    def __init__(self, client: LLMClient, base=None):
+    def __init__(self, client: LLMClient, base=None, *, stages=("grounding", "goal")):
+        unknown = sorted(set(stages) - set(STAGES))
+        if unknown:
+            raise llm_error("M001", f"unknown LLM learning stage {unknown[0]!r}",
+                            expected="some of " + ", ".join(STAGES), found=", ".join(stages))
+        if "concepts" in stages and "grounding" not in stages:
+            # the model's operator names mean nothing to the base backend's phrase reader
+            raise llm_error("M001", "LLM concepts need LLM grounding too",
+                            expected="stages with both 'concepts' and 'grounding'",
+                            found=", ".join(stages))
         if base is None:
             from popddl.learn.offline import OfflineBackend
 
             base = OfflineBackend()
         self.client = client
         self.base = base
+        self.stages = tuple(stages)
 
     def usage(self) -> dict:
         """The client's accounting summary (calls and tokens per stage), for the report."""
         return self.client.accounting.summary()
 
-    # stages delegated as they are
-    def concepts(self, episodes, options):
-        return self.base.concepts(episodes, options)
-
+    # stages 3-7 delegated as they are
     def reconstruction(self, grounding, concepts, options):
         return self.base.reconstruction(grounding, concepts, options)
 
@@ -124,36 +194,115 @@ class LLMBackend:
     def observation(self, grounding, review, observability, concepts, options):
         return self.base.observation(grounding, review, observability, concepts, options)
 
-    # stage 2 by the model
+    # ------------------------------------------------------------------ stage 1
+    def concepts(self, episodes, options):
+        if "concepts" not in self.stages:
+            return self.base.concepts(episodes, options)
+        from popddl.learn.artifacts import Concepts, OperatorSpec, PredicateSpec, TypeSpec
+
+        named = {o.lower() for rec, _ in episodes for o in (rec.objects or {})}
+
+        def check(answer: ConceptsAnswer) -> list[str]:
+            types = {t.name for t in answer.types} | {"object"}
+            problems = [f"type {t.name!r}: parent {t.parent!r} is not a type"
+                        for t in answer.types if t.parent not in types]
+            problems += [f"object {o!r}: category {c!r} is not a type"
+                         for o, c in answer.categories.items() if c not in types]
+            problems += [f"object {o!r} of the demonstrations has no category"
+                         for o in sorted(named - set(answer.categories))]
+            for kind, items in (("predicate", answer.predicates), ("operator", answer.operators)):
+                for item in items:
+                    if not re.fullmatch(r"[a-z][a-z0-9_]*", item.name):
+                        problems.append(f"{kind} {item.name!r}: use lower-case letters, "
+                                        "digits and underscores")
+                    problems += [f"{kind} {item.name!r}: parameter type {t!r} is not a type"
+                                 for t in item.param_types if t not in types]
+            if not answer.operators:
+                problems.append("no operators")
+            return problems
+
+        answer = self.client.ask(
+            "concepts",
+            [system_message(render("system")),
+             user_message(render("concepts", episodes=_episodes_text(episodes)))],
+            ConceptsAnswer, check=check,
+        )
+        has_scene = any(s.visual_state is not None or (
+            "visual_state" in self.stages and s.scene_description)
+            for rec, _ in episodes for s in rec.steps)
+        return Concepts(
+            types=[TypeSpec(name=t.name, parent=t.parent) for t in answer.types],
+            categories=dict(sorted(answer.categories.items())),
+            predicates=[PredicateSpec(name=p.name, param_types=list(p.param_types))
+                        for p in answer.predicates],
+            operators=[OperatorSpec(name=o.name, param_types=list(o.param_types), kind=o.kind,
+                                    phrases=list(o.phrases)) for o in answer.operators],
+            has_scene_data=has_scene,
+        )
+
+    # ------------------------------------------------------------------ stage 2
     def grounding(self, episodes, concepts, options):
         from popddl.learn.artifacts import Grounding, GroundLiteral
 
-        base = self.base.grounding(episodes, concepts, options)
         vocab = _Vocabulary(concepts)
+        records = {rec.episode_name: rec for rec, _ in episodes}
+        if "concepts" in self.stages:
+            skeletons = [_skeleton(rec, path, concepts) for rec, path in episodes]
+        else:
+            skeletons = list(self.base.grounding(episodes, concepts, options).episodes)
         model = self.client.config.text_model
 
         def one(episode):
-            steps = self._ground_steps(episode, vocab)
-            if not vocab.predicates:
-                # no predicates to say it with (a dataset without scene data): keep the base
-                # backend's goal rather than ask for the impossible
-                return episode.model_copy(update={"steps": [
-                    s.model_copy(update={"operator": c.operator, "args": list(c.args),
-                                         "kind": vocab.operators[c.operator].kind})
-                    for s, c in zip(episode.steps, steps, strict=True)]})
-            goal = self._goal(episode, vocab)
-            new_steps = [
-                s.model_copy(update={"operator": c.operator, "args": list(c.args),
-                                     "kind": vocab.operators[c.operator].kind})
-                for s, c in zip(episode.steps, steps, strict=True)
-            ]
-            return episode.model_copy(update={
-                "steps": new_steps,
-                "goal": [GroundLiteral(fact=g.fact, value=g.value) for g in goal],
-                "goal_rule": f"formulated by {model} from the instruction (prompt 'goal')",
-            })
+            record = records[episode.name]
+            update: dict = {}
+            steps = list(episode.steps)
+            if "grounding" in self.stages:
+                choices = self._ground_steps(episode, vocab)
+                steps = [s.model_copy(update={"operator": c.operator, "args": list(c.args),
+                                              "kind": vocab.operators[c.operator].kind})
+                         for s, c in zip(steps, choices, strict=True)]
+            if "visual_state" in self.stages:
+                by_index = {s.step_index: s for s in record.steps}
+                if episode.initial_visual is None and 0 in by_index:
+                    update["initial_visual"] = self._visual(episode, by_index[0], vocab)
+                steps = [s if s.visual is not None else s.model_copy(update={
+                    "visual": self._visual(episode, by_index[s.index], vocab)}) for s in steps]
+            update["steps"] = steps
+            # without predicates there is nothing to say a goal with (a dataset without
+            # scene data): keep the base backend's goal rather than ask for the impossible
+            if "goal" in self.stages and vocab.predicates:
+                goal = self._goal(episode.model_copy(update=update), vocab)
+                update["goal"] = [GroundLiteral(fact=g.fact, value=g.value) for g in goal]
+                update["goal_rule"] = f"formulated by {model} from the instruction (prompt 'goal')"
+            return episode.model_copy(update=update)
 
-        return Grounding(episodes=self.client.map(one, base.episodes))
+        return Grounding(episodes=self.client.map(one, skeletons))
+
+    def _visual(self, episode, step, vocab: _Vocabulary) -> dict[str, int | None] | None:
+        """The perceived state after ``step`` parsed from its scene description."""
+        if step.visual_state is not None or not step.scene_description:
+            return _normalized(step.visual_state)
+        universe = vocab.universe(episode.objects)
+
+        def check(answer: VisualStateAnswer) -> list[str]:
+            problems = []
+            for key in answer.facts:
+                parsed = _parse_fact(key)
+                canonical = f"{parsed[0]}({','.join(parsed[1])})" if parsed else None
+                if canonical not in universe:
+                    problems.append(f"{key!r} is not one of the facts to judge")
+            return problems
+
+        answer = self.client.ask(
+            "visual_state",
+            [system_message(render("system")),
+             user_message(render("visual_state", facts="\n".join(universe),
+                                 episode=episode.name, step=step.step_index,
+                                 scene=step.scene_description))],
+            VisualStateAnswer, check=check,
+        )
+        # a fact the answer leaves out counts as not perceived, like an unknown reading
+        return _normalized(answer.facts)
 
     def _ground_steps(self, episode, vocab: _Vocabulary) -> list[StepChoice]:
         operators = "\n".join(
@@ -234,3 +383,56 @@ class LLMBackend:
 
 def _objects_text(objects: dict[str, str]) -> str:
     return "\n".join(f"- {name} - {category}" for name, category in sorted(objects.items()))
+
+
+def _normalized(visual) -> dict[str, int | None] | None:
+    """Facts spelled canonically (lower case, no spaces), as the learner compares them."""
+    if visual is None:
+        return None
+    out = {}
+    for key, value in visual.items():
+        parsed = _parse_fact(key)
+        out[f"{parsed[0]}({','.join(parsed[1])})" if parsed else key] = value
+    return out
+
+
+def _skeleton(record, path: str, concepts):
+    """An episode's grounding with its data filled in and the operators still to choose."""
+    from popddl.learn.artifacts import EpisodeGrounding, GroundStep
+
+    objects = {k.lower(): v.lower() for k, v in (record.objects or concepts.categories).items()}
+    first = record.steps[0] if record.steps and record.steps[0].step_index == 0 else None
+    return EpisodeGrounding(
+        name=record.episode_name,
+        instruction=record.instruction,
+        source=path,
+        objects=objects,
+        initial_visual=_normalized(first.visual_state) if first is not None else None,
+        steps=[
+            GroundStep(index=s.step_index, text=s.action_text or "", operator="", args=[],
+                       kind="manipulation", failed=s.failed, duration=s.duration_sec,
+                       visual=_normalized(s.visual_state))
+            for s in record.steps if s.step_index >= 1
+        ],
+        goal=[],
+    )
+
+
+def _episodes_text(episodes) -> str:
+    blocks = []
+    for record, _ in episodes:
+        lines = [f"Episode {record.episode_name}: \"{record.instruction}\""]
+        if record.objects:
+            lines.append("Objects: " + ", ".join(sorted(record.objects)))
+        for step in record.steps:
+            if step.step_index == 0:
+                if step.scene_description:
+                    lines.append(f"  initial scene: {step.scene_description}")
+                continue
+            kind = "observation" if step.step_name == "observe" else "manipulation"
+            failed = ", failed" if step.failed else ""
+            lines.append(f"  {step.step_index}. {step.action_text} ({kind}{failed})")
+            if step.scene_description:
+                lines.append(f"     scene after: {step.scene_description}")
+        blocks.append("\n".join(lines))
+    return "\n\n".join(blocks)
