@@ -179,3 +179,16 @@ def test_optimal_plan_lengths_under_full_observability():
     lengths5 = [optimal_plan_length(t5, s) for s in initial_states(t5)]
     assert np.mean(lengths4) == 5.0 and np.mean(lengths5) == 8.0
     assert optimal_plan_length(TASKS["push_box"], initial_states(TASKS["push_box"])[0]) == 1
+
+
+def test_plan_lengths_when_hidden_things_must_be_perceived():
+    from popddl.tabletop.tasks import expected_plan_length_hidden
+
+    # block_in_drawer: open the yellow drawer; 3 in 4 times a block is there (pick, place on
+    # a top, close: 4 skills), otherwise open the green one too (6): 0.75*4 + 0.25*6
+    assert expected_plan_length_hidden(TASKS["block_in_drawer"]) == pytest.approx(4.5)
+    # task 4: unblock and open one drawer (3); half the time its content settles it (close:
+    # 4), otherwise unblock and open the other, move a block, close both (10)
+    assert expected_plan_length_hidden(TASKS["cups_then_blocks"]) == pytest.approx(7.0)
+    assert expected_plan_length_hidden(TASKS["box_cups_blocks"]) == pytest.approx(9.0)
+    assert expected_plan_length_hidden(TASKS["push_box"]) == pytest.approx(1.0)

@@ -242,13 +242,15 @@ class SceneLayout:
         return self.build(drawers, swapped, liquid)
 
     def all_scenes(self) -> list[WorldState]:
-        """Every scene the randomization can produce (liquid left out: no task's optimal
-        plan depends on it), each once."""
+        """Every scene the randomization can produce (without distractors), each once; all
+        are equally likely."""
         scenes = []
+        liquids = [(), ("pink_cup",), ("green_cup",), ("pink_cup", "green_cup")]
         for drawers in _product(DRAWERS, len(TASK_BLOCKS)):
             for swapped in (False, True) if self.cups == "front" else (False,):
-                spec = self.build(drawers, swapped, ())
-                scenes.append(WorldState.build(spec["places"]))
+                for liquid in liquids:
+                    spec = self.build(drawers, swapped, liquid)
+                    scenes.append(WorldState.build(spec["places"], liquid=spec["liquid"]))
         return scenes
 
 
@@ -417,3 +419,85 @@ def optimal_plan_length(task: Task, start: WorldState, limit: int = 30) -> int:
             frontier.append((nxt, depth + 1))
     raise PopddlError(Diagnostic("error", "B402", f"{task.id}: no plan within {limit} skills",
                                  found=start.describe()))
+
+
+def _masked(state: WorldState, skill: str | None = None, args: tuple[str, ...] = ()) -> tuple:
+    """What perfect perception reports after a skill: every block's place unless it is in a
+    closed drawer, and a cup's content only right after looking into it."""
+    out = []
+    for block in state.of("block"):
+        place = state.place(block)
+        hidden = place.startswith("in:") and not state.is_open(place[3:])
+        out.append("?" if hidden else place)
+    if skill is not None and skill.startswith("look_into_object_in_front_of_"):
+        out.append(args[0] in state.liquid)
+    return tuple(out)
+
+
+def expected_plan_length_hidden(task: Task, layout_scenes: Sequence[WorldState] | None = None,
+                                max_depth: int = 16) -> float:
+    """Mean optimal plan length when what the paper hides stays hidden until perceived.
+
+    Execution and perception are perfect, but the blocks' drawers are unknown until a
+    drawer is opened, cup contents are unknown until looked into, and the agent must *know*
+    the goal holds before it stops. The belief starts uniform over the scenes that look the
+    same; the value is the expected number of skills of the optimal contingent plan (report
+    not counted), averaged over all scenes. Solved exactly by value iteration over the
+    reachable belief states (sets of scenes).
+    """
+    scenes = list(layout_scenes or initial_states(task))
+    groups: dict[tuple, list[WorldState]] = {}
+    for s in scenes:
+        known = tuple((o, p) for o, p in s.places if category(o) != "block")
+        groups.setdefault(known + _masked(s), []).append(s)
+    total = 0.0
+    for members in groups.values():
+        total += _belief_value(task, frozenset(members), max_depth) * len(members)
+    return total / len(scenes)
+
+
+def _belief_value(task: Task, root: frozenset, max_depth: int) -> float:
+    ground = trained_skills(next(iter(root)))
+    transitions: dict[frozenset, list[list[tuple[float, frozenset]]]] = {}
+    frontier = [root]
+    depth = 0
+    while frontier and depth < max_depth:
+        nxt_frontier = []
+        for belief in frontier:
+            if belief in transitions:
+                continue
+            moves = []
+            if not all(task.goal_holds(s) for s in belief):
+                for skill, args in ground:
+                    spec = SKILLS[skill]
+                    if any(spec.precondition(s, args) is not None for s in belief):
+                        continue  # the agent only acts when sure the skill can run
+                    children: dict[tuple, set] = {}
+                    for s in belief:
+                        after = spec.effect(s, args)
+                        children.setdefault(_masked(after, skill, args), set()).add(after)
+                    split = [(len(c) / len(belief), frozenset(c)) for c in children.values()]
+                    if all(child == belief for _, child in split):
+                        continue
+                    moves.append(split)
+                    nxt_frontier.extend(child for _, child in split)
+            transitions[belief] = moves
+        frontier = nxt_frontier
+        depth += 1
+    value = {b: (0.0 if all(task.goal_holds(s) for s in b) else float("inf")) for b in transitions}
+    for _ in range(max_depth + 2):  # costs are positive: converges within the depth bound
+        changed = False
+        for belief, moves in transitions.items():
+            if value[belief] == 0.0:
+                continue
+            best = value[belief]
+            for split in moves:
+                cost = 1.0 + sum(p * value.get(child, float("inf")) for p, child in split)
+                if cost < best - 1e-12:
+                    best = cost
+            if best < value[belief]:
+                value[belief] = best
+                changed = True
+        if not changed:
+            break
+    return value[root]
