@@ -46,7 +46,7 @@ class DespotConfig:
     time_per_move: float | None = 1.0  # seconds of search per decision (None: no limit)
     trials: int | None = None  # trial budget per decision (None: no limit)
     epsilon: float = 1e-6  # stop when the root gap is below this
-    debug: bool = False  # check ℓ <= μ at every backup
+    debug: bool = False  # raise if ℓ > μ at a backup (else μ is clamped up to ℓ)
 
 
 @dataclass
@@ -338,7 +338,11 @@ class Despot:
             v["lower"][node] = max(v["lower"][node], default, t.q["lower"][sl].max())
             v["upper"][node] = min(v["upper"][node], max(default, t.q["upper"][sl].max()))
             v["uupper"][node] = min(v["uupper"][node], t.q["uupper"][sl].max())
-        if self.config.debug and v["lower"][node] > v["upper"][node] + 1e-9:
-            raise AssertionError(
-                f"DESPOT bound violation at node {node}: lower {v['lower'][node]} > "
-                f"upper {v['upper'][node]} (is the upper bound sound?)")
+        if v["lower"][node] > v["upper"][node]:
+            if self.config.debug and v["lower"][node] > v["upper"][node] + 1e-9:
+                raise AssertionError(
+                    f"DESPOT bound violation at node {node}: lower {v['lower'][node]} > "
+                    f"upper {v['upper'][node]} (is the upper bound sound per scenario?)")
+            # An expected-value bound (the MDP one on stochastic models) can fall below a
+            # lucky scenario's return; clamp so the gap stays >= 0, as the authors' code does.
+            v["upper"][node] = v["lower"][node]
