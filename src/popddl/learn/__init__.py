@@ -8,6 +8,6 @@ prior and every stage's JSON output in the run directory. ``analyze`` compares t
 
 from popddl.learn.artifacts import STAGES
 from popddl.learn.options import LearnOptions
-from popddl.learn.pipeline import LearnResult, learn
+from popddl.learn.pipeline import VARIANTS, LearnResult, learn, learn_dataset
 
-__all__ = ["STAGES", "LearnOptions", "LearnResult", "learn"]
+__all__ = ["STAGES", "VARIANTS", "LearnOptions", "LearnResult", "learn", "learn_dataset"]

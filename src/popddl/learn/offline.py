@@ -595,7 +595,7 @@ class OfflineBackend:
         options: LearnOptions,
     ) -> Operators:
         tree = TypeTree(concepts.types)
-        trajs = {t.name: t for t in reconstruction.episodes}
+        trajs = {t.name: t for t in reconstruction.episodes} if reconstruction else {}
         instances: dict[str, list[tuple]] = defaultdict(list)
         for ep in grounding.episodes:
             traj = trajs.get(ep.name)
@@ -732,7 +732,15 @@ class OfflineBackend:
             value = values.pop()
             if value or (pred, vargs) in changed_atoms:
                 out.append(LiftedLiteral(predicate=pred, args=list(vargs), value=value))
-        return out
+        # a negative literal implied by a positive one (never both true in any demonstrated
+        # state, e.g. holding ?arg0 excludes gripper_empty) is redundant
+        index = _state_index(inst)
+        positives = [lit for lit in out if lit.value]
+        return [
+            lit
+            for lit in out
+            if lit.value or not any(_never_together(a, lit, index) for a in positives)
+        ]
 
     def _constraints(self, spec, inst, concepts, tree):
         """``forall ?v - T: not p(?v, ?argK)`` ("no cup in front of the drawer").
@@ -1060,11 +1068,18 @@ class OfflineBackend:
                 for truth in (True, False):
                     pooled[truth][(p, "n")] += by[truth][0]
                     pooled[truth][(p, "pos")] += by[truth][1]
+        noisy, persistent = _error_persistence(grounding, review, hidden, models)
         rules: list[ObservationRuleSpec] = []
         skipped: list[str] = []
         ops = [None, *sorted(models)]
         for op in ops:
             for p in sorted(hidden):
+                if op is not None and models[op].kind == "manipulation" and p in persistent:
+                    skipped.append(
+                        f"{op}/{p}: a misreading persists after the step (the perceiver "
+                        "repeats its judgement), so a passive report there is no new evidence"
+                    )
+                    continue
                 cands = [(k, v) for k, v in samples.items() if k[0] == op and k[1] == p]
                 if not cands:
                     continue
@@ -1103,6 +1118,10 @@ class OfflineBackend:
                         "evidence the data cannot support"
                     )
                     continue
+                # a predicate partially observable only because a look is used to reveal it,
+                # with no misreading in the data: add-one smoothing for its passive reports,
+                # so the model does not claim a glance that the demonstrator did not trust
+                smooth = kind != "active" and p not in noisy and not raw_truth
                 for truth in (True, False):
                     n, pos = by[truth]
                     if as_passive:
@@ -1110,6 +1129,8 @@ class OfflineBackend:
                     if n == 0:
                         skipped.append(f"{label}/{p}/{'true' if truth else 'false'}: no samples")
                         continue
+                    if smooth:
+                        pos, n = pos + 1, n + 2
                     rules.append(
                         ObservationRuleSpec(
                             name=f"{kind}_{label}_{p}_{'true' if truth else 'false'}",
@@ -1129,6 +1150,78 @@ class OfflineBackend:
 
 # ---------------------------------------------------------------------------------------
 # helpers
+
+
+def _state_index(inst) -> list[dict[str, list[tuple[str, ...]]]]:
+    """Every distinct state of the trajectories behind ``inst``, by predicate."""
+    seen = {}
+    for *_, traj, _t in inst:
+        if traj is None or id(traj) in seen:
+            continue
+        seen[id(traj)] = traj
+    states = {frozenset(st) for traj in seen.values() for st in traj.states}
+    out = []
+    for st in states:
+        by: dict[str, list[tuple[str, ...]]] = defaultdict(list)
+        for f in st:
+            p, args = parse_fact(f)
+            by[p].append(args)
+        out.append(by)
+    return out
+
+
+def _never_together(a: LiftedLiteral, b: LiftedLiteral, index) -> bool:
+    """No demonstrated state has ``a`` and ``b`` (as atoms) true under one binding."""
+    for by in index:
+        for fa in by.get(a.predicate, ()):
+            bind = dict(zip(a.args, fa, strict=True))
+            for fb in by.get(b.predicate, ()):
+                full = dict(bind)
+                ok = True
+                for v, o in zip(b.args, fb, strict=True):
+                    if full.setdefault(v, o) != o:
+                        ok = False
+                # distinct parameters stand for distinct objects
+                if ok and len(set(full.values())) == len(full):
+                    return False
+    return True
+
+
+def _error_persistence(grounding, review, hidden, models):
+    """Which hidden predicates are ever misread passively (``noisy``), and which repeat a
+    misreading after a manipulation step that did not change the fact (``persistent``: in
+    at least 90% of the cases seen)."""
+    trajs = {t.name: t for t in review.trajectories}
+    wrong = Counter()
+    again = Counter()
+    noisy = set()
+    for ep in grounding.episodes:
+        traj = trajs.get(ep.name)
+        if traj is None:
+            continue
+        arr = _arrays(ep)
+        col = {f: j for j, f in enumerate(arr.facts)}
+        truth = np.zeros(arr.readings.shape, dtype=bool)
+        for t, st in enumerate(traj.states):
+            for f in st:
+                if f in col:
+                    truth[t, col[f]] = True
+        R = arr.readings
+        for j, (p, _) in enumerate(arr.parsed):
+            if p not in hidden:
+                continue
+            for t in range(R.shape[0]):
+                passive = t == 0 or models[ep.steps[t - 1].operator].kind == "manipulation"
+                bad = R[t, j] >= 0 and bool(R[t, j]) != truth[t, j]
+                if bad and passive:
+                    noisy.add(p)
+                if t == 0 or not passive or truth[t, j] != truth[t - 1, j]:
+                    continue
+                if R[t - 1, j] >= 0 and bool(R[t - 1, j]) != truth[t - 1, j] and R[t, j] >= 0:
+                    wrong[p] += 1
+                    again[p] += bad
+    persistent = {p for p in wrong if again[p] >= 0.9 * wrong[p]}
+    return noisy, persistent
 
 
 def _observation_samples(grounding, review, preds, raw_truth=False):

@@ -108,6 +108,35 @@ class LearnResult:
     report: dict
     artifacts: dict[str, BaseModel] = field(default_factory=dict)
 
+    @property
+    def domain_path(self) -> Path:
+        return self.run_dir / "domain.pddl"
+
+    @property
+    def prior_path(self) -> Path | None:
+        path = self.run_dir / "initial_state_prior.json"
+        return path if path.is_file() else None
+
+
+VARIANTS = {
+    "full": {},
+    "open-pass": {"open_pass": True},
+    "no-active-obs": {"no_active_obs": True},
+    "deterministic": {"deterministic": True},
+}
+
+
+def learn_dataset(
+    dataset_dir: str | Path, out: str | Path, variant: str = "full", **options
+) -> LearnResult:
+    """The bench's entry point: learn one domain variant (the paper's method, its two
+    ablations, or the deterministic UniDomain*-style baseline)."""
+    if variant not in VARIANTS:
+        raise learn_error(
+            "L002", "unknown learning variant", expected=", ".join(VARIANTS), found=repr(variant)
+        )
+    return learn(dataset_dir, out, LearnOptions(**{**VARIANTS[variant], **options}))
+
 
 def _domain_name(dataset_dir: Path, options: LearnOptions) -> str:
     if options.domain_name:

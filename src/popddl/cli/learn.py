@@ -1,0 +1,104 @@
+"""``popddl learn`` and ``popddl analyze``.
+
+``popddl learn DATASET_DIR --out RUN_DIR`` runs the staged learner and writes
+``RUN_DIR/domain.pddl``, ``RUN_DIR/report.json``, ``RUN_DIR/initial_state_prior.json`` and
+every stage's JSON under ``RUN_DIR/stages/``. ``popddl analyze LEARNED --reference REF``
+compares two domains operator by operator.
+"""
+
+from __future__ import annotations
+
+import json
+
+import click
+
+from popddl.learn.artifacts import STAGES
+
+
+@click.command("learn")
+@click.argument("dataset_dir", type=click.Path(file_okay=False))
+@click.option("--out", "out", required=True, type=click.Path(file_okay=False),
+              help="Run directory to write.")
+@click.option("--backend", default="offline", show_default=True,
+              help="Learning backend (offline: deterministic, no LLM).")
+@click.option("--from-stage", "from_stage", type=click.Choice(STAGES), default=None,
+              help="Resume: reload the saved outputs of the earlier stages from --out.")
+@click.option("--extend", "extend", type=click.Path(file_okay=False), default=None,
+              help="An earlier run to extend with DATASET_DIR (it is only read).")
+@click.option("--observation-encoding", "encoding", type=click.Choice(["last-action", "marker"]),
+              default="last-action", show_default=True,
+              help="How observation rules name the last action.")
+@click.option("--open-pass", is_flag=True, help="Ablation: observables from raw readings, one stage.")
+@click.option("--no-active-obs", is_flag=True, help="Ablation: perception operators as passive.")
+@click.option("--deterministic", is_flag=True,
+              help="Baseline: most frequent effect only, no observation model.")
+@click.option("--threshold", type=float, default=None,
+              help="Contradiction rate that makes a predicate partially observable.")
+@click.option("--json", "as_json", is_flag=True, help="Print the report as JSON.")
+def learn(dataset_dir, out, backend, from_stage, extend, encoding, open_pass, no_active_obs,
+          deterministic, threshold, as_json) -> None:
+    """Learn a PO-PDDL domain from the demonstrations in DATASET_DIR."""
+    from popddl.learn import LearnOptions
+    from popddl.learn import learn as run_learn
+
+    kw = {}
+    if threshold is not None:
+        kw["observability_threshold"] = threshold
+    options = LearnOptions(
+        backend=backend,
+        observation_encoding=encoding,
+        open_pass=open_pass,
+        no_active_obs=no_active_obs,
+        deterministic=deterministic,
+        **kw,
+    )
+    result = run_learn(dataset_dir, out, options, from_stage=from_stage, extend=extend)
+    report = result.report
+    if as_json:
+        click.echo(json.dumps(report, indent=2))
+        return
+    c = report["counts"]
+    click.echo(
+        f"learned {c['operators']} operators ({c['perception_operators']} perception), "
+        f"{c['predicates']} predicates, {c['observables']} observables, "
+        f"{c['observation_rules']} observation rules from {c['episodes']} episodes "
+        f"({c['steps']} steps) in {report['total_sec']:.3f} s"
+    )
+    for name in report["stages_reloaded"]:
+        click.echo(f"  {name:<15} reloaded")
+    for name in report["stages_run"]:
+        click.echo(f"  {name:<15} {report['timings_sec'][name]:.4f} s")
+    for name, why in report["stages_not_run"].items():
+        click.echo(f"  {name:<15} not run: {why}")
+    if report["observables"]:
+        click.echo("partially observable: " + ", ".join(report["observables"]))
+    click.echo(f"revisions: {c['revisions']}, unresolved: {c['unresolved']} (see report.json)")
+    warnings = [d for d in report["check"] if d["severity"] == "warning"]
+    click.echo(f"popddl check: no errors, {len(warnings)} warning(s)")
+    click.echo(f"wrote {result.run_dir / 'domain.pddl'} and {result.run_dir / 'report.json'}")
+
+
+@click.command("analyze")
+@click.argument("learned", type=click.Path(dir_okay=False))
+@click.option("--reference", required=True, type=click.Path(dir_okay=False),
+              help="The reference domain (e.g. the simulated world's true model).")
+@click.option("--json", "as_json", is_flag=True, help="Print the comparison as JSON.")
+def analyze(learned, reference, as_json) -> None:
+    """Compare LEARNED with a reference domain operator by operator."""
+    from rich.console import Console
+
+    from popddl.lang import parse_file
+    from popddl.learn.analyze import compare, render
+    from popddl.learn.data import learn_error
+
+    domains = []
+    for path in (learned, reference):
+        defs = parse_file(path).domains
+        if not defs:
+            raise learn_error("L800", "no domain in file", file=path, expected="(define (domain ...))")
+        domains.append(defs[0])
+    result = compare(domains[0], domains[1])
+    if as_json:
+        click.echo(json.dumps(result, indent=2))
+        return
+    render(result, Console(width=160))
