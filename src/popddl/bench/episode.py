@@ -118,18 +118,36 @@ class TabletopEnvironment:
         return out
 
 
+def s_adapt(settings: dict) -> bool:
+    return bool(settings.get("adapt", True))
+
+
 def prepare(config, out: Path, methods) -> dict:
     """Demonstrations and learned domains, once per variant: ``{variant: {domain, prior}}``."""
     variants = sorted({m.domain_variant for m in methods} - {"reference"})
-    work = Path(tempfile.mkdtemp(prefix="popddl-bench-"))
+    work = Path(out) / "artifacts"  # demonstrations and learned domains, kept for inspection
+    work.mkdir(parents=True, exist_ok=True)
     artifacts: dict = {"work": str(work)}
     if variants:
         generate_demos = _need("popddl.tabletop.demos", "generate_dataset")
-        learn = _need("popddl.learn", "learn_dataset")
-        dataset = generate_demos(work / "demos", seed=config.seed)
+        learn = _need("popddl.learn.pipeline", "learn")
+        options_cls = _need("popddl.learn.options", "LearnOptions")
+        dataset = work / "demos"
+        generate_demos(dataset, seed=config.seed, workers=1)
+        flags = {
+            "full": {},
+            "open-pass": {"open_pass": True},
+            "no-active-obs": {"no_active_obs": True},
+            "deterministic": {"deterministic": True},
+        }
         for v in variants:
-            run = learn(dataset, work / f"learn-{v}", variant=v)
-            artifacts[v] = {"domain": str(run.domain_path), "prior": str(run.prior_path)}
+            run_dir = work / f"learn-{v}"
+            learn(dataset, run_dir, options_cls(**flags[v]))
+            prior = run_dir / "initial_state_prior.json"
+            artifacts[v] = {
+                "domain": str(run_dir / "domain.pddl"),
+                "prior": str(prior) if prior.exists() else None,
+            }
     if any(m.domain_variant == "reference" for m in methods):
         reference_domain = _need("popddl.tabletop.domain", "reference_domain")
         from popddl.lang.writer import write
@@ -165,6 +183,10 @@ def run_trial(job, artifacts: dict) -> EpisodeResult:
         path = Path(tmp) / "problem.pddl"
         path.write_text(gen.text(), encoding="utf-8")
         model = load_model(str(path), str(path))
+    if s_adapt(job.settings):
+        from popddl.execution.adaptation import AdaptedModel
+
+        model = AdaptedModel(model)
     rng = np.random.default_rng(job.planner_seed)
     s = job.settings
     from popddl.belief import ParticleBelief

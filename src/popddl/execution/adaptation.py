@@ -67,3 +67,106 @@ class DirichletAdaptation:
                 steps.append(step)
                 values.append(float(mean[mode]))
         return steps, values
+
+
+class AdaptedModel:
+    """A model whose ground actions may take no effect more often than the model says.
+
+    What the robot reports after a skill is its outcome label Y (success or not), so the
+    posterior we can keep per ground action is over two modes: *took effect* and *no
+    effect*. The model's own probability of no effect, ``f`` (its failure modes that leave
+    the state unchanged), is the prior mean, with ``pseudo_count`` observations' weight;
+    every executed step adds one count. When the posterior mean ``pi`` of *no effect*
+    exceeds ``f``, :meth:`step` makes the transition a no-op with probability
+    ``q = (pi - f) / (1 - f)``, so the total chance of no effect is ``pi``; otherwise the
+    model's own distribution is used unchanged (adaptation only ever makes a skill less
+    reliable than learned: raising reliability would need the effect modes reweighted,
+    which the model protocol does not expose). A failure the model cannot explain at all
+    (``f = 0``: a precondition the learner missed) is the case this most helps.
+
+    Everything else is delegated to the wrapped model.
+    """
+
+    POLICY_FREE_DRAW = 48  # uniform draw index for the no-op choice, clear of the model's
+
+    def __init__(self, model, adaptation: DirichletAdaptation | None = None, samples: int = 64):
+        self.inner = model
+        self.adaptation = adaptation or DirichletAdaptation()
+        self.noop: dict[int, float] = {}
+        self.samples = samples
+
+    def __getattr__(self, name):
+        return getattr(self.inner, name)
+
+    def key(self, action: int) -> str:
+        return self.inner.action_name(action)
+
+    def no_effect_probability(self, states: np.ndarray, action: int) -> float:
+        """The model's mean probability that ``action`` leaves the state unchanged."""
+        if len(states) == 0:
+            return 0.0
+        nxt, probs, _ = self.inner.successors(states, action)
+        same = np.all(nxt == states[:, None, :], axis=2)
+        return float(np.mean(np.sum(probs * same, axis=1)))
+
+    def record(self, action: int, took_effect: bool, states: np.ndarray) -> float | None:
+        """Count one executed step of ``action`` (``states``: the belief before it).
+
+        Returns the posterior mean of *no effect*, or None when the model itself never
+        expects a change from this action (looking, for instance): nothing to adapt.
+        """
+        key = self.key(action)
+        if key not in self.adaptation.alpha:
+            ok = self.inner.applicable(states)[:, action] if len(states) else np.zeros(0, bool)
+            f = self.no_effect_probability(states[ok][: self.samples], action) if ok.any() else 1.0
+            if f >= 1.0 - 1e-9:
+                return None
+            self.adaptation.register(key, [1.0 - f, f])
+            self._f = getattr(self, "_f", {})
+            self._f[key] = f
+        pi = float(self.adaptation.observe(key, 0 if took_effect else 1)[1])
+        f = self._f[key]
+        self.noop[action] = max(0.0, (pi - f) / (1.0 - f)) if f < 1 else 0.0
+        return pi
+
+    def success_probability(self, action: int) -> float:
+        """Posterior mean of *took effect* (the plot's "estimated success probability")."""
+        key = self.key(action)
+        return float(self.adaptation.mean(key)[0]) if key in self.adaptation.alpha else float("nan")
+
+    def step(self, states, action, seeds):
+        batch = self.inner.step(states, action, seeds)
+        q = self.noop.get(action, 0.0)
+        if q <= 0.0:
+            return batch
+        from popddl.model.random import uniforms
+
+        u = uniforms(seeds, 1, offset=self.POLICY_FREE_DRAW)[:, 0]
+        ok = self.inner.applicable(states)[:, action]
+        stay = (u < q) & ok
+        if not stay.any():
+            return batch
+        nxt = batch.next_states.copy()
+        nxt[stay] = states[stay]
+        obs = batch.observations.copy()
+        obs[stay] = self.inner.observe(states[stay], action, seeds[stay])
+        terminal = batch.terminal.copy()
+        terminal[stay] = self.inner.is_terminal(states[stay])
+        outcomes = batch.outcomes.copy()
+        outcomes[stay] = -2  # the adapted "no effect" mode
+        rewards = batch.rewards.copy()
+        # A no-op pays the action's cost: the reward of the model's least rewarding outcome.
+        _, probs, rew = self.inner.successors(states[stay], action)
+        rewards[stay] = np.where(probs > 0, rew, np.inf).min(axis=1)
+        return type(batch)(nxt, rewards, obs, terminal, outcomes)
+
+    def successors(self, states, action):
+        nxt, probs, rew = self.inner.successors(states, action)
+        q = self.noop.get(action, 0.0)
+        if q <= 0.0:
+            return nxt, probs, rew
+        cost = np.where(probs > 0, rew, np.inf).min(axis=1, keepdims=True)
+        nxt = np.concatenate([nxt, states[:, None, :]], axis=1)
+        probs = np.concatenate([(1 - q) * probs, np.full((len(states), 1), q)], axis=1)
+        rew = np.concatenate([rew, cost], axis=1)
+        return nxt, probs, rew

@@ -112,6 +112,8 @@ class Agent:
         self.informative_samples = informative_samples
         self.observation_calls = 0
         self.warnings: list[str] = []
+        self.corrections = 0
+        self.adapted: list[tuple[str, float]] = []  # (action, estimated success) per update
 
     # -- planning -----------------------------------------------------------------
     def plan(self) -> tuple[int, float]:
@@ -231,10 +233,40 @@ class Agent:
         )
         if self.adaptation is not None and feedback.outcome is not None and feedback.outcome >= 0:
             self._adapt(action, feedback.outcome)
+        record = getattr(self.model, "record", None)
+        if record is not None and feedback.success is not None:
+            before = self._sample(self.informative_samples)
+            pi = record(action, bool(feedback.success), before)
+            if pi is not None:
+                self.adapted.append((self.model.action_name(action), float(1.0 - pi)))
         try:
             self.belief = self.belief.update(self.model, action, observation, self.rng, **kwargs)
         except TypeError:  # exact beliefs take no Generator
             self.belief = self.belief.update(self.model, action, observation, **kwargs)
+        recovery = getattr(self.belief, "recovery", None)
+        if recovery is not None and (must_set is not None or must_clear is not None):
+            self._correct(must_set, must_clear, step, recovery.message)
+
+    def _correct(self, must_set, must_clear, step, why: str) -> None:
+        """The model could not explain what the robot saw for certain (an effect or a
+        precondition the model lacks): overwrite the fully observable bits of every state
+        with what was seen, keeping the uncertainty about hidden facts."""
+        states = getattr(self.belief, "states", None)
+        if states is None:
+            return
+        fixed = states.copy()
+        if must_clear is not None:
+            fixed &= ~np.asarray(must_clear, dtype=np.uint64)[None, :]
+        if must_set is not None:
+            fixed |= np.asarray(must_set, dtype=np.uint64)[None, :]
+        weights = getattr(self.belief, "weights", None)
+        if weights is None:
+            weights = getattr(self.belief, "probs", None)
+        self.belief = type(self.belief)(fixed, weights)
+        self.corrections += 1
+        self.warnings.append(
+            f"{step}: {why}; corrected the fully observable facts to what was seen"
+        )
 
     def act_update(self, action: int, feedback: StepFeedback, observe, step: str | None = None):
         """Update on one executed step, consulting the observation module only if useful.

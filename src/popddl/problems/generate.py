@@ -248,6 +248,8 @@ def generate_problem(
             )
         types[obj] = cat
     ancestors = _type_ancestors(domain)
+    if partially_observable is None and prior.hidden_predicates is not None:
+        partially_observable = prior.hidden_predicates
     if partially_observable is None:
         observed = {o.name for o in domain.observables}
         partially_observable = {p.name for p in domain.predicates if f"obs_{p.name}" in observed}

@@ -10,7 +10,9 @@ Two JSON forms are read (``--prior PRIOR.json``):
   exactly-one group then gets its members' marginals, normalized; an independent fact its
   marginal.
 
-Both may be present (states win where they know the group). Keys may also be
+Both may be present (states win where they know the group). An optional
+``"hidden_predicates"`` list (what ``popddl learn`` writes) names the predicates the learner
+found partially observable; problem generation then hides exactly those. Keys may also be
 ``"(pred a b)"``. Anything else is a located error.
 """
 
@@ -31,6 +33,9 @@ class EmpiricalPrior:
     initial_states: tuple[dict[Fact, int | None], ...] = ()
     marginals: dict[Fact, float] = field(default_factory=dict)
     source: str = "<prior>"
+    hidden_predicates: tuple[str, ...] | None = (
+        None  # the learner's partially observable predicates
+    )
 
     @staticmethod
     def empty() -> EmpiricalPrior:
@@ -110,7 +115,22 @@ class EmpiricalPrior:
                     found=repr(value),
                 )
             marginals[fact] = float(value)
-        return EmpiricalPrior(tuple(states), marginals, source)
+        hidden = data.get("hidden_predicates")
+        if hidden is not None and (
+            not isinstance(hidden, list) or not all(isinstance(h, str) for h in hidden)
+        ):
+            raise fail(
+                "bad hidden_predicates",
+                ("hidden_predicates",),
+                expected="a list of predicate names",
+                found=repr(hidden),
+            )
+        return EmpiricalPrior(
+            tuple(states),
+            marginals,
+            source,
+            None if hidden is None else tuple(h.lower() for h in hidden),
+        )
 
 
 def load_prior(path: str | Path) -> EmpiricalPrior:
