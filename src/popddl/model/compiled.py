@@ -31,10 +31,23 @@ import numpy as np
 
 from popddl.diagnostics import Diagnostic, PopddlError
 from popddl.model.protocol import INIT, StepBatch
-from popddl.model.random import uniforms
+from popddl.model.random import mix64, uniforms
 
 _U1 = np.uint64(1)
 _CHUNK = 1 << 21  # elements of the (n, clauses, words) temporary in one pass
+
+
+_GOLDEN = np.uint64(0x9E3779B97F4A7C15)
+_SCALE = 1.0 / float(1 << 53)
+
+
+def pair_uniforms(seeds: np.ndarray, draws: np.ndarray) -> np.ndarray:
+    """Draw ``draws[i]`` of seed ``seeds[i]``: the value ``uniforms(seeds, ...)`` puts in
+    that column, computed for scattered (seed, draw) pairs only (tests check they agree)."""
+    with np.errstate(over="ignore"):
+        counters = (np.asarray(draws, dtype=np.uint64) + _U1) * _GOLDEN
+        bits = mix64(np.asarray(seeds, dtype=np.uint64) + counters)
+    return (bits >> np.uint64(11)).astype(np.float64) * _SCALE
 
 
 def ids_to_words(ids, words: int) -> np.ndarray:
@@ -52,38 +65,74 @@ def int_to_words(x: int, words: int) -> np.ndarray:
     return np.frombuffer(x.to_bytes(8 * words, "little"), dtype="<u8").astype(np.uint64)
 
 
+class ClauseSet:
+    """Conjunctive clauses ``(pos, neg)`` prepared for batched evaluation.
+
+    A clause holds when ``s & (pos | neg) == pos`` on every word. Evaluation runs word by
+    word and, per word, only over the clauses that mention it, so a 49-word state with
+    clauses of three literals costs about three word operations per clause, not 49.
+    """
+
+    __slots__ = ("never", "plan", "q")
+
+    def __init__(self, pos: np.ndarray, neg: np.ndarray):
+        self.q = pos.shape[0]
+        # a clause requiring a bit both set and clear (the packed form of "false")
+        self.never = (pos & neg).any(axis=1) if self.q else np.zeros(0, dtype=bool)
+        mask = pos | neg
+        self.plan = []
+        for k in range(pos.shape[1]):
+            col = mask[:, k]
+            nz = np.flatnonzero(col)
+            if len(nz) == 0:
+                continue
+            if len(nz) == self.q:
+                self.plan.append((k, None, col.copy(), pos[:, k].copy()))
+            else:
+                self.plan.append((k, nz, col[nz], pos[nz, k]))
+        if not self.never.any():
+            self.never = None
+
+    def sat(self, states: np.ndarray) -> np.ndarray:
+        """``bool (n, q)``: clause ``j`` holds in state ``i``."""
+        n = states.shape[0]
+        bad = np.zeros((n, self.q), dtype=np.uint64)
+        for k, idx, m, p in self.plan:
+            sw = states[:, k:k + 1]
+            if idx is None:
+                bad |= (sw & m) ^ p
+            else:
+                bad[:, idx] |= (sw & m) ^ p
+        ok = bad == 0
+        if self.never is not None:
+            ok &= ~self.never
+        return ok
+
+
 def clause_sat(states: np.ndarray, pos: np.ndarray, neg: np.ndarray) -> np.ndarray:
-    """``bool (n, q)``: clause ``j`` holds in state ``i``."""
-    n, w = states.shape
-    if pos.shape[0] == 0:
-        return np.zeros((n, 0), dtype=bool)
-    if w == 1:
-        s = states[:, :1]
-        return ((s & pos[:, 0]) == pos[:, 0]) & ((s & neg[:, 0]) == 0)
-    x = states[:, None, :]
-    return (((x & pos) == pos) & ((x & neg) == 0)).all(axis=2)
-
-
-def dnf_sat(states, pos, neg, starts, single: bool) -> np.ndarray:
-    """``bool (n, groups)``: some clause of each group holds; ``starts`` are group offsets
-    (every group has at least one clause)."""
-    sat = clause_sat(states, pos, neg)
-    if single:
-        return sat
-    return np.logical_or.reduceat(sat, starts, axis=1)
+    """``bool (n, q)``: clause ``j`` holds in state ``i`` (unprepared, for one-off use)."""
+    return ClauseSet(pos, neg).sat(states)
 
 
 @dataclass(slots=True)
 class _DNFBlock:
-    """Several DNFs packed together: clause arrays and the first clause of each DNF."""
+    """Several DNFs packed together: clause arrays and the first clause of each DNF
+    (every DNF has at least one clause)."""
 
     pos: np.ndarray
     neg: np.ndarray
     starts: np.ndarray
     single: bool
+    clauses: ClauseSet | None = None
 
     def eval(self, states: np.ndarray) -> np.ndarray:
-        return dnf_sat(states, self.pos, self.neg, self.starts, self.single)
+        """``bool (n, groups)``: some clause of each DNF holds."""
+        if self.clauses is None:
+            self.clauses = ClauseSet(self.pos, self.neg)
+        sat = self.clauses.sat(states)
+        if self.single:
+            return sat
+        return np.logical_or.reduceat(sat, self.starts, axis=1)
 
 
 @dataclass(slots=True)
@@ -217,6 +266,8 @@ class CompiledModel:
             self._intern_key(0, 0)
         self._contexts = [self._build_context(c) for c in range(len(self.schema_names) + 1)]
         self._dist_cache: dict = {}
+        self._pre_sets: dict = {}
+        self._part_sets: dict = {}
         self._atom_index = {n: i for i, n in enumerate(self.atom_names)}
         self._action_index = {n: i for i, n in enumerate(self.action_names)}
 
@@ -389,11 +440,17 @@ class CompiledModel:
             return self._pre.eval(s)
         return np.concatenate([self._pre.eval(s[i:i + step]) for i in range(0, n, step)], axis=0)
 
+    def _pre_set(self, action: int) -> ClauseSet:
+        cs = self._pre_sets.get(action)
+        if cs is None:
+            a0, a1 = self._pre_start[action], self._pre_end[action]
+            cs = self._pre_sets[action] = ClauseSet(self._pre.pos[a0:a1], self._pre.neg[a0:a1])
+        return cs
+
     def applicable_action(self, states: np.ndarray, action: int) -> np.ndarray:
         """``bool (n,)``: the precondition of one action."""
-        s = self._states(states)
-        a0, a1 = self._pre_start[action], self._pre_end[action]
-        return clause_sat(s, self._pre.pos[a0:a1], self._pre.neg[a0:a1]).any(axis=1)
+        sat = self._pre_set(action).sat(self._states(states))
+        return sat[:, 0] if sat.shape[1] == 1 else sat.any(axis=1)
 
     def is_terminal(self, states: np.ndarray) -> np.ndarray:
         s = self._states(states)
@@ -409,11 +466,15 @@ class CompiledModel:
         rew = self.out_reward[o0 + k].copy()
         p0, p1 = self.part_start[action], self.part_start[action + 1]
         if p1 > p0:
-            c0 = self._part_cond.starts[p0]
-            c1 = self._part_clause_end[p1 - 1]
-            sat = clause_sat(s, self._part_cond.pos[c0:c1], self._part_cond.neg[c0:c1])
-            starts = self._part_cond.starts[p0:p1] - c0
-            held = np.logical_or.reduceat(sat, starts, axis=1)
+            hit = self._part_sets.get(action)
+            if hit is None:
+                c0 = self._part_cond.starts[p0]
+                c1 = self._part_clause_end[p1 - 1]
+                hit = self._part_sets[action] = (
+                    ClauseSet(self._part_cond.pos[c0:c1], self._part_cond.neg[c0:c1]),
+                    self._part_cond.starts[p0:p1] - c0)
+            cs, starts = hit
+            held = np.logical_or.reduceat(cs.sat(s), starts, axis=1)
             active = held & (k[:, None] == self.part_outcome[p0:p1][None, :])
             m = active[:, :, None]
             add = add | np.bitwise_or.reduce(np.where(m, self.part_add[p0:p1][None], np.uint64(0)), axis=1)
@@ -424,7 +485,7 @@ class CompiledModel:
     def step(self, states: np.ndarray, action: int, seeds: np.ndarray) -> StepBatch:
         s = self._states(states)
         ctx = self._context(action)
-        u = uniforms(seeds, 1 + len(ctx.rules))
+        u = uniforms(seeds, 1)
         ok = self.applicable_action(s, action)
         o0, o1 = self.out_start[action], self.out_start[action + 1]
         k = np.minimum(np.searchsorted(self._out_cum[o0:o1], u[:, 0], side="right"), o1 - o0 - 1)
@@ -438,7 +499,7 @@ class CompiledModel:
         term = self.is_terminal(nxt)
         if self.goal_reward:
             rew = rew + np.where(term & ok, self.goal_reward, 0.0)
-        obs = self._sample_obs(nxt, ctx, u[:, 1:])
+        obs = self._sample_obs(nxt, ctx, seeds, 1)
         return StepBatch(nxt, rew.astype(np.float64), obs, term, k.astype(np.int32))
 
     def observe(self, states: np.ndarray, action: int, seeds: np.ndarray) -> np.ndarray:
@@ -446,20 +507,26 @@ class CompiledModel:
         ctx = self._context(action)
         # draw 0 of each seed picks the outcome in step; observations use draws 1.., so
         # step(...).observations == observe(step(...).next_states, action, same seeds)
-        u = uniforms(seeds, len(ctx.rules), offset=1)
-        return self._sample_obs(s, ctx, u)
+        return self._sample_obs(s, ctx, seeds, 1)
 
-    def _sample_obs(self, s: np.ndarray, ctx: _ObsContext, u: np.ndarray) -> np.ndarray:
+    def _sample_obs(self, s: np.ndarray, ctx: _ObsContext, seeds: np.ndarray, offset: int) -> np.ndarray:
+        """Each enabled rule ``j`` picks its branch with draw ``offset + j`` of the state's
+        seed; only enabled (state, rule) pairs are touched, so a context with thousands of
+        ground rules costs what its enabled rules cost."""
         n = s.shape[0]
-        m = len(ctx.rules)
-        if m == 0:
+        if len(ctx.rules) == 0:
             return np.zeros(n, dtype=np.int64)  # the empty observation is id 0 either way
-        en = ctx.cond.eval(s)  # (n, m)
-        choice = (u[:, :, None] >= ctx.cum[None, :, :]).sum(axis=2)  # (n, m)
-        ridx = np.arange(m)[None, :]
-        zero = np.uint64(0)
-        rep = np.bitwise_or.reduce(np.where(en[:, :, None], ctx.rep[ridx, choice], zero), axis=1)
-        val = np.bitwise_or.reduce(np.where(en[:, :, None], ctx.val[ridx, choice], zero), axis=1)
+        rows, cols = np.nonzero(ctx.cond.eval(s))
+        if len(rows) == 0:
+            return np.zeros(n, dtype=np.int64)
+        u = pair_uniforms(np.asarray(seeds, dtype=np.uint64)[rows], cols + offset)
+        choice = (u[:, None] >= ctx.cum[cols]).sum(axis=1)
+        starts = np.flatnonzero(np.r_[True, rows[1:] != rows[:-1]])
+        hit = rows[starts]
+        rep = np.zeros((n, self.obs_words), dtype=np.uint64)
+        val = np.zeros((n, self.obs_words), dtype=np.uint64)
+        rep[hit] = np.bitwise_or.reduceat(ctx.rep[cols, choice], starts, axis=0)
+        val[hit] = np.bitwise_or.reduceat(ctx.val[cols, choice], starts, axis=0)
         if self._nothing >= 0:
             w, b = self._nothing >> 6, np.uint64(self._nothing & 63)
             nbit = _U1 << b
@@ -471,15 +538,14 @@ class CompiledModel:
         return self._encode_rows(rep, val)
 
     def _pattern_dist(self, ctx_id: int, ctx: _ObsContext, pattern: tuple, drop_nothing=True) -> dict:
-        """Exact distribution {(rep, val): p} when the rules flagged in ``pattern`` fire."""
+        """Exact distribution {(rep, val): p} when the rules ``pattern`` (indices into the
+        context) fire and no other."""
         key = (ctx_id, pattern, drop_nothing)
         hit = self._dist_cache.get(key)
         if hit is not None:
             return hit
         dist = {(0, 0): 1.0}
-        for j, on in enumerate(pattern):
-            if not on:
-                continue
+        for j in pattern:
             nxt: dict = {}
             for (r0, v0), p0 in dist.items():
                 for p, r, v in ctx.branches[j]:
@@ -508,9 +574,13 @@ class CompiledModel:
         return dist
 
     def _patterns(self, s: np.ndarray, ctx: _ObsContext):
+        """The distinct sets of enabled rules over the batch, and each state's set."""
         en = ctx.cond.eval(s)
-        uniq, inv = np.unique(en, axis=0, return_inverse=True)
-        return [tuple(bool(x) for x in row) for row in uniq], inv.reshape(-1)
+        packed = np.packbits(en, axis=1)
+        keys = np.ascontiguousarray(packed).view(np.dtype((np.void, packed.shape[1]))).reshape(-1)
+        _, first, inv = np.unique(keys, return_index=True, return_inverse=True)
+        pats = [tuple(np.flatnonzero(en[i]).tolist()) for i in first]
+        return pats, inv.reshape(-1)
 
     def _ctx_id(self, action: int) -> int:
         return len(self._contexts) - 1 if action == INIT else int(self.action_schema[action])
@@ -524,9 +594,7 @@ class CompiledModel:
             return hit
         nb = (1 << self._nothing) if self._nothing >= 0 else 0
         groups: list[tuple[int, list[int]]] = []
-        for j, on in enumerate(pattern):
-            if not on:
-                continue
+        for j in pattern:
             scope = 0
             for _, r, _ in ctx.branches[j]:
                 scope |= r
@@ -542,7 +610,7 @@ class CompiledModel:
             groups = [*rest, (scope, sorted(merged))]
         out = []
         for scope, rules in groups:
-            sub = tuple(j in rules for j in range(len(pattern)))
+            sub = tuple(sorted(rules))
             out.append((scope, self._pattern_dist(ctx_id, ctx, sub, drop_nothing=False)))
         self._dist_cache[key] = out
         return out
