@@ -19,13 +19,12 @@ from dataclasses import replace
 from functools import lru_cache
 from pathlib import Path
 
-from lark import Lark, Token, Transformer, v_args
+from lark import Lark, Token, Tree
 from lark.exceptions import (
     UnexpectedCharacters,
     UnexpectedEOF,
     UnexpectedInput,
     UnexpectedToken,
-    VisitError,
 )
 
 from popddl.diagnostics import Diagnostic, PopddlError
@@ -45,7 +44,7 @@ def grammar() -> Lark:
         text,
         parser="lalr",
         lexer="contextual",
-        propagate_positions=True,
+        propagate_positions=False,
         maybe_placeholders=False,
     )
 
@@ -182,6 +181,49 @@ def parse_number(text: str) -> float:
 # Tree -> AST
 
 
+_STRUCTURAL = frozenset(
+    ["LP", "RP"]
+    + [
+        "K_" + k
+        for k in [
+            "REQUIREMENTS",
+            "TYPES",
+            "CONSTANTS",
+            "PREDICATES",
+            "OBSERVABLES",
+            "FUNCTIONS",
+            "ACTION",
+            "OBSERVATION",
+            "PARAMETERS",
+            "PRECONDITION",
+            "EFFECT",
+            "LAST_ACTION",
+            "CONDITION",
+            "DISTRIBUTION",
+            "DOMAIN",
+            "OBJECTS",
+            "INIT",
+            "INIT_BELIEF",
+            "GOAL",
+            "GOAL_REWARD",
+            "METRIC",
+        ]
+    ]
+)
+
+
+class _Meta:
+    """Where a rule matched: from its first to its last token (lark's Meta, cheaper)."""
+
+    __slots__ = ("column", "empty", "end_column", "end_line", "line", "start_pos")
+
+    def __init__(self, first: Token | None, last: Token | None):
+        self.empty = first is None
+        if first is not None:
+            self.line, self.column, self.start_pos = first.line, first.column, first.start_pos
+            self.end_line, self.end_column = last.end_line, last.end_column
+
+
 class _Empty:
     """``()`` where a precondition, effect, condition or goal may stand."""
 
@@ -196,18 +238,39 @@ class _BuildError(Exception):
         self.expected, self.found = expected, found
 
 
-@v_args(meta=True)
-class _Builder(Transformer):
+class _Builder:
+    """Bottom-up tree -> AST, one method per rule (called with the rule's meta and the
+    already-built children). A plain walk: lark's ``v_args`` wrappers cost a third of the
+    parse time on large domains."""
+
     def __init__(self, file: str, text: str):
-        super().__init__(visit_tokens=False)
         self.file = file
         self.text = text
         self.warnings: list[Diagnostic] = []
 
+    def transform(self, tree: Tree):
+        """(value, first token, last token) of ``tree``; positions come from the tokens."""
+        kids = []
+        first = last = None
+        for c in tree.children:
+            if type(c) is Tree:
+                value, f, t = self.transform(c)
+                if f is not None:
+                    first = first or f
+                    last = t
+                kids.append(value)
+            else:
+                first = first or c
+                last = c
+                if c.type not in _STRUCTURAL:
+                    kids.append(c)
+        value = getattr(self, tree.data)(_Meta(first, last), kids)
+        return value, first, last
+
     # -- helpers
 
     def span(self, meta) -> ast.Span | None:
-        if getattr(meta, "empty", True):
+        if meta.empty:
             return None
         return ast.Span(self.file, meta.line, meta.column, meta.end_line, meta.end_column - 1)
 
@@ -827,11 +890,8 @@ def parse_text(text: str, file: str = "<string>", dialect: str = "auto") -> ast.
         raise _syntax_error(exc, text, file) from None
     builder = _Builder(file, text)
     try:
-        defs = builder.transform(tree)
-    except VisitError as exc:
-        inner = exc.orig_exc
-        if not isinstance(inner, _BuildError):
-            raise
+        defs = builder.transform(tree)[0]
+    except _BuildError as inner:
         line, col = _line_col(text, inner.pos)
         raise PopddlError(
             Diagnostic(
