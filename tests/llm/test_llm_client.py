@@ -282,3 +282,27 @@ def test_caller_check_problems_are_repaired(server, make_client):
     client = make_client()
     assert client.ask("c", [user_message("predicates?")], Predicates, check=known) == Predicates(**GOOD)
     assert "unknown predicate 'flying'" in server.requests[1].body["messages"][-1]["content"]
+
+
+def test_nothing_listening_is_retried_then_m010():
+    import socket
+
+    with socket.socket() as sock:  # a port that was free a moment ago and has no listener
+        sock.bind(("127.0.0.1", 0))
+        port = sock.getsockname()[1]
+    sleeps: list[float] = []
+    client = LLMClient(LLMConfig(base_url=f"http://127.0.0.1:{port}/v1", max_retries=2,
+                                 backoff_base_sec=0.1, backoff_jitter=0.0, timeout_sec=2),
+                       sleep=sleeps.append)
+    with pytest.raises(PopddlError) as exc:
+        client.ask_text("s", [user_message("hi")])
+    assert codes(exc) == ["M010"] and "connection error" in exc.value.diagnostics[0].found
+    assert sleeps == [0.1, 0.2]
+
+
+def test_retry_after_is_capped_by_backoff_max(server, make_client):
+    server.enqueue(Reply.error(429, retry_after=3600))
+    server.on("q", Reply.text("ok"))
+    client = make_client(backoff_max_sec=5.0)
+    assert client.ask_text("s", [user_message("q")]) == "ok"
+    assert client.sleeps == [5.0]

@@ -173,6 +173,9 @@ class ReplayServer:
 
         class Handler(BaseHTTPRequestHandler):
             protocol_version = "HTTP/1.1"
+            # headers and body go out in separate writes; without this, Nagle's algorithm
+            # and the client's delayed ACK add about 40 ms to every reply
+            disable_nagle_algorithm = True
 
             def log_message(self, format, *args):  # keep test output quiet
                 pass

@@ -16,6 +16,7 @@ encoders, so no imaging library is needed.
 
 from __future__ import annotations
 
+import bisect
 import json
 import math
 import os
@@ -80,6 +81,7 @@ class VideoReader:
             self._container.close()
             raise llm_error("M051", "the file has no video stream", file=str(self.path))
         self._stream = self._container.streams.video[0]
+        self._keyframes: list[float] | None = None
         self.duration = self._duration()
 
     def __enter__(self) -> VideoReader:
@@ -102,6 +104,16 @@ class VideoReader:
         if self._container.duration is not None:
             return self._container.duration / 1_000_000  # av.time_base is microseconds
         raise llm_error("M051", "the video does not state its duration", file=str(self.path))
+
+    def _keyframe_times(self) -> list[float]:
+        """Timestamps of the video's keyframes, read from packet headers (no decoding)."""
+        if self._keyframes is None:
+            times = []
+            for packet in self._container.demux(self._stream):
+                if packet.is_keyframe and packet.pts is not None:
+                    times.append(float(packet.pts * self._stream.time_base))
+            self._keyframes = sorted(times)
+        return self._keyframes
 
     def check_span(self, start: float, end: float, *, where: tuple[str, ...] = ()) -> None:
         if not (math.isfinite(start) and math.isfinite(end)) or start < 0 or end < start \
@@ -128,13 +140,19 @@ class VideoReader:
         chosen: dict[int, Image] = {}
         time_base = self._stream.time_base
         try:
+            keyframes = self._keyframe_times()
             decoder = None
             previous = None
             current = None
             for index in order:
                 target = times[index]
-                # seek only when the target is far ahead; otherwise keep decoding forward
-                if decoder is None or current is None or target - current.time > 2.0:
+                # Seeking lands on the last keyframe before the target and decodes from
+                # there, so it only pays when that keyframe lies ahead of where the decoder
+                # already is; otherwise decoding on is cheaper (clips with long GOPs).
+                k = bisect.bisect_right(keyframes, target + 1e-6) - 1
+                keyframe = keyframes[k] if k >= 0 else 0.0
+                if decoder is None or current is None or current.time is None \
+                        or keyframe > current.time + 1e-6:
                     self._container.seek(int(max(0.0, target) / time_base), stream=self._stream,
                                          backward=True, any_frame=False)
                     decoder = self._container.decode(self._stream)
