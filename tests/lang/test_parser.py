@@ -236,3 +236,26 @@ def test_problem_follows_its_domain_in_the_same_file():
 def test_explicit_dialect_wins():
     pf = parse_text("(define (domain d) (:requirements :rewards))", dialect="po-pddl")
     assert pf.domains[0].dialect == "po-pddl" and not pf.diagnostics
+
+
+def test_keywords_are_names_where_no_keyword_can_stand():
+    text = """(define (domain d) (:types thing)
+      (:constants and all init prob - thing)
+      (:predicates (p ?x - thing) (domain ?x - thing))
+      (:action define :parameters () :precondition (p and)
+        :effect (and (p all) (not (p init)) (domain prob))))"""
+    d = parse_domain(text)
+    assert d.actions[0].name == "define"
+    assert d.actions[0].effect.effects[2] == ast.Atom("domain", (ast.Name("prob"),))
+    from popddl.lang import write
+
+    assert parse_domain(write(d)) == d
+
+
+def test_parse_domain_accepts_a_path(tmp_path):
+    f = tmp_path / "d.pddl"
+    f.write_text("(define (domain from-file))")
+    assert parse_domain(str(f)).name == "from-file"
+    assert parse_domain(f).name == "from-file"
+    with pytest.raises(PopddlError):
+        parse_domain("")

@@ -1019,6 +1019,8 @@ def parse_problem(source: str, file: str = "<string>", dialect: str = "auto") ->
 
 
 def _parse_source(source, file, dialect) -> ast.PddlFile:
-    if isinstance(source, Path) or ("(" not in source and Path(source).exists()):
+    if isinstance(source, Path) or (
+        "(" not in source and source.strip() and Path(source).is_file()
+    ):
         return parse_file(source, dialect=dialect)
     return parse_text(source, file=file, dialect=dialect)
