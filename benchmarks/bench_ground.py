@@ -1,7 +1,7 @@
 """Parse, ground and compile times for every reference file and example that grounds, for a
 generated large tabletop-like problem (about 10,000 ground actions), and kernel throughput.
 
-    python benchmarks/bench_ground.py [--blocks 60 --drawers 25] [--repeat 3]
+    python benchmarks/bench_ground.py [--blocks 80 --drawers 30] [--repeat 3]
 
 Figures are wall-clock on whatever machine runs this; the goal is grounding 10,000 ground
 actions in under 1 second.
@@ -158,8 +158,8 @@ def kernels(model, rng, n=10_000, repeat=5):
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--blocks", type=int, default=60)
-    ap.add_argument("--drawers", type=int, default=25)
+    ap.add_argument("--blocks", type=int, default=80)
+    ap.add_argument("--drawers", type=int, default=30)
     ap.add_argument("--repeat", type=int, default=3)
     args = ap.parse_args(argv)
     print("Figures from a shared machine (2 cores, other jobs running): treat them as indicative.")
@@ -201,14 +201,15 @@ def main(argv=None) -> int:
         print(f"  grounding without mutex synthesis: {no_mutex * 1e3:.1f} ms "
               f"({'under' if no_mutex < 1 else 'OVER'} the 1 s goal for {len(task.actions)} actions)")
         rng = np.random.default_rng(0)
-        for label, m in (("official (corrected)", models.get("po_pddl_official/problem_online.pddl (on_left removed)")),
-                         ("generated tabletop", model)):
+        for label, m, n in (
+                ("official (corrected)", models.get("po_pddl_official/problem_online.pddl (on_left removed)"), 10_000),
+                ("generated tabletop", model, 1_000)):
             if m is None:
                 continue
-            a, times = kernels(m, rng)
-            print(f"kernels on 10,000 states, {label}, action {m.action_name(a)}:")
+            a, times = kernels(m, rng, n=n)
+            print(f"kernels on {n:,} states, {label}, action {m.action_name(a)}:")
             for k, v in times.items():
-                print(f"  {k:18s} {v * 1e3:8.2f} ms  ({10_000 / (v * 1e3):8.0f} states/ms)")
+                print(f"  {k:18s} {v * 1e3:8.2f} ms  ({n / (v * 1e3):8.0f} states/ms)")
     return 0
 
 

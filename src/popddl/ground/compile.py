@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import itertools
+
 import numpy as np
 
 from popddl.ground.task import FactoredBelief, GroundTask, atom_text
@@ -11,10 +13,16 @@ _NOTHING = ("obs-nothing", "obs_nothing")
 
 
 def _masks(id_lists, words: int) -> np.ndarray:
+    """One ``uint64`` mask row per id list (vectorized: one scatter for all rows)."""
     out = np.zeros((len(id_lists), words), dtype=np.uint64)
-    for r, ids in enumerate(id_lists):
-        for i in ids:
-            out[r, i >> 6] |= np.uint64(1) << np.uint64(i & 63)
+    lens = np.fromiter((len(x) for x in id_lists), dtype=np.int64, count=len(id_lists))
+    total = int(lens.sum())
+    if total == 0:
+        return out
+    rows = np.repeat(np.arange(len(id_lists)), lens)
+    ids = np.fromiter(itertools.chain.from_iterable(id_lists), dtype=np.int64, count=total)
+    bits = np.left_shift(np.uint64(1), (ids & 63).astype(np.uint64))
+    np.bitwise_or.at(out, (rows, ids >> 6), bits)
     return out
 
 

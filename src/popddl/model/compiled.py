@@ -68,42 +68,88 @@ def int_to_words(x: int, words: int) -> np.ndarray:
 class ClauseSet:
     """Conjunctive clauses ``(pos, neg)`` prepared for batched evaluation.
 
-    A clause holds when ``s & (pos | neg) == pos`` on every word. Evaluation runs word by
-    word and, per word, only over the clauses that mention it, so a 49-word state with
-    clauses of three literals costs about three word operations per clause, not 49.
+    A clause holds when ``s & (pos | neg) == pos`` on every word. With few state words the
+    test runs word by word and, per word, only over the clauses that mention it. With many
+    words (large problems) short clauses are instead evaluated by gathering their literal
+    bits from the unpacked states, so a clause of three literals costs three lookups
+    whatever the state width; the few long clauses (e.g. an expanded ``forall``) keep the
+    word-wise test.
     """
 
-    __slots__ = ("never", "plan", "q")
+    __slots__ = ("long", "never", "plan", "pos_ids", "neg_ids", "q", "short", "words")
+
+    WORDWISE_MAX_WORDS = 4
+    SHORT_LITERALS = 6
 
     def __init__(self, pos: np.ndarray, neg: np.ndarray):
         self.q = pos.shape[0]
+        self.words = pos.shape[1]
         # a clause requiring a bit both set and clear (the packed form of "false")
-        self.never = (pos & neg).any(axis=1) if self.q else np.zeros(0, dtype=bool)
+        never = (pos & neg).any(axis=1) if self.q else np.zeros(0, dtype=bool)
+        self.never = never if never.any() else None
+        self.short = None
+        self.long = None
+        if self.words <= self.WORDWISE_MAX_WORDS or self.q == 0:
+            self.plan = self._word_plan(pos, neg)
+            return
+        bits_p = np.unpackbits(pos.view(np.uint8), axis=1, bitorder="little")
+        bits_n = np.unpackbits(neg.view(np.uint8), axis=1, bitorder="little")
+        np_, nn = bits_p.sum(axis=1), bits_n.sum(axis=1)
+        short = np.flatnonzero((np_ <= self.SHORT_LITERALS) & (nn <= self.SHORT_LITERALS))
+        long_ = np.flatnonzero((np_ > self.SHORT_LITERALS) | (nn > self.SHORT_LITERALS))
+        width = self.words * 64
+        # padding points at two extra columns: always true (pos) and always false (neg)
+        self.pos_ids = np.full((len(short), self.SHORT_LITERALS), width, dtype=np.int64)
+        self.neg_ids = np.full((len(short), self.SHORT_LITERALS), width + 1, dtype=np.int64)
+        for r, q in enumerate(short):
+            ip, ineg = np.flatnonzero(bits_p[q]), np.flatnonzero(bits_n[q])
+            self.pos_ids[r, : len(ip)] = ip
+            self.neg_ids[r, : len(ineg)] = ineg
+        self.short = short
+        self.long = long_
+        self.plan = self._word_plan(pos[long_], neg[long_]) if len(long_) else []
+
+    @staticmethod
+    def _word_plan(pos, neg):
+        q = pos.shape[0]
         mask = pos | neg
-        self.plan = []
+        plan = []
         for k in range(pos.shape[1]):
             col = mask[:, k]
             nz = np.flatnonzero(col)
             if len(nz) == 0:
                 continue
-            if len(nz) == self.q:
-                self.plan.append((k, None, col.copy(), pos[:, k].copy()))
+            if len(nz) == q:
+                plan.append((k, None, col.copy(), pos[:, k].copy()))
             else:
-                self.plan.append((k, nz, col[nz], pos[nz, k]))
-        if not self.never.any():
-            self.never = None
+                plan.append((k, nz, col[nz], pos[nz, k]))
+        return plan
 
-    def sat(self, states: np.ndarray) -> np.ndarray:
-        """``bool (n, q)``: clause ``j`` holds in state ``i``."""
-        n = states.shape[0]
-        bad = np.zeros((n, self.q), dtype=np.uint64)
-        for k, idx, m, p in self.plan:
+    @staticmethod
+    def _word_sat(states, plan, q):
+        bad = np.zeros((states.shape[0], q), dtype=np.uint64)
+        for k, idx, m, p in plan:
             sw = states[:, k:k + 1]
             if idx is None:
                 bad |= (sw & m) ^ p
             else:
                 bad[:, idx] |= (sw & m) ^ p
-        ok = bad == 0
+        return bad == 0
+
+    def sat(self, states: np.ndarray) -> np.ndarray:
+        """``bool (n, q)``: clause ``j`` holds in state ``i``."""
+        if self.short is None:
+            ok = self._word_sat(states, self.plan, self.q)
+        else:
+            n = states.shape[0]
+            bits = np.unpackbits(np.ascontiguousarray(states).view(np.uint8), axis=1, bitorder="little")
+            bits = np.concatenate([bits, np.ones((n, 1), np.uint8), np.zeros((n, 1), np.uint8)], axis=1)
+            bits = bits.view(bool)
+            ok = np.empty((n, self.q), dtype=bool)
+            if len(self.short):
+                ok[:, self.short] = bits[:, self.pos_ids].all(axis=2) & ~bits[:, self.neg_ids].any(axis=2)
+            if len(self.long):
+                ok[:, self.long] = self._word_sat(states, self.plan, len(self.long))
         if self.never is not None:
             ok &= ~self.never
         return ok
@@ -406,11 +452,13 @@ class CompiledModel:
         if self._packed:
             k = np.uint64(self.num_observables)
             return (rep[:, 0] | (val[:, 0] << k)).astype(np.int64)
-        both = np.concatenate([rep, val], axis=1)
-        uniq, inv = np.unique(both, axis=0, return_inverse=True)
+        both = np.ascontiguousarray(np.concatenate([rep, val], axis=1))
+        keys = both.view(np.dtype((np.void, both.shape[1] * 8))).reshape(-1)
+        _, first, inv = np.unique(keys, return_index=True, return_inverse=True)
+        w = self.obs_words
         ids = np.array([
-            self._intern_key(words_to_int(u[: self.obs_words]), words_to_int(u[self.obs_words:]))
-            for u in uniq], dtype=np.int64)
+            self._intern_key(words_to_int(both[i, :w]), words_to_int(both[i, w:])) for i in first],
+            dtype=np.int64)
         return ids[inv.reshape(-1)]
 
     # ------------------------------------------------------------------ protocol: kernels
