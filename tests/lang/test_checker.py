@@ -320,3 +320,19 @@ def test_marker_hint_only_when_rules_exist():
     text = """(define (domain d) (:predicates (last-action ?x)) (:observables (o))
   (:observation r :parameters () :distribution (o)))"""
     assert find(check(parse_text(text).domains[0]), "C060")
+
+
+# -- robustness: the learner builds arbitrary partial models; check must never crash
+
+from hypothesis import HealthCheck, given, settings  # noqa: E402
+
+from . import strategies as S  # noqa: E402
+
+
+@settings(max_examples=80, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(S.domains, S.problems)
+def test_check_never_crashes_on_generated_models(domain, problem):
+    for diags in (check(domain), check(domain, problem)):
+        for d in diags:
+            assert d.code.startswith("C") and d.severity in ("error", "warning", "hint")
+            assert d.breadcrumb  # always says where in the model
