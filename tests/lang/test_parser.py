@@ -233,6 +233,14 @@ def test_problem_follows_its_domain_in_the_same_file():
     assert pf.diagnostics[0].code == "P103"
 
 
+def test_problem_before_its_domain_still_follows_it():
+    pf = parse_text(
+        "(define (problem p) (:domain d)) (define (domain d) (:requirements :rewards))"
+    )
+    assert [type(x).__name__ for x in pf.definitions] == ["Problem", "Domain"]
+    assert [x.dialect for x in pf.definitions] == ["ppddl", "ppddl"]
+
+
 def test_explicit_dialect_wins():
     pf = parse_text("(define (domain d) (:requirements :rewards))", dialect="po-pddl")
     assert pf.domains[0].dialect == "po-pddl" and not pf.diagnostics

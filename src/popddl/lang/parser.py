@@ -764,7 +764,11 @@ def _choose_dialects(defs, dialect: str, file: str, warnings: list[Diagnostic]):
         return tuple(replace(d, dialect=dialect) for d in defs)
     out = []
     chosen_domain: dict[str, str] = {}
-    for d in defs:
+    # Domains first, so that a problem written before its domain still follows it.
+    order = sorted(range(len(defs)), key=lambda i: not isinstance(defs[i], ast.Domain))
+    results: dict[int, object] = {}
+    for i in order:
+        d = defs[i]
         found, why = detect_dialect(d)
         if isinstance(d, ast.Problem) and d.domain_name in chosen_domain:
             own = found
@@ -785,7 +789,8 @@ def _choose_dialects(defs, dialect: str, file: str, warnings: list[Diagnostic]):
             found = "po-pddl"
         if isinstance(d, ast.Domain):
             chosen_domain[d.name] = found
-        out.append(replace(d, dialect=found))
+        results[i] = replace(d, dialect=found)
+    out = [results[i] for i in range(len(defs))]
     return tuple(out)
 
 
