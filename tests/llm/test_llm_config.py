@@ -96,3 +96,16 @@ def test_missing_file_and_non_table(tmp_path):
     path.write_text("[1]")
     with pytest.raises(PopddlError, match="table of settings"):
         load_config(path, environ={})
+
+
+def test_endpoint_configured(tmp_path):
+    from popddl.llm.config import endpoint_configured
+
+    assert not endpoint_configured({})
+    assert endpoint_configured({"OPENAI_API_KEY": SECRET})  # the hosted endpoint
+    assert endpoint_configured({"POPDDL_LLM_BASE_URL": "http://localhost:8000/v1"})
+    path = tmp_path / "llm.toml"
+    path.write_text('base_url = "http://localhost:11434/v1"\n')
+    assert endpoint_configured({"POPDDL_LLM_CONFIG": str(path)})
+    path.write_text("base_url = = 1\n")
+    assert endpoint_configured({"POPDDL_LLM_CONFIG": str(path)})  # used, it reports M002

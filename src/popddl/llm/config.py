@@ -17,6 +17,7 @@ from typing import Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, SecretStr, ValidationError
 
+from popddl.diagnostics import PopddlError
 from popddl.llm.errors import line_col, llm_error
 
 Role = Literal["text", "vision"]
@@ -143,6 +144,18 @@ def load_config(
             found=found,
             **where,
         ) from None
+
+
+def endpoint_configured(environ: Mapping[str, str] | None = None) -> bool:
+    """Whether the settings name an endpoint to use: a base URL (a local or other server),
+    or an API key for the hosted one, from the environment or ``$POPDDL_LLM_CONFIG``.
+    A broken config file counts as configured, so using it reports the error."""
+    env = os.environ if environ is None else environ
+    try:
+        config = load_config(environ=env)
+    except PopddlError:
+        return True
+    return config.base_url is not None or config.key_value() is not None
 
 
 def _expected(field: str) -> str:
