@@ -108,11 +108,13 @@ def cup_then_drawer(name: str, *, pick_fails: int = 0, block_inside: bool = True
 
 @pytest.fixture
 def small_dataset(tmp_path) -> Path:
+    """Four episodes; the closed drawer is reported empty once (after placing the cup)
+    while the block is inside: the contradiction that makes ``in`` partially observable."""
     root = tmp_path / "demos"
-    cup_then_drawer("episode0").write(root)
-    cup_then_drawer("episode1", pick_fails=1).write(root)
-    cup_then_drawer("episode2", pick_fails=2).write(root)
-    cup_then_drawer("episode3").write(root)
+    for i, fails in enumerate((0, 1, 2, 0)):
+        sc = cup_then_drawer(f"episode{i}", pick_fails=fails)
+        sc.records[2]["visual_state"]["in(red_block,yellow_drawer)"] = 0
+        sc.write(root)
     return root
 
 

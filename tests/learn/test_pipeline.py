@@ -1,0 +1,269 @@
+"""The whole pipeline: run directory, resume, extend, text-only data, variants, the CLI."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from popddl.cli import main
+from popddl.diagnostics import PopddlError
+from popddl.lang import check, parse_file
+from popddl.learn import STAGES, LearnOptions, learn, learn_dataset
+from popddl.learn.analyze import compare
+
+from .conftest import AUTHORS, AUTHORS_DOMAIN, cup_then_drawer
+
+
+def action(domain, name):
+    return next(a for a in domain.actions if a.name == name)
+
+
+def text_of(node) -> str:
+    from popddl.lang import write
+
+    return write(node)
+
+
+# ---------------------------------------------------------------------------------------
+# the 29 simulated demonstrations
+
+
+def test_learned_domain_passes_check_and_has_the_papers_structure(learned_29):
+    domain = parse_file(learned_29.domain_path).domains[0]
+    assert not [d for d in check(domain) if d.is_error]
+    # the inter-action constraints
+    for side in ("left", "right"):
+        pre = text_of(action(domain, f"open_object_on_{side}").precondition)
+        assert "(forall (?v - cup) (not (in_front_of ?v ?arg0)))" in pre
+    place = text_of(action(domain, "place_object_on_top_of_object_on_right").precondition)
+    assert "(forall (?v - box) (not (on_top_of ?v ?arg1)))" in place
+    # stochastic block picking from the left drawer: a success mode and a no-change mode
+    pick = action(domain, "pick_up_object_in_object_on_left").effect
+    prob = next(e for e in pick.effects if e.__class__.__name__ == "Probabilistic")
+    weights = sorted(b.weight for b in prob.branches)
+    assert len(weights) == 2 and 0.2 < weights[0] < 0.8
+    assert any(b.effect.effects == () for b in prob.branches)  # the failure mode: (and)
+    # exactly the truly hidden predicates are observable
+    assert {o.name for o in domain.observables} == {"obs-nothing", "obs_has_dark_liquid", "obs_in"}
+    rules = {r.name: r for r in domain.observations}
+    assert rules["init_init_has_dark_liquid_true"].last_action == "init"
+    assert any(r.startswith("active_look_into_object_in_front_of") for r in rules)
+
+
+def test_run_directory_holds_every_stage_report_and_prior(learned_29):
+    run = learned_29.run_dir
+    for k, name in enumerate(STAGES, start=1):
+        doc = json.loads((run / "stages" / f"{k:02d}_{name}.json").read_text())
+        assert doc["stage"] == name and doc["data"]
+    report = json.loads((run / "report.json").read_text())
+    assert report["stages_run"] == list(STAGES)
+    assert report["stages_not_run"] == {}
+    assert report["counts"]["episodes"] == 29
+    assert set(report["timings_sec"]) >= set(STAGES)
+    assert report["observables"] == ["has_dark_liquid", "in"]
+    prior = json.loads((run / "initial_state_prior.json").read_text())
+    assert prior["hidden_predicates"] == ["has_dark_liquid", "in"]
+    assert len(prior["initial_states"]) == 29
+    assert all(f.startswith(("in(", "has_dark_liquid(")) for s in prior["initial_states"] for f in s)
+    assert 0.0 < prior["facts"]["has_dark_liquid(pink_cup)"] < 1.0
+    # the problem generator reads it
+    from popddl.problems import load_prior
+
+    loaded = load_prior(run / "initial_state_prior.json")
+    assert len(loaded.initial_states) == 29
+
+
+def test_analyze_against_the_worlds_true_model(learned_29, tmp_path):
+    from popddl.tabletop import reference_domain
+
+    ref = reference_domain()
+    ref_path = tmp_path / "reference.pddl"
+    ref_path.write_text(ref if isinstance(ref, str) else text_of(ref))
+    learned = parse_file(learned_29.domain_path).domains[0]
+    result = compare(learned, parse_file(ref_path).domains[0])
+    assert result["observables"]["missing"] == [] and result["observables"]["spurious"] == []
+    p = result["preconditions"]
+    assert p["found"] >= 5 * (p["missing"] + p["spurious"])
+    assert result["max_observation_error"] is not None and result["max_observation_error"] < 0.2
+
+
+def test_same_dataset_same_domain(tabletop_29, learned_29, tmp_path):
+    again = learn(tabletop_29, tmp_path / "again")
+    assert again.domain_text == learned_29.domain_text
+
+
+# ---------------------------------------------------------------------------------------
+# resume, extend
+
+
+def test_resume_from_a_stage_reuses_the_saved_outputs(small_dataset, tmp_path):
+    run = tmp_path / "run"
+    first = learn(small_dataset, run)
+    # an edited stage file is what the later stages see: drop every observable
+    path = run / "stages" / "06_observability.json"
+    doc = json.loads(path.read_text())
+    doc["data"]["observables"] = []
+    path.write_text(json.dumps(doc))
+    resumed = learn(small_dataset, run, from_stage="observation")
+    assert resumed.report["stages_reloaded"] == list(STAGES[:6])
+    assert resumed.report["stages_run"] == ["observation"]
+    assert "obs_in" in first.domain_text and "obs_in" not in resumed.domain_text
+
+
+def test_resume_with_an_edited_goal_that_a_step_contradicts(small_dataset, tmp_path):
+    run = tmp_path / "run"
+    learn(small_dataset, run)
+    path = run / "stages" / "02_grounding.json"
+    doc = json.loads(path.read_text())
+    doc["data"]["episodes"][2]["goal"].append({"fact": "open(yellow_drawer)", "value": False})
+    path.write_text(json.dumps(doc))
+    with pytest.raises(PopddlError) as exc:
+        learn(small_dataset, run, from_stage="reconstruction")
+    d = exc.value.diagnostics[0]
+    assert d.code == "L301" and d.breadcrumb == ("episode episode2", "step 3")
+    assert "open the yellow drawer" in d.found
+
+
+def test_resume_needs_the_earlier_outputs(small_dataset, tmp_path):
+    with pytest.raises(PopddlError) as exc:
+        learn(small_dataset, tmp_path / "empty", from_stage="operators")
+    assert exc.value.diagnostics[0].code == "L001"
+    assert exc.value.diagnostics[0].file.endswith("01_concepts.json")
+
+
+def test_corrupt_stage_file_is_a_located_error(small_dataset, tmp_path):
+    run = tmp_path / "run"
+    learn(small_dataset, run)
+    (run / "stages" / "03_reconstruction.json").write_text('{"stage": "reconstruction", "data": ')
+    with pytest.raises(PopddlError) as exc:
+        learn(small_dataset, run, from_stage="operators")
+    d = exc.value.diagnostics[0]
+    assert d.code == "L001" and d.line == 1
+
+
+def test_extend_updates_known_operators_and_learns_new_ones(small_dataset, tmp_path):
+    base = tmp_path / "base"
+    learn(small_dataset, base)
+    before = {p.name: p.read_bytes() for p in base.rglob("*") if p.is_file()}
+    more = tmp_path / "more"
+    for i in range(2):  # two more episodes with a successful first pick, then close
+        sc = cup_then_drawer(f"episode{i}")
+        sc.step("close the yellow drawer on the left", {"open(yellow_drawer)": 0}, duration=18)
+        sc.write(more)
+    # the source run's operators picked the block 4 times in 7 attempts
+    res = learn(more, tmp_path / "extended", extend=base)
+    ops = {o["name"]: o for o in res.report["operators"]}
+    assert ops["pick_up_object_in_object_on_left"]["instances"] == 9
+    assert ops["pick_up_object_in_object_on_left"]["success_probability"] == pytest.approx(6 / 9, abs=1e-6)
+    assert ops["close_object_on_left"]["instances"] == 0 or "close_object_on_left" in ops
+    assert "close_object_on_left" in res.domain_text
+    assert sorted(res.report["renamed_episodes"]) == ["episode0 -> episode0_2", "episode1 -> episode1_2"]
+    after = {p.name: p.read_bytes() for p in base.rglob("*") if p.is_file()}
+    assert before == after  # the source run is never modified
+
+
+def test_extend_refuses_to_write_into_the_source_run(small_dataset, tmp_path):
+    base = tmp_path / "base"
+    learn(small_dataset, base)
+    with pytest.raises(PopddlError) as exc:
+        learn(small_dataset, base, extend=base)
+    assert exc.value.diagnostics[0].code == "L003"
+
+
+# ---------------------------------------------------------------------------------------
+# the authors' text-only annotations
+
+
+def test_text_only_annotations_give_a_skeleton_with_the_authors_rewards(tmp_path):
+    res = learn(AUTHORS, tmp_path / "run")
+    assert set(res.report["stages_not_run"]) == {"reconstruction", "review", "observability", "observation"}
+    assert all("no scene data" in why for why in res.report["stages_not_run"].values())
+    mine = parse_file(res.domain_path).domains[0]
+    assert not [d for d in check(mine) if d.is_error]
+    theirs = parse_file(AUTHORS_DOMAIN).domains[0]
+    # same operator interfaces as the authors' learned domain
+    assert {a.name: [p.type for p in a.parameters] for a in mine.actions} == {
+        a.name: [p.type for p in a.parameters] for a in theirs.actions
+    }
+    result = compare(mine, theirs)
+    for row in result["operators"]:
+        assert row["reward"]["learned"] == pytest.approx(row["reward"]["reference"], abs=1e-6), row
+    ops = {o["name"]: o for o in res.report["operators"]}
+    assert ops["pick_up_object_in_object_on_left"]["success_probability"] == 0.636364
+    assert ops["pick_up_object_in_object_on_left"]["instances"] == 11
+    assert not (tmp_path / "run" / "initial_state_prior.json").exists()
+
+
+# ---------------------------------------------------------------------------------------
+# variants and encodings
+
+
+def test_marker_encoding_is_equivalent_for_analysis(small_dataset, tmp_path):
+    a = learn(small_dataset, tmp_path / "a")
+    b = learn(small_dataset, tmp_path / "b", LearnOptions(observation_encoding="marker"))
+    da = parse_file(a.domain_path).domains[0]
+    db = parse_file(b.domain_path).domains[0]
+    assert not [d for d in check(db) if d.is_error]
+    assert any(c.type == "last_action_marker" for c in db.constants)
+    assert all(r.last_action is None for r in db.observations)
+    result = compare(db, da)
+    assert result["preconditions"]["missing"] == result["preconditions"]["spurious"] == 0
+    assert result["max_probability_error"] == 0.0
+    assert result["max_observation_error"] == 0.0
+
+
+@pytest.mark.parametrize("variant", ["full", "open-pass", "no-active-obs", "deterministic"])
+def test_every_bench_variant_learns_a_checked_domain(small_dataset, tmp_path, variant):
+    res = learn_dataset(small_dataset, tmp_path / variant, variant=variant)
+    domain = parse_file(res.domain_path).domains[0]
+    assert not [d for d in check(domain) if d.is_error]
+    if variant == "deterministic":
+        assert not domain.observations and "(probabilistic" not in res.domain_text
+
+
+def test_unknown_variant(small_dataset, tmp_path):
+    with pytest.raises(PopddlError):
+        learn_dataset(small_dataset, tmp_path / "x", variant="magic")
+
+
+# ---------------------------------------------------------------------------------------
+# CLI
+
+
+def test_cli_learn_and_analyze(small_dataset, tmp_path, capsys):
+    run = tmp_path / "run"
+    assert main(["learn", str(small_dataset), "--out", str(run)]) == 0
+    out = capsys.readouterr().out
+    assert "learned 4 operators" in out and "partially observable: in" in out
+    assert (run / "domain.pddl").is_file() and (run / "report.json").is_file()
+    assert main(["learn", str(small_dataset), "--out", str(run), "--from-stage", "review", "--json"]) == 0
+    report = json.loads(capsys.readouterr().out)
+    assert report["stages_reloaded"] == ["concepts", "grounding", "reconstruction", "operators"]
+    assert main(["analyze", str(run / "domain.pddl"), "--reference", str(run / "domain.pddl"), "--json"]) == 0
+    result = json.loads(capsys.readouterr().out)
+    assert result["preconditions"]["missing"] == 0 and result["preconditions"]["spurious"] == 0
+    assert main(["analyze", str(run / "domain.pddl"), "--reference", str(AUTHORS_DOMAIN)]) == 0
+    assert "operators" in capsys.readouterr().out
+
+
+def test_cli_bad_dataset_is_a_located_error_not_a_traceback(tmp_path, capsys):
+    bad = tmp_path / "bad"
+    (bad / "episode0").mkdir(parents=True)
+    (bad / "episode0" / "annotations.json").write_text("{not json")
+    assert main(["learn", str(bad), "--out", str(tmp_path / "run")]) == 1
+    err = capsys.readouterr().err
+    assert "annotations.json:1" in err and "Traceback" not in err
+    assert not (tmp_path / "run" / "domain.pddl").exists()
+
+
+def test_cli_episode_without_steps(tmp_path, capsys):
+    root = tmp_path / "demos"
+    cup_then_drawer("episode0").write(root)
+    empty = cup_then_drawer("episode1")
+    empty.records = empty.records[:1]
+    empty.t = 0.0
+    empty.write(root)
+    assert main(["learn", str(root), "--out", str(tmp_path / "run")]) == 1
+    err = capsys.readouterr().err
+    assert "L101" in err and "episode episode1" in err
