@@ -118,6 +118,46 @@ class TabletopEnvironment:
         return out
 
 
+class DetReplanner:
+    """The UniDomain*-style planner: a deterministic, fully observable PDDL problem rebuilt
+    from the current perception at every step, solved by Monte Carlo tree search (UCT with
+    a uniform rollout policy, i.e. POMCP on a single known state).
+
+    Every perceived fact is taken at face value: 1 is true, 0 and unknown are false (a
+    fully observable model has no belief). Rebuilding and grounding the problem is part of
+    this method's planning time, as re-planning is for the paper's baseline.
+    """
+
+    def __init__(
+        self, domain, goal_text: str, env, agent_model, load_model, settings: dict, objects: dict
+    ):
+        self.domain = domain
+        self.goal = goal_text
+        self.env = env
+        self.agent_model = agent_model
+        self.load_model = load_model
+        self.settings = settings
+        self.objects = objects
+
+    def __call__(self, belief, rng):
+        from popddl.belief import ParticleBelief
+        from popddl.solvers.pomcp import Pomcp, PomcpConfig
+
+        visual = self.env.last_visual or dict(self.env.initial_scene.visual_state)
+        seen = {k: (1 if v == 1 else 0) for k, v in visual.items()}
+        scene = Scene.from_dict({"objects": self.objects, "visual_state": seen}, "perception")
+        gen = generate_problem(self.domain, scene, self.goal, None, partially_observable=())
+        with tempfile.TemporaryDirectory() as tmp:
+            path = Path(tmp) / "problem.pddl"
+            path.write_text(gen.text(), encoding="utf-8")
+            model = self.load_model(str(path), str(path))
+        tpm = self.settings["time_per_move"]
+        planner = Pomcp(model, PomcpConfig(c=100.0, depth=30, time_per_move=tpm, particles=1))
+        start = ParticleBelief.initial(model, 1, rng)
+        name = model.action_name(planner.plan(start, rng))
+        return self.agent_model.action_index(name)
+
+
 def s_adapt(settings: dict) -> bool:
     return bool(settings.get("adapt", True))
 
@@ -183,7 +223,7 @@ def run_trial(job, artifacts: dict) -> EpisodeResult:
         path = Path(tmp) / "problem.pddl"
         path.write_text(gen.text(), encoding="utf-8")
         model = load_model(str(path), str(path))
-    if s_adapt(job.settings):
+    if s_adapt(job.settings) and job.method.planner != "det-mcts":
         from popddl.execution.adaptation import AdaptedModel
 
         model = AdaptedModel(model)
@@ -191,15 +231,20 @@ def run_trial(job, artifacts: dict) -> EpisodeResult:
     s = job.settings
     from popddl.belief import ParticleBelief
 
-    planner = make_despot(
-        model,
-        K=s["K"],
-        D=s["D"],
-        rollout_depth=s["rollout_depth"],
-        time_per_move=s["time_per_move"],
-    )
-    agent = Agent(model, ParticleBelief.initial(model, max(s["K"], 1000), rng), planner, rng)
     env = TabletopEnvironment(world, task, RewardScheme(), HIDDEN_PREDICATES, scene_obs)
+    if job.method.planner == "det-mcts":
+        planner = DetReplanner(
+            domain, task.goal_pddl(world.state), env, model, load_model, s, dict(scene_obs.objects)
+        )
+    else:
+        planner = make_despot(
+            model,
+            K=s["K"],
+            D=s["D"],
+            rollout_depth=s["rollout_depth"],
+            time_per_move=s["time_per_move"],
+        )
+    agent = Agent(model, ParticleBelief.initial(model, max(s["K"], 1000), rng), planner, rng)
     trace = run_episode(agent, env, job.task.max_steps)
     goal = task.goal_holds(world.state)
     if env.reported and goal:

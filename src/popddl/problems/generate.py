@@ -122,7 +122,9 @@ def _validate_fact(fact: Fact, domain: ast.Domain, types: dict[str, str], ancest
     return None
 
 
-def _infer_groups(scene: Scene, hidden: list[Fact], prior: EmpiricalPrior):
+def _infer_groups(
+    scene: Scene, hidden: list[Fact], prior: EmpiricalPrior, seen_nowhere: set[str] = frozenset()
+):
     groups: list[tuple[str, tuple[Fact, ...]]] = []
     taken: set[Fact] = set()
     for c in scene.constraints:
@@ -156,7 +158,10 @@ def _infer_groups(scene: Scene, hidden: list[Fact], prior: EmpiricalPrior):
         if len(members) >= 2 and not slot_known_true:
             # A location group: the object is in exactly one of the places, unless some
             # demonstration began with it in none of them.
-            none_seen = any(all(s.get(m) == 0 for m in members) for s in prior.initial_states)
+            # An object the scene shows nowhere else is hidden in exactly one of the places.
+            none_seen = prefix[0] not in seen_nowhere and any(
+                all(s.get(m) == 0 for m in members) for s in prior.initial_states
+            )
             groups.append(("at_most_one" if none_seen else "exactly_one", tuple(members)))
         else:
             groups.extend(("independent", (m,)) for m in members)
@@ -330,7 +335,13 @@ def generate_problem(
             )
 
     factors = []
-    for kind, facts in _infer_groups(scene, hidden, prior):
+    # Objects whose fully observable whereabouts the scene reports, all false: seen nowhere.
+    about = {}
+    for f, v in scene.facts.items():
+        if f[0] not in partial and f[1] and f[1][0] in scene.objects and v is not None:
+            about[f[1][0]] = about.get(f[1][0], False) or v == 1
+    seen_nowhere = {o for o, anywhere in about.items() if not anywhere}
+    for kind, facts in _infer_groups(scene, hidden, prior, seen_nowhere):
         rows = _assignments(kind, len(facts))
         emp, evidence = _empirical(facts, rows, prior)
         uni = np.full(len(rows), 1.0 / len(rows))
