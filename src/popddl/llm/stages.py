@@ -224,7 +224,7 @@ class LLMBackend:
         answer = self.client.ask(
             "concepts",
             [system_message(render("system")),
-             user_message(render("concepts", episodes=_episodes_text(episodes)))],
+             user_message(render("concepts", episodes=describe_episodes(episodes)))],
             ConceptsAnswer, check=check,
         )
         has_scene = any(s.visual_state is not None or (
@@ -418,7 +418,9 @@ def _skeleton(record, path: str, concepts):
     )
 
 
-def _episodes_text(episodes) -> str:
+def describe_episodes(episodes) -> str:
+    """Demonstrations as prompt text: instruction, objects, steps with kind and outcome, and
+    scene descriptions where the data has them. ``episodes``: (record, path) pairs."""
     blocks = []
     for record, _ in episodes:
         lines = [f"Episode {record.episode_name}: \"{record.instruction}\""]
