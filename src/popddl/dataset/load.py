@@ -105,7 +105,7 @@ def load_episode(path: str | Path) -> EpisodeRecord:
                                      breadcrumb=(folder.name,), expected="a JSON object",
                                      found=_snippet(text, exc.pos))) from None
     episode_label = data.get("episode_name", folder.name) if isinstance(data, dict) else folder.name
-    step_spans = _step_positions(text)
+    step_spans = _LazySpans(text)  # scanning the text is slow: only done for an error
     try:
         record = EpisodeRecord.model_validate(data, strict=True)
     except ValidationError as exc:
@@ -177,6 +177,7 @@ def _check_episode(record: EpisodeRecord, file: Path, folder: Path, spans) -> No
             break
     previous_end = None
     previous_index = None
+    valid: set[str] = set()
     for i, step in enumerate(record.steps):
         if step.step_index == 0:
             if step.action_text is not None:
@@ -198,7 +199,7 @@ def _check_episode(record: EpisodeRecord, file: Path, folder: Path, spans) -> No
             at(i, "D004", f"step overlaps step {previous_index}",
                f"start_time_sec >= {previous_end}", f"{start}")
         previous_end, previous_index = end, step.step_index
-        problems.extend(_check_visual(step, record, file, name, spans, i))
+        problems.extend(_check_visual(step, record, file, name, spans, i, valid))
     if previous_end is not None and record.total_duration_sec + TIME_TOLERANCE < previous_end:
         at(None, "D005", "total_duration_sec is shorter than the steps",
            f">= {previous_end}", f"{record.total_duration_sec}")
@@ -208,33 +209,58 @@ def _check_episode(record: EpisodeRecord, file: Path, folder: Path, spans) -> No
             at(None, "D005", "total_frames does not match total_duration_sec * fps",
                f"about {frames:.0f}", f"{record.total_frames}")
     if record.steps and record.steps[0].step_index == 0:
-        problems.extend(_check_visual(record.steps[0], record, file, name, spans, 0))
+        problems.extend(_check_visual(record.steps[0], record, file, name, spans, 0, valid))
     if problems:
         raise PopddlError(problems)
 
 
-def _check_visual(step: StepRecord, record: EpisodeRecord, file: Path, name: str, spans, i):
+def _check_visual(step: StepRecord, record: EpisodeRecord, file: Path, name: str, spans, i,
+                  valid: set | None = None):
+    """D010 for malformed facts; ``valid`` remembers keys already accepted in this episode
+    (every step repeats the same keys, and large datasets have many steps)."""
     if step.visual_state is None:
         return []
     out = []
-    line, column = spans[i] if i < len(spans) else (None, None)
+
+    def bad(message: str, expected: str, key: str) -> None:
+        line, column = spans[i] if i < len(spans) else (None, None)
+        out.append(Diagnostic("error", "D010", message, file=str(file), line=line, column=column,
+                              breadcrumb=(name, f"step {step.step_index}"), expected=expected,
+                              found=repr(key)))
+
     for key in step.visual_state:
+        if valid is not None and key in valid:
+            continue
         m = FACT_KEY.match(key)
         if m is None:
-            out.append(Diagnostic("error", "D010", "malformed fact in visual_state",
-                                  file=str(file), line=line, column=column,
-                                  breadcrumb=(name, f"step {step.step_index}"),
-                                  expected="pred(arg1,arg2) or pred()", found=repr(key)))
+            bad("malformed fact in visual_state", "pred(arg1,arg2) or pred()", key)
             continue
-        if record.objects is not None and m[2]:
-            for arg in m[2].split(","):
-                if arg not in record.objects:
-                    out.append(Diagnostic("error", "D010", f"fact names an unknown object {arg!r}",
-                                          file=str(file), line=line, column=column,
-                                          breadcrumb=(name, f"step {step.step_index}"),
-                                          expected="an object listed in 'objects'",
-                                          found=repr(key)))
+        unknown = [a for a in (m[2].split(",") if m[2] else ())
+                   if record.objects is not None and a not in record.objects]
+        for arg in unknown:
+            bad(f"fact names an unknown object {arg!r}", "an object listed in 'objects'", key)
+        if not unknown and valid is not None:
+            valid.add(key)
     return out
+
+
+class _LazySpans:
+    """The steps' positions in the file, computed on first use."""
+
+    def __init__(self, text: str):
+        self._text = text
+        self._spans: list[tuple[int, int]] | None = None
+
+    def _get(self) -> list[tuple[int, int]]:
+        if self._spans is None:
+            self._spans = _step_positions(self._text)
+        return self._spans
+
+    def __len__(self) -> int:
+        return len(self._get())
+
+    def __getitem__(self, i: int) -> tuple[int, int]:
+        return self._get()[i]
 
 
 def _step_positions(text: str) -> list[tuple[int, int]]:

@@ -30,6 +30,7 @@ Every step draws the same number of uniforms from the Generator, so a replay is 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from functools import lru_cache
 
 import numpy as np
 
@@ -104,9 +105,15 @@ class SceneObservation:
 
 def ground_facts(state: WorldState) -> list[tuple[str, str, tuple[str, ...]]]:
     """Every ground fact of the vocabulary over the scene: ``(key, predicate, args)``."""
-    cups = state.of("cup")
-    blocks = state.of("block")
-    boxes = state.of("box")
+    return list(_facts_over(state.objects))
+
+
+@lru_cache(maxsize=64)
+def _facts_over(objects: tuple[str, ...]) -> tuple[tuple[str, str, tuple[str, ...]], ...]:
+    # The facts depend only on which objects are in the scene; scenes repeat, so cache.
+    cups = tuple(o for o in objects if category(o) == "cup")
+    blocks = tuple(o for o in objects if category(o) == "block")
+    boxes = tuple(o for o in objects if category(o) == "box")
     facts = [(fact_key("gripper_empty"), "gripper_empty", ())]
     for x in cups + blocks:
         facts.append((fact_key("gripper_holding", x), "gripper_holding", (x,)))
@@ -127,7 +134,7 @@ def ground_facts(state: WorldState) -> list[tuple[str, str, tuple[str, ...]]]:
         facts.append((fact_key("on_left", d), "on_left", (d,)))
     for d in DRAWERS:
         facts.append((fact_key("on_right", d), "on_right", (d,)))
-    return facts
+    return tuple(facts)
 
 
 def true_value(state: WorldState, predicate: str, args: tuple[str, ...]) -> int:
@@ -185,7 +192,7 @@ class Perception:
     def _visual_state(
         self, state: WorldState, outcome: SkillOutcome | None, rng: np.random.Generator
     ) -> dict[str, FactValue]:
-        facts = ground_facts(state)
+        facts = _facts_over(state.objects)
         # Two uniforms per fact, always: one for the report, one for visible errors.
         u = rng.random((len(facts), 2))
         looked_cup = looked_drawer = None
