@@ -33,13 +33,13 @@ def test_clause_sets_match_python(words):
     # dense states so that clauses do hold sometimes
     states = np.zeros((50, words), dtype=np.uint64)
     for i in range(50):
-        for c, (p, n) in enumerate(clauses[:50]):
+        for c, (p, _) in enumerate(clauses[:50]):
             if i == c:
                 states[i] = int_to_words(sum(1 << b for b in p), words)
     states |= rng.integers(0, 2**63, size=(50, words), dtype=np.uint64) & rng.integers(0, 2**63, size=(50, words), dtype=np.uint64)
     cs = ClauseSet(pos_m, neg_m)
     got = cs.sat(states)
-    assert (cs.short is not None) == (words > ClauseSet.WORDWISE_MAX_WORDS)
+    assert (cs.buckets is not None) == (words > ClauseSet.WORDWISE_MAX_WORDS)
     expect = np.array([[_python_sat(words_to_int(s), p, n) for p, n in clauses] for s in states])
     assert np.array_equal(got, expect)
     assert expect.any() and not expect.all()

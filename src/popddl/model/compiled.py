@@ -70,16 +70,15 @@ class ClauseSet:
 
     A clause holds when ``s & (pos | neg) == pos`` on every word. With few state words the
     test runs word by word and, per word, only over the clauses that mention it. With many
-    words (large problems) short clauses are instead evaluated by gathering their literal
-    bits from the unpacked states, so a clause of three literals costs three lookups
-    whatever the state width; the few long clauses (e.g. an expanded ``forall``) keep the
-    word-wise test.
+    words (large problems) clauses are instead evaluated by gathering their literal bits
+    from the unpacked states, in buckets of similar length, so a clause of three literals
+    costs three lookups whatever the state width.
     """
 
-    __slots__ = ("long", "never", "plan", "pos_ids", "neg_ids", "q", "short", "words")
+    __slots__ = ("buckets", "never", "plan", "q", "words")
 
     WORDWISE_MAX_WORDS = 4
-    SHORT_LITERALS = 6
+    _GATHER_BUDGET = 1 << 23  # elements of one (states, clauses, literals) temporary
 
     def __init__(self, pos: np.ndarray, neg: np.ndarray):
         self.q = pos.shape[0]
@@ -87,27 +86,56 @@ class ClauseSet:
         # a clause requiring a bit both set and clear (the packed form of "false")
         never = (pos & neg).any(axis=1) if self.q else np.zeros(0, dtype=bool)
         self.never = never if never.any() else None
-        self.short = None
-        self.long = None
+        self.buckets = None
+        self.plan = []
         if self.words <= self.WORDWISE_MAX_WORDS or self.q == 0:
             self.plan = self._word_plan(pos, neg)
             return
-        bits_p = np.unpackbits(pos.view(np.uint8), axis=1, bitorder="little")
-        bits_n = np.unpackbits(neg.view(np.uint8), axis=1, bitorder="little")
-        np_, nn = bits_p.sum(axis=1), bits_n.sum(axis=1)
-        short = np.flatnonzero((np_ <= self.SHORT_LITERALS) & (nn <= self.SHORT_LITERALS))
-        long_ = np.flatnonzero((np_ > self.SHORT_LITERALS) | (nn > self.SHORT_LITERALS))
+        lit_p, lit_n = self._literals(pos), self._literals(neg)
+
+        def cap(count):
+            return np.maximum(2, 1 << np.ceil(np.log2(np.maximum(count, 1))).astype(np.int64))
+
+        cnt_p = np.bincount(lit_p[0], minlength=self.q)
+        cnt_n = np.bincount(lit_n[0], minlength=self.q)
+        cap_p, cap_n = cap(cnt_p), cap(cnt_n)
         width = self.words * 64
-        # padding points at two extra columns: always true (pos) and always false (neg)
-        self.pos_ids = np.full((len(short), self.SHORT_LITERALS), width, dtype=np.int64)
-        self.neg_ids = np.full((len(short), self.SHORT_LITERALS), width + 1, dtype=np.int64)
-        for r, q in enumerate(short):
-            ip, ineg = np.flatnonzero(bits_p[q]), np.flatnonzero(bits_n[q])
-            self.pos_ids[r, : len(ip)] = ip
-            self.neg_ids[r, : len(ineg)] = ineg
-        self.short = short
-        self.long = long_
-        self.plan = self._word_plan(pos[long_], neg[long_]) if len(long_) else []
+        self.buckets = []
+        key = cap_p * (1 << 32) + cap_n
+        for k in np.unique(key):
+            rows = np.flatnonzero(key == k)
+            # padding points at two extra columns: always true (pos) and always false (neg)
+            pids = self._padded(lit_p, rows, int(cap_p[rows[0]]), width)
+            nids = self._padded(lit_n, rows, int(cap_n[rows[0]]), width + 1)
+            self.buckets.append((rows, pids, nids))
+
+    @staticmethod
+    def _literals(masks: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(clause, atom id) of every set bit, sorted by clause; only nonzero words are
+        unpacked."""
+        r, w = np.nonzero(masks)
+        if len(r) == 0:
+            return np.zeros(0, np.int64), np.zeros(0, np.int64)
+        bits = np.unpackbits(np.ascontiguousarray(masks[r, w]).view(np.uint8).reshape(-1, 8), axis=1, bitorder="little")
+        pair, bit = np.nonzero(bits)
+        return r[pair].astype(np.int64), (w[pair] * 64 + bit).astype(np.int64)
+
+    @staticmethod
+    def _padded(lits, rows: np.ndarray, width: int, pad: int) -> np.ndarray:
+        """Row ``i``: the literal atoms of clause ``rows[i]``, padded with ``pad``."""
+        out = np.full((len(rows), width), pad, dtype=np.int64)
+        clause, atom = lits
+        where = np.full(int(rows.max()) + 1 if len(rows) else 0, -1, dtype=np.int64)
+        where[rows] = np.arange(len(rows))
+        keep = clause <= (len(where) - 1)
+        clause, atom = clause[keep], atom[keep]
+        slot = where[clause]
+        keep = slot >= 0
+        clause, atom, slot = clause[keep], atom[keep], slot[keep]
+        if len(clause):
+            first = np.searchsorted(clause, clause)  # sorted by clause: each clause's first entry
+            out[slot, np.arange(len(clause)) - first] = atom
+        return out
 
     @staticmethod
     def _word_plan(pos, neg):
@@ -125,31 +153,28 @@ class ClauseSet:
                 plan.append((k, nz, col[nz], pos[nz, k]))
         return plan
 
-    @staticmethod
-    def _word_sat(states, plan, q):
-        bad = np.zeros((states.shape[0], q), dtype=np.uint64)
-        for k, idx, m, p in plan:
-            sw = states[:, k:k + 1]
-            if idx is None:
-                bad |= (sw & m) ^ p
-            else:
-                bad[:, idx] |= (sw & m) ^ p
-        return bad == 0
-
     def sat(self, states: np.ndarray) -> np.ndarray:
         """``bool (n, q)``: clause ``j`` holds in state ``i``."""
-        if self.short is None:
-            ok = self._word_sat(states, self.plan, self.q)
+        n = states.shape[0]
+        if self.buckets is None:
+            bad = np.zeros((n, self.q), dtype=np.uint64)
+            for k, idx, m, p in self.plan:
+                sw = states[:, k:k + 1]
+                if idx is None:
+                    bad |= (sw & m) ^ p
+                else:
+                    bad[:, idx] |= (sw & m) ^ p
+            ok = bad == 0
         else:
-            n = states.shape[0]
             bits = np.unpackbits(np.ascontiguousarray(states).view(np.uint8), axis=1, bitorder="little")
             bits = np.concatenate([bits, np.ones((n, 1), np.uint8), np.zeros((n, 1), np.uint8)], axis=1)
             bits = bits.view(bool)
             ok = np.empty((n, self.q), dtype=bool)
-            if len(self.short):
-                ok[:, self.short] = bits[:, self.pos_ids].all(axis=2) & ~bits[:, self.neg_ids].any(axis=2)
-            if len(self.long):
-                ok[:, self.long] = self._word_sat(states, self.plan, len(self.long))
+            for rows, pids, nids in self.buckets:
+                step = max(1, self._GATHER_BUDGET // max(1, pids.size))
+                for i in range(0, n, step):
+                    b = bits[i:i + step]
+                    ok[i:i + step, rows] = b[:, pids].all(axis=2) & ~b[:, nids].any(axis=2)
         if self.never is not None:
             ok &= ~self.never
         return ok
@@ -482,8 +507,7 @@ class CompiledModel:
     def applicable(self, states: np.ndarray) -> np.ndarray:
         s = self._states(states)
         n = s.shape[0]
-        q = self._pre.pos.shape[0]
-        step = max(1, _CHUNK // max(1, q * self.state_words))
+        step = max(1, _CHUNK // max(1, self._pre.pos.shape[0]))
         if n <= step:
             return self._pre.eval(s)
         return np.concatenate([self._pre.eval(s[i:i + step]) for i in range(0, n, step)], axis=0)
