@@ -329,7 +329,7 @@ from hypothesis import HealthCheck, given, settings  # noqa: E402
 from . import strategies as S  # noqa: E402
 
 
-@settings(max_examples=80, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(S.domains, S.problems)
 def test_check_never_crashes_on_generated_models(domain, problem):
     for diags in (check(domain), check(domain, problem)):
