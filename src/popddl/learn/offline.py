@@ -172,7 +172,24 @@ class _Arrays:
     touches: np.ndarray  # bool (T, F): step t+1 has some object of fact f among its args
 
 
+_ARRAY_CACHE: dict[int, tuple[EpisodeGrounding, tuple, _Arrays]] = {}
+
+
 def _arrays(ep: EpisodeGrounding, extra: list[str] = ()) -> _Arrays:
+    """The episode's readings as arrays; stages 3, 6 and 7 read the same episode, so the
+    arrays are kept (keyed by the episode object, which is immutable) for the process."""
+    key = tuple(extra)
+    hit = _ARRAY_CACHE.get(id(ep))
+    if hit is not None and hit[0] is ep and hit[1] == key:
+        return hit[2]
+    if len(_ARRAY_CACHE) > 200_000:
+        _ARRAY_CACHE.clear()
+    arr = _build_arrays(ep, extra)
+    _ARRAY_CACHE[id(ep)] = (ep, key, arr)
+    return arr
+
+
+def _build_arrays(ep: EpisodeGrounding, extra: list[str] = ()) -> _Arrays:
     keys: dict[str, None] = {}
     visuals = [ep.initial_visual] + [s.visual for s in ep.steps]
     for v in visuals:
@@ -197,6 +214,13 @@ def _arrays(ep: EpisodeGrounding, extra: list[str] = ()) -> _Arrays:
             covers[t, j] = all(a in args for a in fargs)
             touches[t, j] = any(a in args for a in fargs)
     return _Arrays(facts, parsed, index, readings, covers, touches)
+
+
+def _visual_keys(ep: EpisodeGrounding) -> set[str]:
+    keys = set(ep.initial_visual or ())
+    for s in ep.steps:
+        keys.update(s.visual or ())
+    return keys
 
 
 def _states_from(initial: np.ndarray, effects: list[dict[int, bool]]) -> np.ndarray:
@@ -451,7 +475,8 @@ class OfflineBackend:
     def _reconstruct(
         self, ep: EpisodeGrounding, hidden_preds: set[str] = frozenset()
     ) -> tuple[EpisodeTrajectory, list[Revision]]:
-        arr = _arrays(ep, [g.fact for g in ep.goal])
+        goal_facts = [g.fact for g in ep.goal]
+        arr = _arrays(ep, goal_facts if any(g not in _visual_keys(ep) for g in goal_facts) else ())
         R = arr.readings
         T, F = len(ep.steps), len(arr.facts)
         manip = np.array([s.kind == "manipulation" for s in ep.steps], dtype=bool)

@@ -49,10 +49,13 @@ def stage_path(run_dir: Path, name: str) -> Path:
 
 
 def save_stage(run_dir: Path, name: str, artifact: BaseModel) -> Path:
-    return atomic_write_json(
-        stage_path(run_dir, name),
-        {"stage": name, "schema_version": SCHEMA_VERSION, "data": artifact.model_dump(mode="json")},
+    # pydantic's own encoder: the large stages (thousands of episodes) stay cheap to save
+    text = (
+        f'{{"stage": "{name}", "schema_version": {SCHEMA_VERSION},\n"data": '
+        + artifact.model_dump_json(indent=1)
+        + "}\n"
     )
+    return atomic_write_text(stage_path(run_dir, name), text)
 
 
 def load_stage(run_dir: Path, name: str) -> BaseModel:
