@@ -180,3 +180,59 @@ def test_stage_names_are_checked(make_client):
         LLMBackend(make_client(), stages=("grounding", "efects"))
     with pytest.raises(PopddlError, match="need LLM grounding too"):
         LLMBackend(make_client(), stages=("concepts",))
+
+
+def test_visual_states_by_the_vlm_from_episode_videos(
+    server, make_client, dataset, tmp_path, monkeypatch
+):
+    """No perceived states and no descriptions, only ``video_head.mp4`` per episode: the
+    VLM is shown the frame at the end of each step and the domain again equals offline's."""
+    import json
+    import shutil
+
+    import av
+    import numpy as np
+
+    data, episodes, concepts, offline = dataset
+    video_only = tmp_path / "video_only"
+    shutil.copytree(data, video_only)
+    visuals = {}
+    for path in sorted(video_only.glob("*/annotations.json")):
+        doc = json.loads(path.read_text())
+        for step in doc["steps"]:
+            visuals[(doc["episode_name"], step["step_index"])] = step.pop("visual_state")
+        path.write_text(json.dumps(doc, indent=1))
+        with av.open(str(path.parent / "video_head.mp4"), mode="w") as container:
+            stream = container.add_stream("libx264", rate=2)
+            stream.width, stream.height, stream.pix_fmt = 32, 32, "yuv420p"
+            for i in range(int(doc["total_duration_sec"] * 2) + 1):
+                pixels = np.full((32, 32, 3), i % 200, np.uint8)
+                for packet in stream.encode(av.VideoFrame.from_ndarray(pixels, format="rgb24")):
+                    container.mux(packet)
+            for packet in stream.encode():
+                container.mux(packet)
+    server.on("Below are robot demonstrations", Reply.json(
+        concepts.model_dump(include={"types", "categories", "predicates", "operators"})))
+    for (name, index), visual in visuals.items():
+        server.on(f"Scene (episode {name}, after step {index}):", Reply.json({"facts": visual}))
+    for ep in offline.episodes:  # the offline goals, so both runs plan for the same goals
+        server.on(f"(episode {ep.name})", Reply.json(
+            {"goal": [{"fact": g.fact, "value": g.value} for g in ep.goal]}))
+    record_answers(server, offline)  # groundings (its goal rules are shadowed by the above)
+
+    backend = LLMBackend(make_client(vision_model="local-vlm"), cameras=("head",),
+                         stages=("concepts", "grounding", "goal", "visual_state"))
+    monkeypatch.setattr(pipeline, "get_backend", lambda name: backend)
+    ours = pipeline.learn(video_only, tmp_path / "llm_run",
+                          LearnOptions(backend="llm", domain_name="tabletop"))
+    monkeypatch.undo()
+    theirs = pipeline.learn(data, tmp_path / "offline_run", LearnOptions(domain_name="tabletop"))
+    assert ours.domain_text == theirs.domain_text
+    seen = [r for r in server.requests if "Scene (episode" in r.user_text]
+    assert len(seen) == sum(len(rec.steps) for rec, _ in episodes)
+    for request in seen:
+        assert request.body["model"] == "local-vlm"
+        parts = request.body["messages"][1]["content"]
+        assert [p["type"] for p in parts] == ["text", "image_url"]
+        assert parts[1]["image_url"]["url"].startswith("data:image/jpeg;base64,")
+        assert "shown in the images (head camera" in parts[0]["text"]

@@ -11,8 +11,10 @@ puts on the model are chosen with ``stages`` (default ``("grounding", "goal")``)
 ``goal``
     Stage 2 goal formulation (prompt ``goal``): the instruction as ground facts.
 ``visual_state``
-    Visual state parsing (prompt ``visual_state``, paper 4.2.1 a): a step that has a scene
-    description but no perceived ``visual_state`` gets one, fact by fact 1/0/unknown.
+    Visual state parsing (prompt ``visual_state``, paper 4.2.1 a): a step without a
+    perceived ``visual_state`` gets one, fact by fact 1/0/unknown, from its scene
+    description, or else by the VLM from the frames at the end of the step (the episode's
+    ``video_<camera>.mp4`` or frame manifest, see :mod:`popddl.llm.video`).
 
 Every answer is checked against what is known (operator and predicate names, arities, the
 episode's objects, argument types, step indices, the fact universe) and problems go back to
@@ -32,6 +34,8 @@ from __future__ import annotations
 
 import itertools
 import re
+from collections.abc import Sequence
+from pathlib import Path
 from typing import Literal, Optional
 
 from pydantic import BaseModel, ConfigDict
@@ -156,7 +160,16 @@ class LLMBackend:
 
     name = "llm"
 
-    def __init__(self, client: LLMClient, base=None, *, stages=("grounding", "goal")):
+    def __init__(
+        self,
+        client: LLMClient,
+        base=None,
+        *,
+        stages=("grounding", "goal"),
+        cameras: Sequence[str] = ("head", "wrist"),
+        frames_per_step: int = 1,
+        max_side: int | None = 768,
+    ):
         unknown = sorted(set(stages) - set(STAGES))
         if unknown:
             raise llm_error("M001", f"unknown LLM learning stage {unknown[0]!r}",
@@ -173,6 +186,11 @@ class LLMBackend:
         self.client = client
         self.base = base
         self.stages = tuple(stages)
+        # visual state parsing from frames, for steps with neither a perceived state nor a
+        # scene description: these cameras' videos (or frame manifests), if the folder has them
+        self.cameras = tuple(cameras)
+        self.frames_per_step = frames_per_step
+        self.max_side = max_side
 
     def usage(self) -> dict:
         """The client's accounting summary (calls and tokens per stage), for the report."""
@@ -227,9 +245,7 @@ class LLMBackend:
              user_message(render("concepts", episodes=describe_episodes(episodes)))],
             ConceptsAnswer, check=check,
         )
-        has_scene = any(s.visual_state is not None or (
-            "visual_state" in self.stages and s.scene_description)
-            for rec, _ in episodes for s in rec.steps)
+        has_scene = any(self._has_scene(rec, path) for rec, path in episodes)
         return Concepts(
             types=[TypeSpec(name=t.name, parent=t.parent) for t in answer.types],
             categories=dict(sorted(answer.categories.items())),
@@ -239,6 +255,19 @@ class LLMBackend:
                                     phrases=list(o.phrases)) for o in answer.operators],
             has_scene_data=has_scene,
         )
+
+    def _has_scene(self, record, path: str) -> bool:
+        """Whether the episode has, or this backend will produce, perceived states."""
+        if any(s.visual_state is not None for s in record.steps):
+            return True
+        if "visual_state" not in self.stages:
+            return False
+        if any(s.scene_description for s in record.steps):
+            return True
+        from popddl.llm.video import cameras
+
+        folder = Path(path) if Path(path).is_dir() else Path(path).parent
+        return bool(set(self.cameras) & set(cameras(folder)))
 
     # ------------------------------------------------------------------ stage 2
     def grounding(self, episodes, concepts, options):
@@ -263,10 +292,12 @@ class LLMBackend:
                          for s, c in zip(steps, choices, strict=True)]
             if "visual_state" in self.stages:
                 by_index = {s.step_index: s for s in record.steps}
+                frames = _LazyFrames(self, record, episode.source)
                 if episode.initial_visual is None and 0 in by_index:
-                    update["initial_visual"] = self._visual(episode, by_index[0], vocab)
+                    update["initial_visual"] = self._visual(episode, by_index[0], vocab, frames)
                 steps = [s if s.visual is not None else s.model_copy(update={
-                    "visual": self._visual(episode, by_index[s.index], vocab)}) for s in steps]
+                    "visual": self._visual(episode, by_index[s.index], vocab, frames)})
+                    for s in steps]
             update["steps"] = steps
             # without predicates there is nothing to say a goal with (a dataset without
             # scene data): keep the base backend's goal rather than ask for the impossible
@@ -278,10 +309,21 @@ class LLMBackend:
 
         return Grounding(episodes=self.client.map(one, skeletons))
 
-    def _visual(self, episode, step, vocab: _Vocabulary) -> dict[str, int | None] | None:
-        """The perceived state after ``step`` parsed from its scene description."""
-        if step.visual_state is not None or not step.scene_description:
+    def _visual(self, episode, step, vocab: _Vocabulary, frames) -> dict[str, int | None] | None:
+        """The perceived state after ``step``: parsed from its scene description, else by
+        the VLM from the frames at the end of the step (step 0: the first frame)."""
+        if step.visual_state is not None:
             return _normalized(step.visual_state)
+        images: list = []
+        if step.scene_description:
+            scene = step.scene_description
+        else:
+            images = frames.at(step.step_index)
+            if not images:
+                return None
+            scene = ("shown in the images (" + ", ".join(frames.cameras) + " camera, "
+                     + ("the start of the episode)" if step.step_index == 0
+                        else "at the end of the step)"))
         universe = vocab.universe(episode.objects)
 
         def check(answer: VisualStateAnswer) -> list[str]:
@@ -297,9 +339,9 @@ class LLMBackend:
             "visual_state",
             [system_message(render("system")),
              user_message(render("visual_state", facts="\n".join(universe),
-                                 episode=episode.name, step=step.step_index,
-                                 scene=step.scene_description))],
-            VisualStateAnswer, check=check,
+                                 episode=episode.name, step=step.step_index, scene=scene),
+                          images, detail=self.client.config.image_detail)],
+            VisualStateAnswer, check=check, role="vision" if images else "text",
         )
         # a fact the answer leaves out counts as not perceived, like an unknown reading
         return _normalized(answer.facts)
@@ -383,6 +425,37 @@ class LLMBackend:
 
 def _objects_text(objects: dict[str, str]) -> str:
     return "\n".join(f"- {name} - {category}" for name, category in sorted(objects.items()))
+
+
+class _LazyFrames:
+    """An episode's frames per step, decoded on first use (a text-only dataset never opens
+    a video)."""
+
+    def __init__(self, backend: LLMBackend, record, source: str):
+        self.backend = backend
+        self.record = record
+        self.folder = Path(source) if Path(source).is_dir() else Path(source).parent
+        self._frames: dict[str, dict[int, list]] | None = None
+
+    @property
+    def cameras(self) -> list[str]:
+        return list(self._load())
+
+    def _load(self) -> dict[str, dict[int, list]]:
+        if self._frames is None:
+            from popddl.llm.video import cameras, episode_frames
+
+            present = set(cameras(self.folder))
+            self._frames = {
+                camera: episode_frames(self.folder, self.record, camera,
+                                       per_step=self.backend.frames_per_step,
+                                       max_side=self.backend.max_side)
+                for camera in self.backend.cameras if camera in present
+            }
+        return self._frames
+
+    def at(self, step_index: int) -> list:
+        return [image for per in self._load().values() for image in per.get(step_index, [])]
 
 
 def _normalized(visual) -> dict[str, int | None] | None:
