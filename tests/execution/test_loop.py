@@ -71,7 +71,7 @@ def test_belief_conditions_on_observations_exactly():
 
 
 def test_dirichlet_posterior_moves_with_observed_modes():
-    ad = DirichletAdaptation(pseudo_count=10.0)
+    ad = DirichletAdaptation(pseudo_count=10.0)  # explicit: the test checks the arithmetic
     ad.register("pick(right)", [1.0, 0.0])
     assert ad.mean("pick(right)")[0] == pytest.approx(0.99 / 1.0, rel=1e-2)
     for _ in range(3):

@@ -152,7 +152,10 @@ class DetReplanner:
             path.write_text(gen.text(), encoding="utf-8")
             model = self.load_model(str(path), str(path))
         tpm = self.settings["time_per_move"]
-        planner = Pomcp(model, PomcpConfig(c=100.0, depth=30, time_per_move=tpm, particles=1))
+        sims = self.settings.get("trials")
+        planner = Pomcp(
+            model, PomcpConfig(c=100.0, depth=30, time_per_move=tpm, trials=sims, particles=1)
+        )
         start = ParticleBelief.initial(model, 1, rng)
         name = model.action_name(planner.plan(start, rng))
         return self.agent_model.action_index(name)
@@ -243,8 +246,10 @@ def run_trial(job, artifacts: dict) -> EpisodeResult:
             D=s["D"],
             rollout_depth=s["rollout_depth"],
             time_per_move=s["time_per_move"],
+            trials=s.get("trials"),
         )
-    agent = Agent(model, ParticleBelief.initial(model, max(s["K"], 1000), rng), planner, rng)
+    particles = s.get("particles", max(s["K"], 1000))
+    agent = Agent(model, ParticleBelief.initial(model, particles, rng), planner, rng)
     trace = run_episode(agent, env, job.task.max_steps)
     goal = task.goal_holds(world.state)
     if env.reported and goal:

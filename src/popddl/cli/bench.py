@@ -31,8 +31,28 @@ def _split(values: tuple[str, ...]) -> list[str] | None:
 @click.option("-K", "K", default=500, show_default=True, help="DESPOT scenarios")
 @click.option("--workers", default=None, type=int, help="processes (default: min(2, cores))")
 @click.option("--no-figure", is_flag=True, help="skip the figure")
+@click.option(
+    "--no-adapt", is_flag=True, help="plan without online adaptation of effect probabilities"
+)
+@click.option(
+    "--adaptation",
+    "adaptation_run",
+    is_flag=True,
+    help="also run the online-adaptation experiment (degraded right-drawer grasps)",
+)
 def bench(
-    tasks, methods, trials, seed, out_dir, as_json, time_per_move, K, workers, no_figure
+    tasks,
+    methods,
+    trials,
+    seed,
+    out_dir,
+    as_json,
+    time_per_move,
+    K,
+    workers,
+    no_figure,
+    no_adapt,
+    adaptation_run,
 ) -> None:
     """Generate demonstrations, learn, evaluate every method on every task, write results."""
     from rich.console import Console
@@ -51,6 +71,7 @@ def bench(
         out=out_dir,
         time_per_move=time_per_move,
         K=K,
+        extra={"adapt": not no_adapt},
     )
     if workers is not None:
         config.workers = max(1, workers)
@@ -69,7 +90,12 @@ def bench(
         disable=False,
     ) as progress:
         prep = progress.add_task("demonstrations + learning", total=1)
-        artifacts = prepare(config, out, chosen)
+        needed = list(chosen)
+        if adaptation_run and not any(m.domain_variant == "full" for m in needed):
+            from popddl.bench.methods import METHODS as _all
+
+            needed.append(_all["po-pddl"])
+        artifacts = prepare(config, out, needed)
         progress.update(prep, completed=1)
         bar = progress.add_task(f"trials ({config.workers} workers)", total=len(jobs))
         episodes = run_jobs(
@@ -86,6 +112,18 @@ def bench(
         else:
             err.print(
                 "matplotlib is not installed (pip install 'popddl[bench]'): no figure written"
+            )
+    if adaptation_run:
+        from popddl.bench.adaptation import run_adaptation
+
+        result = run_adaptation(artifacts, out, seed=seed, time_per_move=time_per_move)
+        written.append(out / "adaptation.json")
+        if (out / "adaptation.png").exists():
+            written.append(out / "adaptation.png")
+        for r in result["runs"]:
+            err.print(
+                f"adaptation run {r['trial']}: {r['right_grasp_failures']} failed right-drawer grasps, "
+                f"first left-drawer grasp at step {r['first_left_grasp_step']}, success {r['success']}"
             )
     if as_json:
         click.echo(json.dumps({"results": json_rows(rows)}, indent=2))

@@ -3,15 +3,15 @@
 Each outcome of an executed action maps to one symbolic effect mode, so the planner can
 recalibrate an operator's mode probabilities from what actually happens, without relearning
 the domain. We keep a **Dirichlet posterior per operator key** (a ground action such as
-``pick_up_object_in_object_on_right(blue_block, green_drawer)``, or its lifted schema when
-``lifted=True``): the prior is ``alpha_k = c * p_k`` with ``p`` the learned mode
-probabilities and ``c`` the pseudo-count (default 10, i.e. the learned model is worth ten
-observations); each observed mode ``k`` adds one to ``alpha_k``. The planner uses the
+``(pick_up_object_in_object_on_right blue_block green_drawer)``): the prior is
+``alpha_k = c * p_k`` with ``p`` the learned mode probabilities and ``c`` the pseudo-count
+(default 4: the learned model is worth four executions, about what the demonstrations
+hold per skill); each observed mode ``k`` adds one to ``alpha_k``. The planner uses the
 posterior mean ``alpha_k / sum(alpha)``.
 
-``c`` trades stability against speed of adaptation: with ``c = 10`` and a learned success
-rate of 1.0, three failures in a row bring the estimate to 10/13 = 0.77; with ``c = 2`` to
-0.4. A zero learned probability would make a mode impossible forever; the prior therefore
+``c`` trades stability against speed of adaptation: with ``c = 4`` and a learned success
+rate of 1.0, three failures in a row bring the estimate to 3.96/7 = 0.57; with ``c = 10``
+to 0.76. A zero learned probability would make a mode impossible forever; the prior therefore
 gives every mode at least ``floor`` (default 0.01) before scaling.
 """
 
@@ -24,7 +24,7 @@ import numpy as np
 
 @dataclass
 class DirichletAdaptation:
-    pseudo_count: float = 10.0
+    pseudo_count: float = 4.0
     floor: float = 0.01
     alpha: dict[str, np.ndarray] = field(default_factory=dict)
     prior: dict[str, np.ndarray] = field(default_factory=dict)
