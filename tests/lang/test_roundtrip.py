@@ -109,3 +109,17 @@ def test_generated_files_round_trip(defs, dialect):
     pf = ast.PddlFile(defs)
     _, back = roundtrip(pf, dialect)
     assert back == pf
+
+
+def test_write_file_is_atomic_and_refuses_bad_trees(tmp_path):
+    from popddl.lang import write_file
+
+    target = tmp_path / "out" / "d.pddl"
+    d = ast.Domain("d", predicates=(ast.PredicateDecl("p"),))
+    write_file(target, d)
+    assert parse_file(target).domains[0] == d
+    before = target.read_text()
+    with pytest.raises(ValueError):
+        write_file(target, ast.Domain("d", predicates=(ast.PredicateDecl("not"),)))
+    assert target.read_text() == before  # untouched
+    assert [p.name for p in target.parent.iterdir()] == ["d.pddl"]  # no temporary left

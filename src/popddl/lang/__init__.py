@@ -8,7 +8,7 @@ does both for files, ``write`` gives canonical text back.
 from popddl.lang import ast
 from popddl.lang.check import check, load
 from popddl.lang.parser import parse_domain, parse_file, parse_problem, parse_text
-from popddl.lang.writer import write
+from popddl.lang.writer import write, write_file
 
 __all__ = [
     "ast",
@@ -19,4 +19,5 @@ __all__ = [
     "parse_problem",
     "parse_text",
     "write",
+    "write_file",
 ]

@@ -17,6 +17,7 @@ import re
 from dataclasses import dataclass
 
 from popddl.lang import ast
+from popddl.util.io import atomic_write_text
 
 WIDTH = 88
 _NAME = re.compile(r"[a-z][a-z0-9_\-]*\Z")
@@ -306,3 +307,9 @@ def write(node) -> str:
     if isinstance(node, ast.Problem):
         return write_problem(node)
     return _fmt(_sexp(node), 0)
+
+
+def write_file(path, node) -> None:
+    """Write ``node`` canonically to ``path``; the text is built first and the file
+    replaced atomically, so a failure never leaves a partial file."""
+    atomic_write_text(path, write(node))
