@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-import shutil
 from pathlib import Path
 
 from popddl.llm.cli import main
@@ -12,7 +11,22 @@ from popddl.llm.testing import Reply
 from .conftest import TEST_KEY
 from .test_llm_video import frame_index, write_video
 
-REFERENCE = Path("/work/shared/reference/po_pddl_official/example_data")
+
+def write_episode(folder: Path) -> Path:
+    """A one-step episode in the authors' layout: step 0 (the initial scene), then 22.9 s."""
+    folder.mkdir(parents=True)
+    (folder / "annotations.json").write_text(json.dumps({
+        "episode_name": folder.name, "fps": 10, "total_frames": 229, "total_duration_sec": 22.9,
+        "instruction": "shut the left drawer",
+        "steps": [
+            {"step_index": 0, "start_time_sec": None, "end_time_sec": None,
+             "action_text": None, "extra_info": None},
+            {"step_index": 1, "step_name": "manipulation", "task_index": None,
+             "start_time_sec": 0.0, "end_time_sec": 22.9,
+             "action_text": "close the left drawer", "extra_info": None},
+        ],
+    }))
+    return folder
 
 
 def test_ping_over_http(server, monkeypatch, capsys):
@@ -62,8 +76,7 @@ def test_frames_writes_a_manifest_the_reader_accepts(tmp_path, capsys):
     from popddl.dataset.load import load_episode
     from popddl.llm.video import episode_frames
 
-    folder = tmp_path / "episode28"  # one 22.9 s step
-    shutil.copytree(REFERENCE / "episode28", folder)
+    folder = write_episode(tmp_path / "episode28")
     write_video(folder / "video_head.mp4", frames=23, fps=1)
     out = tmp_path / "out"
     assert main(["frames", str(folder), "--per-step", "2", "--out", str(out)]) == 0
@@ -75,8 +88,7 @@ def test_frames_writes_a_manifest_the_reader_accepts(tmp_path, capsys):
 
 
 def test_frames_span_longer_than_video_writes_nothing(tmp_path, capsys):
-    folder = tmp_path / "episode28"
-    shutil.copytree(REFERENCE / "episode28", folder)
+    folder = write_episode(tmp_path / "episode28")
     write_video(folder / "video_head.mp4", frames=10, fps=1)
     assert main(["frames", str(folder), "--out", str(tmp_path / "out")]) == 1
     err = capsys.readouterr().err
