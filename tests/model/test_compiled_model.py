@@ -272,3 +272,18 @@ def test_multiword_states_beyond_64_atoms():
     assert m.atoms_of(out.next_states[0]) == ["(on c0)", "(lit c69)"]
     assert out.terminal[0]
     assert m.applicable(s[None, :])[0].sum() == 2
+
+
+def test_set_outcome_probabilities(official):
+    m = load_model(OFFICIAL / "domain.pddl", corrected_official_problem(__import__("tempfile").mkdtemp()))
+    a = m.action_index("(pick_up_object_in_object_on_left blue_block yellow_drawer)")
+    assert m.num_outcomes(a) == 2 and m.action_key(a) == m.action_names[a]
+    assert m.outcome_probabilities(a) == pytest.approx([0.636364, 0.363636])
+    m.set_outcome_probabilities(a, [0.9, 0.1])
+    s = m.state_from_atoms(["(gripper_empty)", "(open yellow_drawer)", "(in blue_block yellow_drawer)"])
+    out = m.step(np.repeat(s[None, :], 20_000, axis=0), a, draw_seeds(np.random.default_rng(0), 20_000))
+    assert abs((out.outcomes == 0).mean() - 0.9) < 4.5 * np.sqrt(0.09 / 20_000)
+    assert m.successors(s[None, :], a)[1][0].tolist() == pytest.approx([0.9, 0.1])
+    assert check_model(m) == []
+    with pytest.raises(ValueError):
+        m.set_outcome_probabilities(a, [0.5, 0.2])

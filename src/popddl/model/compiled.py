@@ -767,6 +767,30 @@ class CompiledModel:
     def outcome_count(self, action: int) -> int:
         return int(self.out_start[action + 1] - self.out_start[action])
 
+    num_outcomes = outcome_count
+
+    def action_key(self, action: int) -> str:
+        """The key online adaptation counts outcomes under: the ground action's name."""
+        return self.action_names[action]
+
+    def outcome_probabilities(self, action: int) -> np.ndarray:
+        return self.out_prob[self.out_start[action]:self.out_start[action + 1]].copy()
+
+    def set_outcome_probabilities(self, action: int, probs) -> None:
+        """Replace one action's outcome distribution (online adaptation of effect
+        probabilities); ``probs`` must be a distribution over its outcomes."""
+        o0, o1 = self.out_start[action], self.out_start[action + 1]
+        p = np.asarray(probs, dtype=np.float64).reshape(-1)
+        if p.shape != (o1 - o0,) or (p < 0).any() or abs(p.sum() - 1.0) > 1e-6:
+            raise ValueError(
+                f"{self.action_names[action]} has {o1 - o0} outcomes; expected a distribution "
+                f"over them, got {p.tolist()}")
+        p = p / p.sum()
+        self.out_prob[o0:o1] = p
+        c = np.cumsum(p)
+        c[-1] = 1.0
+        self._out_cum[o0:o1] = c
+
     def rules_for(self, action: int) -> list[str]:
         return [self.rule_names[r] for r in self._context(action).rules]
 
