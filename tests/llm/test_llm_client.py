@@ -306,3 +306,22 @@ def test_retry_after_is_capped_by_backoff_max(server, make_client):
     client = make_client(backoff_max_sec=5.0)
     assert client.ask_text("s", [user_message("q")]) == "ok"
     assert client.sleeps == [5.0]
+
+
+def test_max_tokens_renamed_when_the_server_asks(server, make_client):
+    server.enqueue(Reply.error(400, "Unsupported parameter: 'max_tokens' is not supported with "
+                                    "this model. Use 'max_completion_tokens' instead."))
+    server.on("q", Reply.text("ok"))
+    client = make_client(max_tokens=256)
+    assert client.ask_text("s", [user_message("q")]) == "ok"
+    first, second = (r.body for r in server.requests)
+    assert first["max_tokens"] == 256 and "max_completion_tokens" not in first
+    assert second["max_completion_tokens"] == 256 and "max_tokens" not in second
+    assert client.sleeps == []
+
+
+def test_temperature_rejection_hints_at_the_setting(server, make_client):
+    server.enqueue(Reply.error(400, "Unsupported value: 'temperature' does not support 0.0"))
+    with pytest.raises(PopddlError) as exc:
+        make_client().ask_text("s", [user_message("q")])
+    assert codes(exc) == ["M011"] and "temperature = null" in exc.value.diagnostics[0].message

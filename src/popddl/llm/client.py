@@ -109,6 +109,7 @@ class LLMClient:
         self._sleep = sleep
         self._semaphore = threading.BoundedSemaphore(self.config.max_concurrency)
         self._mode = self.config.response_format
+        self._completion_tokens = False  # send max_tokens as max_completion_tokens
         self._openai = None
         self._openai_lock = threading.Lock()
         self._key_locks: dict[str, threading.Lock] = {}
@@ -294,6 +295,8 @@ class LLMClient:
     def _payload(self, model, messages, schema, params) -> dict[str, Any]:
         payload: dict[str, Any] = {"model": model, "messages": messages}
         payload.update({k: v for k, v in params.items() if v is not None})
+        if self._completion_tokens and "max_tokens" in payload:
+            payload["max_completion_tokens"] = payload.pop("max_tokens")
         if schema is None:
             return payload
         if self._mode == "json_schema":
@@ -345,12 +348,23 @@ class LLMClient:
                                 self._mode, _DOWNGRADE[self._mode])
                     self._mode = _DOWNGRADE[self._mode]
                     continue
+                elif status == 400 and params.get("max_tokens") is not None \
+                        and not self._completion_tokens \
+                        and "max_completion_tokens" in _error_text(exc):
+                    # newer OpenAI models take the limit under its newer name only
+                    self._completion_tokens = True
+                    continue
                 else:
+                    text = _error_text(exc)
+                    hint = ""
+                    if "temperature" in text.lower():
+                        hint = (" (this model may accept only its default temperature: set "
+                                "temperature = null to send none)")
                     raise llm_error(
                         "M011", f"stage {stage!r}: the server rejected the request "
-                        f"(HTTP {status}, not retried)",
+                        f"(HTTP {status}, not retried){hint}",
                         breadcrumb=self._where(stage),
-                        expected="a chat completion", found=f"HTTP {status}: {_error_text(exc)}",
+                        expected="a chat completion", found=f"HTTP {status}: {text}",
                         extra={"status": status},
                     ) from None
             last = str(failure)
