@@ -248,7 +248,8 @@ def test_overlapping_conditions_are_reported():
   (:observation no :parameters (?i - item ?b - box) :condition (flag)
     :distribution (not (seen ?i ?b)))"""
     [d] = obs_diags(rules)
-    assert d.severity == "warning" and "'yes' and 'no'" in d.message
+    assert d.severity == "warning" and "'yes' (reports (seen ?i ?b))" in d.message
+    assert "'no' (reports (not (seen ?i ?b)))" in d.message and points(d, "(seen ?i ?b)))")
 
 
 def test_last_action_contexts_separate_rules():
@@ -261,7 +262,7 @@ def test_last_action_contexts_separate_rules():
     anyway = rules + """
   (:observation c :parameters (?i - item ?b - box) :distribution (seen ?i ?b))"""
     [d] = obs_diags(anyway)
-    assert "'b' and 'c'" in d.message
+    assert "'b' (reports (not (seen ?i ?b)))" in d.message and "'c'" in d.message
 
 
 @pytest.mark.parametrize(("weights", "conflict"), [("0 1", False), ("0.01 0.99", True)])
@@ -336,3 +337,9 @@ def test_check_never_crashes_on_generated_models(domain, problem):
         for d in diags:
             assert d.code.startswith("C") and d.severity in ("error", "warning", "hint")
             assert d.breadcrumb  # always says where in the model
+
+
+def test_low_distribution_sum_warns_without_the_ppddl_hint():
+    body = "  (:observation r :parameters () :distribution (probabilistic 0.5 (beep)))"
+    ds = diags_of(body)
+    assert one(ds, "C022", "warning") and not find(ds, "C024")

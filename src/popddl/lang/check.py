@@ -355,7 +355,8 @@ class _Checker:
             for x in e.effects:
                 self.effect(x, scope, used, span, crumbs, kind)
         elif isinstance(e, ast.Probabilistic):
-            self.weights(e, span, crumbs)
+            # PPDDL has no observation model, so a low sum there is no hint of PPDDL
+            self.weights(e, span, crumbs, ppddl_hint=kind == "effect")
             for b in e.branches:
                 self.effect(b.effect, scope, used, b.span or span, crumbs, kind)
         elif kind == "distribution":
@@ -403,7 +404,7 @@ class _Checker:
                 found=f"({name})",
             )
 
-    def weights(self, p: ast.Probabilistic, span, crumbs, *, ppddl_residual=True) -> None:
+    def weights(self, p: ast.Probabilistic, span, crumbs, *, ppddl_hint=True) -> None:
         ppddl = self.dialect == "ppddl"
         total = 0.0
         for b in p.branches:
@@ -450,7 +451,7 @@ class _Checker:
                 expected="a sum of 1",
                 found=f"{total:.6g}",
             )
-            if total < WELL_BELOW:
+            if total < WELL_BELOW and ppddl_hint:
                 self.hint(
                     "C024",
                     "a sum well below 1 is PPDDL's residual 'no change' branch; "
@@ -1008,7 +1009,7 @@ class _ObservationConflicts:
                             continue
                         if self.conflict(r1, r2, a1, a2, conds[i][0], conds[j][1], i == j):
                             reported.add(key)
-                            self.report(r1, r2, a1 if not s1 else a2)
+                            self.report(r1, r2, a1, s1, a2)
 
     def conflict(self, r1, r2, a1, a2, c1, c2, same) -> bool:
         if len(a1.args) != len(a2.args):
@@ -1070,21 +1071,26 @@ class _ObservationConflicts:
                 return False
         return True
 
-    def report(self, r1, r2, neg_atom) -> None:
+    def report(self, r1, r2, a1, s1, a2) -> None:
+        def lit(a, sign):
+            text = _show_key(_key(a))
+            return text if sign else f"(not {text})"
+
+        first, second = lit(a1, s1), lit(a2, not s1)
         if r1 is r2:
             msg = (
-                f"two groundings of observation rule '{r1.name}' can report "
-                f"'{neg_atom.predicate}' true and false in the same step"
+                f"two groundings of observation rule '{r1.name}' can report {first} and "
+                f"{second} in the same step"
             )
         else:
             msg = (
-                f"observation rules '{r1.name}' and '{r2.name}' can report "
-                f"'{neg_atom.predicate}' true and false in the same step"
+                f"observation rules '{r1.name}' (reports {first}) and '{r2.name}' (reports "
+                f"{second}) can contradict each other in the same step"
             )
         self.c.warn(
             "C050",
-            msg + " (their conditions are not provably exclusive)",
-            r2.span or r1.span,
+            msg + "; their conditions are not provably exclusive",
+            a2.span or r2.span or r1.span,
             (self.c.dcrumb, f"observation '{r2.name}'", "distribution"),
         )
 
