@@ -287,3 +287,18 @@ def test_set_outcome_probabilities(official):
     assert check_model(m) == []
     with pytest.raises(ValueError):
         m.set_outcome_probabilities(a, [0.5, 0.2])
+
+
+@pytest.mark.parametrize("pair", [p for p in all_compiled() if "rectangle" not in p[0] and "blocksworld" not in p[0]],
+                         ids=lambda p: (p[1] or p[0]).split("/")[-1])
+def test_solver_conformance_check(pair):
+    from popddl.solvers.conformance import check_model as conformance
+
+    m = load_model(*pair)
+    assert conformance(m, np.random.default_rng(0), states=16, samples=2000) == []
+
+
+def test_solver_conformance_official(official):
+    from popddl.solvers.conformance import check_model as conformance
+
+    assert conformance(official, np.random.default_rng(1), states=16, samples=2000) == []

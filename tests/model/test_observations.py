@@ -165,3 +165,27 @@ def test_interned_ids_when_many_observables():
     for k in range(0, 300, 37):
         lik = m.observation_likelihood(states[k:k + 1], 0, int(obs[k]))
         assert lik[0] > 0
+
+
+@pytest.mark.parametrize("seed", range(20))
+def test_likelihood_matches_enumeration_on_random_domains(seed):
+    from ground.helpers import RandomDomain, reachable_states
+
+    rd = RandomDomain(seed)
+    d, p = parse_pair(rd.domain_text(), rd.problem_text())
+    m = compile_model(ground(d, p))
+    rng = np.random.default_rng(seed)
+    states = reachable_states(m, rng, limit=20)
+    for a in [INIT, *range(m.num_actions)]:
+        seen = set()
+        for s in states:
+            ids, probs = m.observation_distribution(s, a)
+            assert abs(probs.sum() - 1) < 1e-12
+            for i, q in zip(ids.tolist(), probs.tolist(), strict=True):
+                assert m.observation_likelihood(s[None, :], a, i)[0] == pytest.approx(q, abs=1e-12)
+            seen.update(ids.tolist())
+        # ids possible elsewhere but not in this state have likelihood 0 here
+        for s in states[:5]:
+            ids, _ = m.observation_distribution(s, a)
+            for i in seen - set(ids.tolist()):
+                assert m.observation_likelihood(s[None, :], a, i)[0] == 0.0
