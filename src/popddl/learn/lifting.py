@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import re
 from dataclasses import dataclass
+from functools import lru_cache
 
 from popddl.learn.data import learn_error
 
@@ -98,6 +99,19 @@ def lift_action(
     Raises L103 for a phrase that cannot be lifted: it mentions an object the episode does
     not have, or nothing is left to name the operator.
     """
+    key = tuple(sorted(objects.items())) if objects else None
+    result = _lift(text, key, tuple(nouns))
+    if isinstance(result[0], str):  # an error: (code, message, expected, found)
+        code, message, expected, found = result
+        raise learn_error(code, message, episode=episode, step=step, expected=expected, found=found)
+    lifted, cats = result
+    return lifted, dict(cats)
+
+
+@lru_cache(maxsize=1 << 14)
+def _lift(text: str, objects_key, nouns: tuple[str, ...]):
+    # the same phrases recur across thousands of episodes: lift each once
+    objects = dict(objects_key) if objects_key else None
     words = tokens(text)
     noun_set = frozenset(nouns) | frozenset((objects or {}).values())
     if objects:
@@ -110,13 +124,11 @@ def lift_action(
     if objects:
         stray = [w for i, w in enumerate(words) if i not in covered and w in noun_set]
         if stray:
-            raise learn_error(
+            return (
                 "L103",
                 "unknown action phrase: it mentions an object the episode does not have",
-                episode=episode,
-                step=step,
-                expected="one of the episode's objects: " + ", ".join(sorted(objects)),
-                found=f"'{stray[0]}' in {text!r}",
+                "one of the episode's objects: " + ", ".join(sorted(objects)),
+                f"'{stray[0]}' in {text!r}",
             )
     name_words: list[str] = []
     template_words: list[str] = []
@@ -141,18 +153,16 @@ def lift_action(
         i += 1
     name_words = [w for w in name_words if w not in ARTICLES]
     if not [w for w in name_words if w != "object"]:
-        raise learn_error(
+        return (
             "L103",
             "unknown action phrase: nothing is left to name the operator",
-            episode=episode,
-            step=step,
-            expected="a verb phrase such as 'open the yellow drawer on the left'",
-            found=repr(text),
+            "a verb phrase such as 'open the yellow drawer on the left'",
+            repr(text),
         )
     operator = "_".join(name_words)
     if operator[0].isdigit():
         operator = "do_" + operator
-    return LiftedAction(operator, tuple(args), " ".join(template_words)), categories
+    return LiftedAction(operator, tuple(args), " ".join(template_words)), tuple(categories.items())
 
 
 def is_perception(operator: str, step_name: str | None) -> bool:

@@ -602,7 +602,8 @@ class OfflineBackend:
             initial=[arr.facts[j] for j in np.nonzero(initial)[0]],
             initial_source=source,
             effects=[
-                [GroundLiteral(fact=arr.facts[j], value=v) for j, v in sorted(eff.items())]
+                # built here from validated data: skip pydantic's per-object validation
+                [GroundLiteral.model_construct(fact=arr.facts[j], value=v) for j, v in sorted(eff.items())]
                 for eff in effects
             ],
             states=[[arr.facts[j] for j in np.nonzero(row)[0]] for row in states],
@@ -1428,7 +1429,7 @@ def _replay(ep, traj, modes, initial):
         for fact, value in eff:
             (state.add if value else state.discard)(fact)
             touched.add(fact)
-        effects.append([GroundLiteral(fact=f, value=v) for f, v in sorted(eff)])
+        effects.append([GroundLiteral.model_construct(fact=f, value=v) for f, v in sorted(eff)])
         states.append(set(state))
     return states, effects, noop
 
