@@ -141,3 +141,24 @@ def test_twin_questions_in_flight_are_sent_once(server, make_client, tmp_path):
     assert server.request_count == 1
     stage = client.accounting.summary()["stages"]["s"]
     assert (stage["calls"], stage["cache_hits"], stage["http_requests"]) == (4, 3, 1)
+
+
+def test_unwritable_cache_is_m042(server, make_client, tmp_path, monkeypatch):
+    blocker = tmp_path / "not_a_dir"
+    blocker.write_text("a file where the cache directory should be")
+    with pytest.raises(PopddlError) as exc:
+        make_client(cache_dir=blocker)
+    assert exc.value.diagnostics[0].code == "M042"
+
+    import popddl.llm.cache as cache_module
+
+    def disk_full(path, data):
+        raise OSError(28, "No space left on device")
+
+    monkeypatch.setattr(cache_module, "atomic_write_json", disk_full)
+    server.on("q", Reply.text("fine"))
+    with pytest.raises(PopddlError) as exc:
+        make_client(cache_dir=tmp_path / "c").ask_text("goal", [user_message("q")])
+    d = exc.value.diagnostics[0]
+    assert d.code == "M042" and d.breadcrumb == ("stage goal",)
+    assert "No space left on device" in d.message

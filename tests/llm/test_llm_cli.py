@@ -94,3 +94,14 @@ def test_frames_span_longer_than_video_writes_nothing(tmp_path, capsys):
     err = capsys.readouterr().err
     assert "error[M052]" in err and "episode episode28 > step 1" in err
     assert not (tmp_path / "out").exists()
+
+
+def test_frames_unwritable_output_is_m055(tmp_path, capsys):
+    folder = write_episode(tmp_path / "episode28")
+    write_video(folder / "video_head.mp4", frames=23, fps=1)
+    (tmp_path / "out").mkdir()
+    (tmp_path / "out" / "frames_head").write_text("a file where the frames folder goes")
+    assert main(["frames", str(folder), "--out", str(tmp_path / "out")]) == 1
+    err = capsys.readouterr().err
+    assert "error[M055]" in err and "Traceback" not in err
+    assert not (tmp_path / "out" / "frames_head.json").exists()  # no manifest of missing frames

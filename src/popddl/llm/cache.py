@@ -59,6 +59,10 @@ class ResponseCache:
     def __init__(self, directory: str | os.PathLike, *, replay_only: bool = False):
         self.directory = Path(directory)
         self.replay_only = replay_only
+        if self.directory.exists() and not self.directory.is_dir():
+            raise llm_error("M042", "the cache directory is not a directory",
+                            file=str(self.directory), expected="a directory (or a new path)",
+                            found="a file")
 
     def __repr__(self) -> str:
         return f"ResponseCache({str(self.directory)!r}, replay_only={self.replay_only})"
@@ -117,7 +121,14 @@ class ResponseCache:
                 "model": answer.model,
             },
         }
-        return atomic_write_json(self.path_for(key), entry)
+        try:
+            return atomic_write_json(self.path_for(key), entry)
+        except OSError as exc:
+            raise llm_error(
+                "M042", f"cannot write the cache entry: {exc.strerror or exc}",
+                file=str(self.path_for(key)), breadcrumb=(f"stage {stage}",),
+                expected="a writable cache directory",
+            ) from None
 
     def __len__(self) -> int:
         if not self.directory.is_dir():

@@ -120,16 +120,26 @@ def frames(episode_dir: Path, camera: str, per_step: int, image_format: str, max
     suffix = ".jpg" if image_format == "jpeg" else ".png"
     manifest: list[list[str]] = []
     count = 0
-    for index in range(max(per) + 1):
-        names = []
-        for k, image in enumerate(per.get(index, [])):
-            name = f"frames_{camera}/step{index:02d}_{k}{suffix}"
-            atomic_write_bytes(out_dir / name, image.data)
-            names.append(name)
-            count += 1
-        manifest.append(names)
     target = manifest_path(out_dir, camera)
-    atomic_write_json(target, manifest)
+    current = target
+    try:
+        for index in range(max(per) + 1):
+            names = []
+            for k, image in enumerate(per.get(index, [])):
+                name = f"frames_{camera}/step{index:02d}_{k}{suffix}"
+                current = out_dir / name
+                atomic_write_bytes(current, image.data)
+                names.append(name)
+                count += 1
+            manifest.append(names)
+        current = target
+        # the manifest last: a manifest on disk always lists frames that are there
+        atomic_write_json(target, manifest)
+    except OSError as exc:
+        from popddl.llm.errors import llm_error
+
+        raise llm_error("M055", f"cannot write: {exc.strerror or exc}", file=str(current),
+                        expected="a writable output directory") from None
     click.echo(f"wrote {count} frames for {len(per)} steps and {target}")
 
 

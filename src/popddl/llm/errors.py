@@ -12,12 +12,14 @@ Requests:
 Cache:
     M040  replay-only mode and the request is not in the cache
     M041  cache entry unreadable or for another request
+    M042  cache entry cannot be written (directory not writable, disk full, ...)
 Images, video and frame manifests:
     M050  video file missing
     M051  video file unreadable or without a video stream
     M052  requested time span outside the video, or a step without a span
     M053  frame manifest invalid
     M054  image file missing or of an unsupported type
+    M055  output file (sampled frames, manifest) cannot be written
 Prompts:
     M060  prompt file not found
     M061  prompt template variable missing or unused
@@ -37,11 +39,13 @@ CODES: dict[str, str] = {
     "M030": "structured answer invalid after the repair budget",
     "M040": "cache miss in replay-only mode",
     "M041": "cache entry unreadable",
+    "M042": "cache entry cannot be written",
     "M050": "video file missing",
     "M051": "video file unreadable",
     "M052": "time span outside the video",
     "M053": "frame manifest invalid",
     "M054": "image file missing or unsupported",
+    "M055": "output file cannot be written",
     "M060": "prompt file not found",
     "M061": "prompt template variable missing or unused",
 }
