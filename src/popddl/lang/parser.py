@@ -1,7 +1,12 @@
 """Text -> AST for PO-PDDL, the paper's appendix dialect and PPDDL.
 
-One LALR grammar (``grammar.lark``) is built lazily once per process. A lark Transformer
-turns the parse tree into the frozen AST of :mod:`popddl.lang.ast`, with spans. Every
+One LALR grammar (``grammar.lark``) is built lazily once per process. A bottom-up builder
+(one method per grammar rule, in the style of a lark Transformer) turns the parse tree into
+the frozen AST of :mod:`popddl.lang.ast`, with spans. Positions are taken from the tokens
+the grammar keeps (parentheses, section keywords) rather than from lark's
+``propagate_positions``, and the walk is a plain recursion rather than ``v_args``-wrapped
+callbacks: together 2-3x faster on the authors' domain, with identical spans
+(``tests/lang/test_spans.py`` compares them node for node). Every
 syntax problem becomes a :class:`popddl.diagnostics.PopddlError` whose diagnostic carries
 file:line:column, a breadcrumb ("domain 'x' > action 'open' > effect"), what was expected
 in words, what was found and a stable ``P`` code.
