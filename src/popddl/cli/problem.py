@@ -13,31 +13,22 @@ def problem() -> None:
 
 
 def _tabletop_inputs(task_id: str, seed: int):
-    """Scene (as perceived at the start) and goal text of a tabletop task."""
-    try:
-        from popddl.tabletop import tasks as tt  # type: ignore[attr-defined]
-    except ImportError:
-        raise PopddlError(
-            Diagnostic(
-                "error",
-                "R040",
-                "--task needs the tabletop world (popddl.tabletop.tasks)",
-                expected="--scene SCENE.json --goal '(...)'",
-                found="no tabletop tasks",
-            )
-        ) from None
+    """The initial scene as the simulated VLM perceives it, and the task's goal condition."""
     import numpy as np
 
     from popddl.problems import Scene
+    from popddl.tabletop.tasks import get_task
+    from popddl.tabletop.world import World
 
-    task = tt.get_task(task_id)
+    task = get_task(task_id)
     rng = np.random.default_rng(seed)
-    world = task.make_world(rng)
-    obs = world.observe_initial()
+    state = task.sample_initial(rng)
+    obs = World(state, rng).observe_initial()
     scene = Scene.from_dict(
-        {"objects": dict(obs.objects), "visual_state": dict(obs.visual_state)}, f"task {task_id}"
+        {"objects": dict(obs.objects), "visual_state": dict(obs.visual_state)},
+        f"task {task_id} seed {seed}",
     )
-    return scene, task.goal
+    return scene, task.goal_pddl(state)
 
 
 @problem.command("generate")

@@ -15,14 +15,12 @@ other mode); without labels the success flag is logged but carries no evidence.
 from __future__ import annotations
 
 import json
-import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
-from popddl.execution.agent import as_planner
 from popddl.execution.feedback import Answer, FeedbackExhausted, ask_until_valid
 from popddl.problems.scene import fact_key, parse_fact
 from popddl.util.io import atomic_write_text
@@ -79,14 +77,15 @@ def execute(
     say: Callable[[str], None] = print,
     latency_cost: float = 1.0,
 ) -> ExecuteLog:
-    plan = as_planner(planner)
+    """The operator's loop: same belief semantics as :func:`popddl.execution.run_episode`."""
+    from popddl.execution.agent import Agent
+    from popddl.execution.environment import StepFeedback
+
+    agent = Agent(model, belief, planner, rng)
     observables = observable_names(model)
     log = ExecuteLog(Path(log_path) if log_path else None)
-    encode = getattr(model, "encode_observation", None)
     for t in range(1, max_steps + 1):
-        start = time.perf_counter()
-        action = int(plan(belief, rng))
-        elapsed = time.perf_counter() - start
+        action, elapsed = agent.plan()
         name = model.action_name(action)
         say(f"step {t}: proposed action {name}  (planned in {elapsed:.3f} s)")
         try:
@@ -94,24 +93,22 @@ def execute(
         except FeedbackExhausted:
             say("no more feedback: stopping")
             break
-        observation = None
-        if answer.observations:
-            if encode is None:
-                say("the model cannot encode observed literals; they are logged, not used")
-            else:
-                observation = int(
-                    encode([k if pos else f"not {k}" for pos, k in answer.observations])
-                )
-        outcome = _outcome_for(model, action, answer.success, belief, rng)
-        try:
-            belief = belief.update(
-                model, action, observation, rng, outcome=outcome, step=f"step {t}"
+        literals = [k if pos else f"not {k}" for pos, k in answer.observations]
+        outcome = _outcome_for(model, action, answer.success, agent.belief, rng)
+        warned = len(agent.warnings)
+        consulted, observation = agent.act_update(
+            action,
+            StepFeedback(success=answer.success, outcome=outcome),
+            lambda lits=literals: lits,
+            f"step {t}",
+        )
+        if literals and not consulted:
+            say(
+                "  the model has no observation rule for this action: the literals are logged, not used"
             )
-        except TypeError:
-            belief = belief.update(model, action, observation, outcome=outcome, step=f"step {t}")
-        summary = belief.summary(model) if hasattr(belief, "summary") else repr(belief)
-        if getattr(belief, "recovery", None) is not None:
-            say(f"warning: {belief.recovery.message}")
+        for w in agent.warnings[warned:]:
+            say(f"  warning: {w}")
+        summary = agent.describe()
         say(f"  belief: {summary}")
         log.add(
             {
@@ -122,7 +119,7 @@ def execute(
                 "latency_charge": -latency_cost * elapsed,
                 "feedback": {
                     "success": answer.success,
-                    "observations": [k if pos else f"not {k}" for pos, k in answer.observations],
+                    "observations": literals,
                     "source": answer.source,
                 },
                 "observation": None if observation is None else model.observation_name(observation),
@@ -130,7 +127,7 @@ def execute(
                 "belief": summary,
             }
         )
-        states = getattr(belief, "states", None)
+        states = getattr(agent.belief, "states", None)
         if states is not None and bool(np.all(model.is_terminal(states))):
             say("the belief says the task is over (goal reached or completion reported)")
             break
