@@ -5,7 +5,8 @@ One LALR grammar (``grammar.lark``) is built lazily once per process. A bottom-u
 the frozen AST of :mod:`popddl.lang.ast`, with spans. Positions are taken from the tokens
 the grammar keeps (parentheses, section keywords) rather than from lark's
 ``propagate_positions``, and the walk is a plain recursion rather than ``v_args``-wrapped
-callbacks: together 2-3x faster on the authors' domain, with identical spans
+callbacks: on the authors' domain the parse is about 1.5x faster and the tree-to-AST step
+about 4x faster, with identical spans
 (``tests/lang/test_spans.py`` compares them node for node). Every
 syntax problem becomes a :class:`popddl.diagnostics.PopddlError` whose diagnostic carries
 file:line:column, a breadcrumb ("domain 'x' > action 'open' > effect"), what was expected
