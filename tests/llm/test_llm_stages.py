@@ -236,3 +236,49 @@ def test_visual_states_by_the_vlm_from_episode_videos(
         assert [p["type"] for p in parts] == ["text", "image_url"]
         assert parts[1]["image_url"]["url"].startswith("data:image/jpeg;base64,")
         assert "shown in the images (head camera" in parts[0]["text"]
+
+
+def test_batched_visual_states_cut_calls_and_learn_the_same(
+    server, make_client, dataset, tmp_path, monkeypatch
+):
+    import json
+    import shutil
+
+    data, episodes, concepts, offline = dataset
+    text_only = tmp_path / "text_only"
+    shutil.copytree(data, text_only)
+    visuals: dict[str, list] = {}
+    for path in sorted(text_only.glob("*/annotations.json")):
+        doc = json.loads(path.read_text())
+        for step in doc["steps"]:
+            visual = step.pop("visual_state")
+            visuals.setdefault(doc["episode_name"], []).append((step["step_index"], visual))
+            step["scene_description"] = describe(visual)
+        path.write_text(json.dumps(doc, indent=1))
+    calls = 0
+    for name, states in visuals.items():
+        for start in range(0, len(states), 3):
+            chunk = states[start:start + 3]
+            calls += 1
+            server.on(f"Scenes of episode {name}:\n\nStep {chunk[0][0]} (", Reply.json(
+                {"steps": [{"step": i, "facts": v} for i, v in chunk]}))
+    server.on("Below are robot demonstrations", Reply.json(
+        concepts.model_dump(include={"types", "categories", "predicates", "operators"})))
+    for ep in offline.episodes:
+        server.on(f"(episode {ep.name})", Reply.json(
+            {"goal": [{"fact": g.fact, "value": g.value} for g in ep.goal]}))
+    record_answers(server, offline)
+
+    backend = LLMBackend(make_client(), visual_batch=3,
+                         stages=("concepts", "grounding", "goal", "visual_state"))
+    monkeypatch.setattr(pipeline, "get_backend", lambda name: backend)
+    ours = pipeline.learn(text_only, tmp_path / "run", LearnOptions(backend="llm",
+                                                                     domain_name="tabletop"))
+    monkeypatch.undo()
+    theirs = pipeline.learn(data, tmp_path / "offline", LearnOptions(domain_name="tabletop"))
+    assert ours.domain_text == theirs.domain_text
+    usage = backend.usage()["stages"]["visual_state"]
+    steps = sum(len(rec.steps) for rec, _ in episodes)
+    assert usage["calls"] == calls < steps
+    batch = next(r for r in server.requests if "Scenes of episode" in r.user_text)
+    assert batch.user_text.count("Step ") >= 2

@@ -102,6 +102,17 @@ class VisualStateAnswer(BaseModel):
     facts: dict[str, Optional[Literal[0, 1]]]
 
 
+class StepVisualState(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+    step: int
+    facts: dict[str, Optional[Literal[0, 1]]]
+
+
+class VisualStatesAnswer(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+    steps: list[StepVisualState]
+
+
 STAGES = ("concepts", "grounding", "goal", "visual_state")
 
 
@@ -169,6 +180,7 @@ class LLMBackend:
         cameras: Sequence[str] = ("head", "wrist"),
         frames_per_step: int = 1,
         max_side: int | None = 768,
+        visual_batch: int = 1,
     ):
         unknown = sorted(set(stages) - set(STAGES))
         if unknown:
@@ -191,6 +203,11 @@ class LLMBackend:
         self.cameras = tuple(cameras)
         self.frames_per_step = frames_per_step
         self.max_side = max_side
+        # steps per visual-state call: 1 asks per step (as the paper does); more lists the
+        # fact universe once for several scenes, which is most of the input tokens
+        if visual_batch < 1:
+            raise llm_error("M001", "visual_batch must be at least 1", found=str(visual_batch))
+        self.visual_batch = visual_batch
 
     def usage(self) -> dict:
         """The client's accounting summary (calls and tokens per stage), for the report."""
@@ -293,11 +310,14 @@ class LLMBackend:
             if "visual_state" in self.stages:
                 by_index = {s.step_index: s for s in record.steps}
                 frames = _LazyFrames(self, record, episode.source)
+                wanted = [s.index for s in steps if s.visual is None]
                 if episode.initial_visual is None and 0 in by_index:
-                    update["initial_visual"] = self._visual(episode, by_index[0], vocab, frames)
-                steps = [s if s.visual is not None else s.model_copy(update={
-                    "visual": self._visual(episode, by_index[s.index], vocab, frames)})
-                    for s in steps]
+                    wanted.insert(0, 0)
+                parsed = self._visuals(episode, [by_index[i] for i in wanted], vocab, frames)
+                if 0 in parsed:
+                    update["initial_visual"] = parsed[0]
+                steps = [s.model_copy(update={"visual": parsed[s.index]})
+                         if s.index in parsed else s for s in steps]
             update["steps"] = steps
             # without predicates there is nothing to say a goal with (a dataset without
             # scene data): keep the base backend's goal rather than ask for the impossible
@@ -308,6 +328,62 @@ class LLMBackend:
             return episode.model_copy(update=update)
 
         return Grounding(episodes=self.client.map(one, skeletons))
+
+    def _visuals(self, episode, records, vocab: _Vocabulary, frames) -> dict[int, dict | None]:
+        """Perceived states for these step records, ``visual_batch`` steps per call."""
+        if self.visual_batch == 1:
+            return {r.step_index: self._visual(episode, r, vocab, frames) for r in records}
+        out: dict[int, dict | None] = {}
+        askable = []
+        for record in records:
+            if record.visual_state is not None:
+                out[record.step_index] = _normalized(record.visual_state)
+            elif record.scene_description or frames.at(record.step_index):
+                askable.append(record)
+            else:
+                out[record.step_index] = None
+        for start in range(0, len(askable), self.visual_batch):
+            out.update(self._visual_batch(episode, askable[start:start + self.visual_batch],
+                                          vocab, frames))
+        return out
+
+    def _visual_batch(self, episode, records, vocab: _Vocabulary, frames) -> dict[int, dict]:
+        universe = vocab.universe(episode.objects)
+        known = set(universe)
+        images: list = []
+        scenes = []
+        for record in records:
+            when = "the initial scene" if record.step_index == 0 else f"after step {record.step_index}"
+            if record.scene_description:
+                scenes.append(f"Step {record.step_index} ({when}): {record.scene_description}")
+            else:
+                shown = frames.at(record.step_index)
+                numbers = ", ".join(str(len(images) + k + 1) for k in range(len(shown)))
+                images += shown
+                scenes.append(f"Step {record.step_index} ({when}): image(s) {numbers}")
+        wanted = [r.step_index for r in records]
+
+        def check(answer: VisualStatesAnswer) -> list[str]:
+            got = [s.step for s in answer.steps]
+            if got != wanted:
+                return [f"give one entry per scene, steps {wanted} in order; got {got}"]
+            problems = []
+            for entry in answer.steps:
+                for key in entry.facts:
+                    parsed = _parse_fact(key)
+                    if parsed is None or f"{parsed[0]}({','.join(parsed[1])})" not in known:
+                        problems.append(f"step {entry.step}: {key!r} is not one of the facts")
+            return problems
+
+        answer = self.client.ask(
+            "visual_state",
+            [system_message(render("system")),
+             user_message(render("visual_states", facts="\n".join(universe),
+                                 episode=episode.name, scenes="\n".join(scenes)),
+                          images, detail=self.client.config.image_detail)],
+            VisualStatesAnswer, check=check, role="vision" if images else "text",
+        )
+        return {entry.step: _normalized(entry.facts) for entry in answer.steps}
 
     def _visual(self, episode, step, vocab: _Vocabulary, frames) -> dict[str, int | None] | None:
         """The perceived state after ``step``: parsed from its scene description, else by
