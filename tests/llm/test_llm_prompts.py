@@ -6,15 +6,16 @@ from popddl.diagnostics import PopddlError
 from popddl.llm.prompts import load_prompt, prompt_names, render, render_template, variables
 
 STAGE_PROMPTS = {"concepts", "grounding", "goal", "effects", "initial_state", "review",
-                 "visual_state", "contradiction_check", "observables", "active_observation",
-                 "problem", "vlm_planner", "system", "repair", "structured_suffix"}
+                 "visual_state", "visual_states", "contradiction_check", "observables",
+                 "active_observation", "problem", "vlm_planner", "system", "repair",
+                 "structured_suffix"}
 
 
 def test_every_stage_has_one_prompt_file():
     assert set(prompt_names()) >= STAGE_PROMPTS
 
 
-@pytest.mark.parametrize("name", sorted(STAGE_PROMPTS))
+@pytest.mark.parametrize("name", prompt_names())
 def test_prompts_render_with_exactly_their_variables(name):
     names = variables(load_prompt(name))
     text = render(name, **{v: f"<{v}>" for v in names})
