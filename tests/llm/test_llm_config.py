@@ -109,3 +109,8 @@ def test_endpoint_configured(tmp_path):
     assert endpoint_configured({"POPDDL_LLM_CONFIG": str(path)})
     path.write_text("base_url = = 1\n")
     assert endpoint_configured({"POPDDL_LLM_CONFIG": str(path)})  # used, it reports M002
+
+
+def test_temperature_can_be_left_out():
+    assert load_config(environ={"POPDDL_LLM_TEMPERATURE": "null"}).temperature is None
+    assert load_config(environ={"POPDDL_LLM_TEMPERATURE": "0.7"}).temperature == 0.7

@@ -125,6 +125,10 @@ def load_config(
             origin[field] = "argument"
     if values.get("replay_only") in ("0", "false", "no", ""):
         values["replay_only"] = False
+    if isinstance(values.get("temperature"), str) and values["temperature"].lower() in (
+        "null", "none"
+    ):
+        values["temperature"] = None  # send no temperature
     try:
         return LLMConfig.model_validate(values)
     except ValidationError as exc:
