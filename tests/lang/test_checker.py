@@ -279,7 +279,7 @@ def test_two_groundings_of_one_rule():
     rules = """  (:observation r :parameters (?i - item ?b - box ?j - item) :condition (in ?j ?b)
     :distribution (probabilistic 0.5 (seen ?i ?b) 0.5 (not (seen ?i ?b))))"""
     [d] = obs_diags(rules)
-    assert "two groundings" in d.message
+    assert "one grounding or two" in d.message
 
 
 def test_forall_marker_pattern_is_exclusive():
@@ -343,3 +343,16 @@ def test_low_distribution_sum_warns_without_the_ppddl_hint():
     body = "  (:observation r :parameters () :distribution (probabilistic 0.5 (beep)))"
     ds = diags_of(body)
     assert one(ds, "C022", "warning") and not find(ds, "C024")
+
+
+def test_one_grounding_reporting_both_values_in_one_outcome():
+    # at ?x = a the single grounding emits (o a a) and (not (o a a)); C040 compares
+    # atoms syntactically and does not see it, the unification does
+    text = """(define (domain d)
+  (:constants a)
+  (:observables (o ?x ?y))
+  (:observation r :parameters (?x) :distribution (and (o ?x a) (not (o ?x ?x)))))"""
+    ds = check(parse_text(text).domains[0])
+    assert not find(ds, "C040")
+    [d] = find(ds, "C050")
+    assert "'r'" in d.message

@@ -965,23 +965,28 @@ class _ObservationConflicts:
         self.c = checker
 
     def emits(self, rule: ast.ObservationRule):
+        """(sign, atom, path) of every literal the rule can emit; ``path`` maps each
+        enclosing probabilistic to the branch taken (zero-weight branches never happen)."""
         out = []
+        counter = [0]
 
-        def walk(x):
+        def walk(x, path):
             if isinstance(x, ast.Atom):
-                out.append((True, x))
+                out.append((True, x, path))
             elif isinstance(x, ast.Not) and isinstance(x.arg, ast.Atom):
-                out.append((False, x.arg))
+                out.append((False, x.arg, path))
             elif isinstance(x, ast.AndEffect):
                 for y in x.effects:
-                    walk(y)
+                    walk(y, path)
             elif isinstance(x, ast.Probabilistic):
-                for b in x.branches:
+                counter[0] += 1
+                pid = counter[0]
+                for k, b in enumerate(x.branches):
                     if b.weight > 0:
-                        walk(b.effect)
+                        walk(b.effect, {**path, pid: k})
 
         if rule.distribution is not None:
-            walk(rule.distribution)
+            walk(rule.distribution, {})
         return out
 
     def run(self) -> None:
@@ -1000,18 +1005,20 @@ class _ObservationConflicts:
                 r2 = rules[j]
                 if not _contexts_meet(r1.last_action, r2.last_action):
                     continue
-                for s1, a1 in emitted[i]:
-                    for s2, a2 in emitted[j]:
+                for s1, a1, p1 in emitted[i]:
+                    for s2, a2, p2 in emitted[j]:
                         if s1 == s2 or a1.predicate != a2.predicate:
                             continue
                         key = (i, j, a1.predicate)
                         if key in reported:
                             continue
-                        if self.conflict(r1, r2, a1, a2, conds[i][0], conds[j][1], i == j):
+                        exclusive = any(p1[k] != p2[k] for k in p1.keys() & p2.keys())
+                        c1, c2 = conds[i][0], conds[j][1]
+                        if self.conflict(r1, r2, a1, a2, c1, c2, i == j, exclusive):
                             reported.add(key)
                             self.report(r1, r2, a1, s1, a2)
 
-    def conflict(self, r1, r2, a1, a2, c1, c2, same) -> bool:
+    def conflict(self, r1, r2, a1, a2, c1, c2, same, exclusive) -> bool:
         if len(a1.args) != len(a2.args):
             return False
         types = {p.name: p.type for p in r1.parameters}
@@ -1021,7 +1028,9 @@ class _ObservationConflicts:
             if not u.bind(t1, _rename(t2, "'")):
                 return False  # (a) the two atoms never coincide
         if same and all(u.find(p.name) == u.find(p.name + "'") for p in r1.parameters):
-            return False  # (b) one grounding: its branches are exclusive
+            # (b) one grounding: different branches of one probabilistic are exclusive,
+            # but two literals of one outcome (`(and (o ?x) (not (o ?y)))`, x = y) meet
+            return not exclusive
         return not self.disjoint(u, c1, c2)
 
     def disjoint(self, u: _Union, c1, c2) -> bool:
@@ -1079,8 +1088,8 @@ class _ObservationConflicts:
         first, second = lit(a1, s1), lit(a2, not s1)
         if r1 is r2:
             msg = (
-                f"two groundings of observation rule '{r1.name}' can report {first} and "
-                f"{second} in the same step"
+                f"observation rule '{r1.name}' can report {first} and {second} for the "
+                "same ground observable in one step (from one grounding or two)"
             )
         else:
             msg = (
