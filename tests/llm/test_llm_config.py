@@ -114,3 +114,9 @@ def test_endpoint_configured(tmp_path):
 def test_temperature_can_be_left_out():
     assert load_config(environ={"POPDDL_LLM_TEMPERATURE": "null"}).temperature is None
     assert load_config(environ={"POPDDL_LLM_TEMPERATURE": "0.7"}).temperature == 0.7
+
+
+def test_temperature_none_in_toml(tmp_path):
+    path = tmp_path / "llm.toml"
+    path.write_text('temperature = "none"\n')
+    assert load_config(path, environ={}).temperature is None
