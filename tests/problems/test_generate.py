@@ -183,3 +183,45 @@ def test_generated_text_round_trips_through_the_language(drawer_domain, drawer_s
     parsed = parse_text(gen.text(), "problem.pddl")
     assert parsed.domains[0] == gen.domain
     assert parsed.problems[0] == gen.problem
+
+
+def _with_holding(domain):
+    from dataclasses import replace
+
+    extra = ast.PredicateDecl("holding", (ast.TypedVar("x", "movable_item"),))
+    return replace(domain, predicates=(*domain.predicates, extra))
+
+
+def test_partially_observable_scene_values_are_not_trusted(drawer_domain, drawer_scene_dict):
+    # a passive glance reported the liquid and an empty drawer; the prior says these
+    # predicates are partially observable, so both stay hidden
+    drawer_scene_dict["visual_state"]["has_dark_liquid(pink_cup)"] = 1
+    drawer_scene_dict["visual_state"]["in(red_block,green_drawer)"] = 0
+    prior = EmpiricalPrior.from_dict({"facts": {}, "hidden_predicates": ["in", "has_dark_liquid"]})
+    gen = generate_problem(drawer_domain, Scene.from_dict(drawer_scene_dict), GOAL, prior)
+    assert ("has_dark_liquid", ("pink_cup",)) not in gen.certain
+    assert _factor(gen, ("has_dark_liquid", ("pink_cup",))).kind == "independent"
+    assert _factor(gen, ("in", ("red_block", "green_drawer"))).kind == "exactly_one"
+
+
+def test_object_seen_somewhere_is_in_no_hidden_place(drawer_domain, drawer_scene_dict):
+    domain = _with_holding(drawer_domain)
+    drawer_scene_dict["visual_state"]["holding(red_block)"] = 1
+    gen = generate_problem(
+        domain,
+        Scene.from_dict(drawer_scene_dict),
+        GOAL,
+        EmpiricalPrior.from_dict({"facts": {}, "hidden_predicates": ["in"]}),
+    )
+    assert not any(f.facts[0][1][0] == "red_block" for f in gen.factors)
+    assert ("holding", ("red_block",)) in gen.certain
+
+
+def test_object_seen_nowhere_is_hidden_in_exactly_one_place(drawer_domain, drawer_scene_dict):
+    domain = _with_holding(drawer_domain)
+    # a demonstration started with the block in no drawer, but this scene shows it nowhere
+    drawer_scene_dict["visual_state"]["holding(blue_block)"] = 0
+    states = [{"in(blue_block,green_drawer)": 0, "in(blue_block,yellow_drawer)": 0}]
+    prior = EmpiricalPrior.from_dict({"initial_states": states, "hidden_predicates": ["in"]})
+    gen = generate_problem(domain, Scene.from_dict(drawer_scene_dict), GOAL, prior)
+    assert _factor(gen, ("in", ("blue_block", "green_drawer"))).kind == "exactly_one"
