@@ -267,3 +267,24 @@ def test_cli_episode_without_steps(tmp_path, capsys):
     assert main(["learn", str(root), "--out", str(tmp_path / "run")]) == 1
     err = capsys.readouterr().err
     assert "L101" in err and "episode episode1" in err
+
+
+@pytest.mark.parametrize("seed", [1, 2, 3])
+def test_exactly_the_hidden_predicates_are_observable_across_seeds(tmp_path, seed):
+    demos = tmp_path / "demos"
+    assert main(["demos", "generate", "--out", str(demos), "--seed", str(seed)]) == 0
+    res = learn(demos, tmp_path / "run")
+    assert res.report["observables"] == ["has_dark_liquid", "in"]
+    assert res.report["unresolved"] == []
+
+
+def test_synthetic_fixture_is_seeded(tmp_path):
+    from popddl.learn.synthetic import generate
+
+    a = generate(tmp_path / "a", episodes=5, seed=3)
+    b = generate(tmp_path / "b", episodes=5, seed=3)
+    for k in range(5):
+        name = f"episode{k}/annotations.json"
+        assert (a / name).read_text() == (b / name).read_text()
+    res = learn(a, tmp_path / "run")
+    assert res.report["counts"]["episodes"] == 5
