@@ -324,4 +324,4 @@ def test_temperature_rejection_hints_at_the_setting(server, make_client):
     server.enqueue(Reply.error(400, "Unsupported value: 'temperature' does not support 0.0"))
     with pytest.raises(PopddlError) as exc:
         make_client().ask_text("s", [user_message("q")])
-    assert codes(exc) == ["M011"] and "temperature = null" in exc.value.diagnostics[0].message
+    assert codes(exc) == ["M011"] and 'temperature to "none"' in exc.value.diagnostics[0].message

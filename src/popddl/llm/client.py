@@ -359,7 +359,7 @@ class LLMClient:
                     hint = ""
                     if "temperature" in text.lower():
                         hint = (" (this model may accept only its default temperature: set "
-                                "temperature = null to send none)")
+                                'temperature to "none" to send none)')
                     raise llm_error(
                         "M011", f"stage {stage!r}: the server rejected the request "
                         f"(HTTP {status}, not retried){hint}",
