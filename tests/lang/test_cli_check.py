@@ -22,6 +22,7 @@ def test_valid_example_exits_0_with_summary():
     r = run(EXAMPLES / "hidden-item/domain.pddl", EXAMPLES / "hidden-item/problem.pddl")
     assert r.exit_code == 0, r.output
     assert "observation rules:" in r.output and "ok: 0 error(s)" in r.output
+    assert "po-pddl (:observables section, :observation rules" in r.output
 
 
 def test_json_shape():
@@ -83,6 +84,8 @@ def test_dialect_option_changes_the_verdict():
     ppddl = json.loads(run(tiger, problem, "--json", "--dialect", "ppddl").output)
     assert "C024" in {d["code"] for d in auto["diagnostics"]}
     assert ppddl["summary"]["dialect"] == "ppddl" and not ppddl["diagnostics"]
+    assert ppddl["summary"]["dialect_reason"] == "--dialect"
+    assert auto["summary"]["dialect_reason"].startswith("default")
 
 
 def test_main_returns_exit_codes(capsys):

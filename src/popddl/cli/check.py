@@ -13,12 +13,21 @@ import click
 from popddl.diagnostics import Diagnostic, has_errors
 
 
-def _summary(domain, problem) -> dict:
+def _summary(domain, problem, dialect: str) -> dict:
     if domain is None:
         return {}
+    from popddl.lang.parser import detect_dialect
+
+    if dialect != "auto":
+        why = "--dialect"
+    else:
+        found, why = detect_dialect(domain)
+        if found is None:
+            why = f"default ({why})"
     out = {
         "domain": domain.name,
         "dialect": domain.dialect,
+        "dialect_reason": why,
         "types": len(domain.types),
         "constants": len(domain.constants),
         "predicates": len(domain.predicates),
@@ -122,7 +131,7 @@ def check(domain_path, problem_path, as_json, dialect) -> None:
 
     domain, problem, diags = analyze(domain_path, problem_path, dialect=dialect)
     diags = list(diags)
-    summary = _summary(domain, problem)
+    summary = _summary(domain, problem, dialect)
     if problem is not None and not has_errors(diags):
         summary.update(_ground(domain, problem, diags))
     ok = domain is not None and not has_errors(diags)
@@ -156,7 +165,10 @@ def check(domain_path, problem_path, as_json, dialect) -> None:
             )
             for key, label in _LABELS.items():
                 if key in summary:
-                    click.echo(f"  {label + ':':26} {summary[key]}")
+                    value = summary[key]
+                    if key == "dialect":
+                        value = f"{value} ({summary['dialect_reason']})"
+                    click.echo(f"  {label + ':':26} {value}")
         counts = {s: sum(d.severity == s for d in diags) for s in ("error", "warning", "hint")}
         verdict = "ok" if ok else "FAILED"
         click.echo(
