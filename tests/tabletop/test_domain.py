@@ -119,3 +119,68 @@ def test_oracle_success_probabilities_match_the_world():
     batch = model.step(np.repeat(words[None], n, axis=0), a, np.arange(n, dtype=np.uint64) * 7919)
     assert abs(np.mean(batch.outcomes == 0) - 7 / 11) < 0.03
     assert np.allclose(batch.rewards, -23.5)
+
+
+def _empirical(samples):
+    counts = {}
+    for visual in samples:
+        key = tuple(sorted(
+            (f"(obs_{k.split('(')[0]} {k.split('(')[1].rstrip(')').replace(',', ' ')})", v == 1)
+            for k, v in visual.items() if k.split("(")[0] in ("in", "has_dark_liquid") and v is not None))
+        counts[key] = counts.get(key, 0) + 1
+    n = len(samples)
+    return {k: c / n for k, c in counts.items()}
+
+
+def _exact(model, words, action):
+    ids, probs = model.observation_distribution(words, action)
+    out = {}
+    for i, p in zip(ids, probs, strict=True):
+        assignment = model.observation_assignment(int(i))
+        key = tuple(sorted((name, bool(v)) for name, v in assignment.items()))
+        out[key] = out.get(key, 0.0) + float(p)
+    return out
+
+
+@pytest.mark.parametrize("mode", ["initial", "independent"])
+@pytest.mark.parametrize("skill,args", [
+    (None, ()),
+    ("look_into_object_on_right", ("green_drawer",)),
+    ("look_into_object_in_front_of_object_on_left", ("pink_cup", "yellow_drawer")),
+    ("push_object_on_object_on_right_to_object_on_left", ("black_box", "green_drawer", "yellow_drawer")),
+])
+def test_oracle_observation_model_matches_the_vlm(skill, args, mode):
+    """The oracle's exact observation distribution equals the simulated VLM's frequencies."""
+    from popddl.ground import compile_model, ground
+    from popddl.model.protocol import INIT
+    from popddl.tabletop.perception import PerceptionConfig
+    from popddl.tabletop.state import WorldState
+
+    perception = PerceptionConfig(liquid_judgement=mode)
+    task = TASKS["cup_with_water"]
+    state = WorldState.build({"pink_cup": "front:yellow_drawer", "green_cup": "front:green_drawer",
+                              "blue_block": "in:green_drawer", "red_block": "in:yellow_drawer",
+                              "black_box": "top:green_drawer"},
+                             open_drawers=["green_drawer"], liquid=["pink_cup"])
+    domain = parse_domain(reference_domain(perception=perception))
+    model = compile_model(ground(domain, parse_problem(reference_problem(task, state))))
+    rng = np.random.default_rng(9)
+    samples = []
+    after = state
+    for _ in range(2000):
+        world = World(state, rng, perception=perception)
+        if skill is None:
+            samples.append(world.observe_initial().visual_state)
+            continue
+        world.observe_initial()
+        outcome, obs = world.execute(skill, args)
+        if outcome.success or skill.startswith("look"):
+            after = world.state
+            samples.append(obs.visual_state)
+    words, _ = _atoms(model, after)
+    action = INIT if skill is None else model.action_index(f"{skill} {' '.join(args)}")
+    exact = _exact(model, words, action)
+    empirical = _empirical(samples)
+    assert set(empirical) <= set(exact)
+    for key, p in exact.items():
+        assert abs(empirical.get(key, 0.0) - p) < 0.035, (key, p, empirical.get(key))

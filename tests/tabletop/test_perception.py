@@ -64,18 +64,37 @@ def test_passive_liquid_judgement(scene):
     assert abs(np.mean(full) - 0.86) < 0.02
 
 
-def test_passive_judgement_repeats_within_an_episode_and_looking_reveals(scene):
+@pytest.mark.parametrize("mode", ["initial", "persistent", "independent"])
+def test_when_the_passive_cup_judgement_is_made(scene, mode):
     rng = np.random.default_rng(3)
-    config = PerceptionConfig(passive_liquid_detect=0.0)  # the VLM always misses the liquid
-    world = World(scene, rng, config=SURE, perception=config)
+    config = PerceptionConfig(passive_liquid_detect=0.5, liquid_judgement=mode)
+    later = []
+    for _ in range(300):
+        world = World(scene, rng, config=SURE, perception=config)
+        first = world.observe_initial().visual_state["has_dark_liquid(pink_cup)"]
+        assert first in (0, 1)
+        _, obs = world.execute("look_into_object_in_front_of_object_on_right",
+                               ("green_cup", "green_drawer"))
+        assert obs.visual_state["has_dark_liquid(green_cup)"] == 0  # looked at: the truth
+        later.append((first, obs.visual_state["has_dark_liquid(pink_cup)"]))
+    if mode == "initial":
+        assert {b for _, b in later} == {None}
+    elif mode == "persistent":
+        assert all(a == b for a, b in later)
+    else:
+        assert any(a != b for a, b in later) and {b for _, b in later} == {0, 1}
+
+
+def test_looking_into_a_cup_reveals_its_content(scene):
+    config = PerceptionConfig(passive_liquid_detect=0.0, liquid_judgement="persistent")
+    world = World(scene, np.random.default_rng(3), config=SURE, perception=config)
     assert world.observe_initial().visual_state["has_dark_liquid(pink_cup)"] == 0
-    _, obs = world.execute("look_into_object_in_front_of_object_on_right", ("green_cup", "green_drawer"))
-    assert obs.visual_state["has_dark_liquid(pink_cup)"] == 0
-    assert obs.visual_state["has_dark_liquid(green_cup)"] == 0
     _, obs = world.execute("look_into_object_in_front_of_object_on_left", ("pink_cup", "yellow_drawer"))
     assert obs.visual_state["has_dark_liquid(pink_cup)"] == 1
     assert "holds dark liquid" in obs.description
     assert obs.outcome == "success"
+    _, obs = world.execute("look_into_object_in_front_of_object_on_right", ("green_cup", "green_drawer"))
+    assert obs.visual_state["has_dark_liquid(pink_cup)"] == 0  # the passive mistake again
 
 
 def test_a_failed_look_gives_an_unknown_reading(scene):

@@ -184,11 +184,14 @@ def test_optimal_plan_lengths_under_full_observability():
 def test_plan_lengths_when_hidden_things_must_be_perceived():
     from popddl.tabletop.tasks import expected_plan_length_hidden
 
+    def dry(task):  # cup contents do not matter to these tasks; leave them out (speed)
+        return [s for s in initial_states(task) if not s.liquid]
+
     # block_in_drawer: open the yellow drawer; 3 in 4 times a block is there (pick, place on
     # a top, close: 4 skills), otherwise open the green one too (6): 0.75*4 + 0.25*6
-    assert expected_plan_length_hidden(TASKS["block_in_drawer"]) == pytest.approx(4.5)
+    assert expected_plan_length_hidden(TASKS["block_in_drawer"], dry(TASKS["block_in_drawer"])) == pytest.approx(4.5)
     # task 4: unblock and open one drawer (3); half the time its content settles it (close:
     # 4), otherwise unblock and open the other, move a block, close both (10)
-    assert expected_plan_length_hidden(TASKS["cups_then_blocks"]) == pytest.approx(7.0)
-    assert expected_plan_length_hidden(TASKS["box_cups_blocks"]) == pytest.approx(9.0)
-    assert expected_plan_length_hidden(TASKS["push_box"]) == pytest.approx(1.0)
+    assert expected_plan_length_hidden(TASKS["cups_then_blocks"], dry(TASKS["cups_then_blocks"])) == pytest.approx(7.0)
+    assert expected_plan_length_hidden(TASKS["box_cups_blocks"], dry(TASKS["box_cups_blocks"])) == pytest.approx(9.0)
+    assert expected_plan_length_hidden(TASKS["push_box"], dry(TASKS["push_box"])) == pytest.approx(1.0)

@@ -10,10 +10,14 @@ Modelling choices, where the world and PO-PDDL differ (also in ``docs/tabletop.m
 
 * A knocked-over cup is modelled as losing its liquid with the -300 penalty; the
   vocabulary has no "knocked over" predicate (the episode ends there anyway).
-* The passive cup-content judgement is repeated unchanged by the VLM every step, so only
-  the initial observation carries information: one ``:last-action init`` rule.
-* A closed drawer's content is reported absent or unknown whatever it is: no rule (no
-  information).
+* The passive cup-content judgement: by default the VLM makes it on the initial scene only
+  (one ``:last-action init`` rule); with ``liquid_judgement="independent"`` after every
+  action (one rule pair per action); with ``"persistent"`` it repeats its first judgement,
+  which PO-PDDL cannot say without a memory predicate, so only the init rule is written
+  (an approximation: the repeats carry no new information).
+* A closed drawer's content is reported absent or unknown whatever it is: the rule says
+  exactly that (it carries no information about which drawer, but the model must generate
+  what the VLM reports, or a belief update would see an impossible observation).
 * A failed drawer look falls back on the passive view, so the look rule mixes the two.
 """
 
@@ -148,6 +152,22 @@ def _bernoulli(p_true: float, atom: str, unreported: float = 0.0) -> str:
     return "(probabilistic " + " ".join(parts) + ")"
 
 
+def _passive_liquid(last: str, detect: float) -> list[str]:
+    """Per-step passive cup judgements (``liquid_judgement="independent"``); after a cup look
+    only the cup that was not looked at is judged passively."""
+    looked = ""
+    if last.startswith("look_into_object_in_front_of_"):
+        side = "on_left" if last.endswith("left") else "on_right"
+        looked = f" (forall (?e - drawer) (not (and ({side} ?e) (in_front_of ?c ?e))))"
+    atom = "(obs_has_dark_liquid ?c)"
+    return [
+        _rule(f"passive_{last}_has_dark_liquid_true", last, "?c - cup",
+              f"(and (has_dark_liquid ?c){looked})", _bernoulli(detect, atom)),
+        _rule(f"passive_{last}_has_dark_liquid_false", last, "?c - cup",
+              f"(and (not (has_dark_liquid ?c)){looked})", _bernoulli(0.0, atom)),
+    ]
+
+
 def _observations(config: WorldConfig, perception: PerceptionConfig) -> list[str]:
     rules = []
     miss = perception.open_drawer_miss
@@ -174,6 +194,16 @@ def _observations(config: WorldConfig, perception: PerceptionConfig) -> list[str
                            f"(and {other}(open ?d) (in ?b ?d))", _bernoulli(1 - miss, obs_in)))
         rules.append(_rule(f"passive_{last}_in_false", last, params_in,
                            f"(and {other}(open ?d) (not (in ?b ?d)))", _bernoulli(0.0, obs_in)))
+        # A closed drawer: a block hidden in some drawer is reported absent or unknown,
+        # whichever drawer it is in (no information); a block seen elsewhere, absent.
+        hidden = "(exists (?e - drawer) (in ?b ?e))"
+        rules.append(_rule(f"passive_{last}_in_closed_hidden", last, params_in,
+                           f"(and (not (open ?d)) {hidden})",
+                           _bernoulli(0.0, obs_in, 1 - perception.hidden_reported_absent)))
+        rules.append(_rule(f"passive_{last}_in_closed_elsewhere", last, params_in,
+                           f"(and (not (open ?d)) (not {hidden}))", _bernoulli(0.0, obs_in)))
+        if perception.liquid_judgement == "independent" and last != "init":
+            rules.extend(_passive_liquid(last, perception.passive_liquid_detect))
     for side in ("left", "right"):
         last = f"look_into_object_in_front_of_object_on_{side}"
         p_look = config.params(last).success

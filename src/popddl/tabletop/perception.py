@@ -17,10 +17,12 @@ cannot see (the occlusions of ``tabletop.md``):
 * An **open** drawer shows its content, but a block at the back is missed with probability
   ``open_drawer_miss`` (independently each step); ``look into the drawer`` sees it for sure.
 * Cup content from a passive view: a cup with dark liquid is judged to hold it with
-  probability ``passive_liquid_detect``; an empty cup is never judged full. The judgement is
-  drawn once per cup per episode and repeated (the camera sees the same scene, so a real
-  VLM repeats its mistake). ``look into the cup`` reveals the content; a failed look gives
-  an unknown reading for that cup.
+  probability ``passive_liquid_detect``; an empty cup is never judged full. When the VLM
+  makes that judgement is ``liquid_judgement``: ``"initial"`` (default) only on the initial
+  overview of the scene, unknown afterwards; ``"persistent"`` drawn once per cup and repeated
+  every step (a real VLM repeats its mistake on the same scene); ``"independent"`` drawn
+  afresh every step. ``look into the cup`` reveals the content at that step; a failed look
+  gives an unknown reading for that cup.
 * Everything else (places, drawer state, gripper, sides) is seen, wrong with probability
   ``visible_error`` (default 0).
 
@@ -64,6 +66,7 @@ PREDICATES: tuple[tuple[str, tuple[str, ...]], ...] = (
 """The fixed vocabulary: predicate name and the categories of its arguments."""
 
 HIDDEN_PREDICATES = ("in", "has_dark_liquid")
+LIQUID_JUDGEMENTS = ("initial", "persistent", "independent")
 
 
 def fact_key(predicate: str, *args: str) -> str:
@@ -76,8 +79,11 @@ class PerceptionConfig:
     hidden_reported_absent: float = 0.7
     open_drawer_miss: float = 0.1
     visible_error: float = 0.0
+    liquid_judgement: str = "initial"
 
     def __post_init__(self) -> None:
+        if self.liquid_judgement not in LIQUID_JUDGEMENTS:
+            raise ValueError(f"liquid_judgement must be one of {LIQUID_JUDGEMENTS}")
         for name in ("passive_liquid_detect", "hidden_reported_absent", "open_drawer_miss",
                      "visible_error"):
             value = getattr(self, name)
@@ -216,7 +222,11 @@ class Perception:
                 if cup == looked_cup:
                     visual[key] = None if look_failed else truth
                     continue
-                if cup not in self._judged_full:
+                mode = cfg.liquid_judgement
+                if mode == "initial" and outcome is not None:
+                    visual[key] = None  # judged on the initial overview only
+                    continue
+                if mode == "independent" or cup not in self._judged_full:
                     self._judged_full[cup] = bool(u[i, 0] < cfg.passive_liquid_detect)
                 visual[key] = int(truth == 1 and self._judged_full[cup])
                 continue
