@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import itertools
 from dataclasses import dataclass
+from operator import itemgetter
 
 from popddl.diagnostics import Diagnostic
 from popddl.ground.config import GroundConfig
@@ -411,22 +412,76 @@ def _subst_atom(lit, binding) -> tuple:
 # Instantiation with folding
 
 
+def _maker(pred: str, args: tuple, names: tuple):
+    """A function from a parameter tuple to the ground atom ``(pred, ...)``.
+
+    Built once per (literal, parameter list): instantiation runs it for every ground
+    action, and an ``itemgetter`` over the parameters is several times faster than
+    substituting through a dict.
+    """
+    index = {n: i for i, n in enumerate(names)}
+    if not args:
+        atom = (pred,)
+        return lambda a: atom
+    consts = tuple(x for x in args if x not in index)
+    if not consts:
+        if len(args) == 1:
+            i = index[args[0]]
+            return lambda a: (pred, a[i])
+        get = itemgetter(*(index[x] for x in args))
+        return lambda a: (pred, *get(a))
+    k = len(names)
+    slots, c = [], 0
+    for x in args:
+        if x in index:
+            slots.append(index[x])
+        else:
+            slots.append(k + c)
+            c += 1
+    if len(slots) == 1:
+        atom = (pred, consts[0])
+        return lambda a: atom
+    get = itemgetter(*slots)
+    return lambda a: (pred, *get(a + consts))
+
+
 class _Folder:
     """Maps ground literals to fluent ids, folding static and impossible atoms away."""
 
-    def __init__(self, facts: _Facts, static_true: set, atom_id: dict, type_sets, universe=None):
+    def __init__(self, facts: _Facts, static_true: set, atom_id: dict, type_sets):
         self.facts = facts
         self.static_true = static_true
         self.atom_id = atom_id
         self.type_sets = type_sets
         self._pattern_cache: dict = {}
+        self._specs: dict = {}
 
-    def pattern_atoms(self, pat: Pattern, binding) -> tuple:
-        args = tuple(binding.get(a, a) for a in pat.args)
-        key = (pat.pred, args, pat.qtypes)
+    def specs(self, lits, names: tuple) -> list:
+        """``(kind, make, lit)`` per literal: kind 0 positive, 1 negative, 2 equality,
+        3 pattern; ``make(args)`` builds the substituted atom."""
+        key = (id(lits), names)
+        hit = self._specs.get(key)
+        if hit is not None and hit[0] is lits:
+            return hit[1]
+        out = []
+        for lit in lits:
+            if isinstance(lit, Pattern):
+                out.append((3, _maker(lit.pred, lit.args, names), lit))
+            elif lit.pred == "=":
+                out.append((2, _maker("=", lit.args, names), lit))
+            else:
+                out.append((0 if lit.positive else 1, _maker(lit.pred, lit.args, names), lit))
+        self._specs[key] = (lits, out)
+        return out
+
+    def pattern_atoms(self, pat: Pattern, atom: tuple) -> tuple:
+        """The possibly-true atoms matching ``atom`` (the pattern with parameters
+        substituted; its quantified variables still in place)."""
+        key = (atom, pat.qtypes)
         hit = self._pattern_cache.get(key)
         if hit is not None:
             return hit
+        args = atom[1:]
         qt = dict(pat.qtypes)
         fixed = tuple(i for i, a in enumerate(args) if a not in qt)
         out = []
@@ -443,45 +498,55 @@ class _Folder:
         self._pattern_cache[key] = res
         return res
 
-    def clause(self, clause, binding):
+    def pattern_ids(self, pat: Pattern, atom: tuple) -> tuple[bool, tuple]:
+        """(a matching atom is static true, the fluent ids of the matching atoms)."""
+        key = ("ids", atom, pat.qtypes)
+        hit = self._pattern_cache.get(key)
+        if hit is None:
+            atoms = self.pattern_atoms(pat, atom)
+            blocked = any(x in self.static_true for x in atoms)
+            hit = (blocked, tuple(i for i in map(self.atom_id.get, atoms) if i is not None))
+            self._pattern_cache[key] = hit
+        return hit
+
+    def clause(self, clause, names: tuple, args: tuple):
         """(pos ids, neg ids) or None when the clause can never hold."""
-        pos, neg = set(), set()
-        for lit in clause:
-            if isinstance(lit, Pattern):
-                for a in self.pattern_atoms(lit, binding):
-                    if a in self.static_true:
-                        return None
-                    i = self.atom_id.get(a)
-                    if i is not None:
-                        neg.add(i)
-                continue
-            if lit.pred == "=":
-                if not _eq_holds(lit, binding):
-                    return None
-                continue
-            a = _subst_atom(lit, binding)
-            if lit.positive:
-                if a in self.static_true:
+        pos, neg = [], []
+        static = self.static_true
+        ids = self.atom_id
+        for kind, make, lit in self.specs(clause, names):
+            a = make(args)
+            if kind == 0:
+                if a in static:
                     continue
-                i = self.atom_id.get(a)
+                i = ids.get(a)
                 if i is None:
                     return None
-                pos.add(i)
-            else:
-                if a in self.static_true:
+                pos.append(i)
+            elif kind == 1:
+                if a in static:
                     return None
-                i = self.atom_id.get(a)
+                i = ids.get(a)
                 if i is not None:
-                    neg.add(i)
-        if pos & neg:
+                    neg.append(i)
+            elif kind == 2:
+                if (a[1] == a[2]) != lit.positive:
+                    return None
+            else:
+                blocked, found = self.pattern_ids(lit, a)
+                if blocked:
+                    return None
+                neg.extend(found)
+        pos_t, neg_t = tuple(sorted(set(pos))), tuple(sorted(set(neg)))
+        if len(pos_t) and len(neg_t) and set(pos_t) & set(neg_t):
             return None
-        return (tuple(sorted(pos)), tuple(sorted(neg)))
+        return (pos_t, neg_t)
 
-    def dnf(self, d, binding):
+    def dnf(self, d, names: tuple, args: tuple):
         out = []
         seen = set()
         for c in d:
-            g = self.clause(c, binding)
+            g = self.clause(c, names, args)
             if g is not None and g not in seen:
                 seen.add(g)
                 out.append(g)
@@ -489,38 +554,48 @@ class _Folder:
                     return (((), ()),)
         return tuple(out)
 
-    def effect_ids(self, lits, binding, adding: bool):
-        ids = set()
-        for lit in lits:
-            atoms = self.pattern_atoms(lit, binding) if isinstance(lit, Pattern) else (_subst_atom(lit, binding),)
-            for a in atoms:
-                i = self.atom_id.get(a)
+    def effect_ids(self, lits, names: tuple, args: tuple):
+        if not lits:
+            return ()
+        ids = self.atom_id
+        out = set()
+        for kind, make, lit in self.specs(lits, names):
+            a = make(args)
+            if kind == 3:
+                out.update(self.pattern_ids(lit, a)[1])
+            else:
+                i = ids.get(a)
                 if i is not None:
-                    ids.add(i)
-        return tuple(sorted(ids))
+                    out.add(i)
+        return tuple(sorted(out))
 
 
-def _ground_part(part: Part, binding, folder: _Folder):
-    cond = folder.dnf(part.cond, binding) if part.cond != TRUE else (((), ()),)
+_TRUE_G = (((), ()),)
+
+
+def _ground_part(part: Part, names, args, folder: _Folder):
+    cond = folder.dnf(part.cond, names, args) if part.cond != TRUE else _TRUE_G
     if not cond:
         return None
-    return GPart(cond, folder.effect_ids(part.adds, binding, True),
-                 folder.effect_ids(part.dels, binding, False), part.reward)
+    return GPart(cond, folder.effect_ids(part.adds, names, args),
+                 folder.effect_ids(part.dels, names, args), part.reward)
 
 
-def _ground_action(act: NormAction, args, folder: _Folder) -> GAction | None:
-    binding = dict(zip((v for v, _ in act.params), args, strict=True))
-    pre = folder.dnf(act.pre, binding)
+def _ground_action(act: NormAction, args, folder: _Folder, names: tuple | None = None) -> GAction | None:
+    if names is None:
+        names = tuple(v for v, _ in act.params)
+    args = tuple(args)
+    pre = folder.dnf(act.pre, names, args)
     outcomes = []
     for o in act.outcomes:
-        base = _ground_part(o.base, binding, folder)
+        base = _ground_part(o.base, names, args, folder)
         parts = []
         for p in o.conditional:
-            g = _ground_part(p, binding, folder)
+            g = _ground_part(p, names, args, folder)
             if g is not None and (g.adds or g.dels or g.reward):
                 parts.append(g)
         outcomes.append(GOutcome(o.prob, base.adds, base.dels, base.reward, tuple(parts), o.label))
-    return GAction(act.name, tuple(args), pre, tuple(outcomes), act.span)
+    return GAction(act.name, args, pre, tuple(outcomes), act.span)
 
 
 # ---------------------------------------------------------------------------------------
@@ -586,14 +661,17 @@ def ground_task(norm: NormTask, config: GroundConfig, naive: bool = False) -> Gr
         probe = _Folder(facts, set(), {}, type_sets)
         for ai, args in reached:
             act = norm.actions[ai]
-            binding = dict(zip((v for v, _ in act.params), args, strict=True))
+            names = tuple(v for v, _ in act.params)
             for o in act.outcomes:
                 for part in (o.base, *o.conditional):
-                    for lit in part.dels:
-                        if isinstance(lit, Pattern):
-                            deleted.update(probe.pattern_atoms(lit, binding))
+                    if not part.dels:
+                        continue
+                    for kind, make, lit in probe.specs(part.dels, names):
+                        a = make(args)
+                        if kind == 3:
+                            deleted.update(probe.pattern_atoms(lit, a))
                         else:
-                            deleted.add(_subst_atom(lit, binding))
+                            deleted.add(a)
         certain = belief.certainly_true()
         if init is not None:
             certain &= init.certainly_true()
@@ -605,8 +683,9 @@ def ground_task(norm: NormTask, config: GroundConfig, naive: bool = False) -> Gr
 
     reached.sort(key=lambda x: (x[0], args_key(x[1])))
     actions = []
+    param_names = [tuple(v for v, _ in a.params) for a in norm.actions]
     for ai, args in reached:
-        g = _ground_action(norm.actions[ai], args, folder)
+        g = _ground_action(norm.actions[ai], args, folder, param_names[ai])
         if g is None:
             continue
         if not naive and not g.pre:
@@ -634,7 +713,7 @@ def ground_task(norm: NormTask, config: GroundConfig, naive: bool = False) -> Gr
             branches.append(GBranch(b.prob, true, false))
         grules.append(GRule(schema, args, lrule.last_action, cond, tuple(branches), lrule.span))
 
-    goal = folder.dnf(norm.goal, {}) if norm.goal is not None else None
+    goal = folder.dnf(norm.goal, (), ()) if norm.goal is not None else None
     diagnostics = list(norm.diagnostics)
     if norm.goal is not None and goal == ():
         span = norm.problem.goal.span if norm.problem is not None and norm.problem.goal is not None else None
@@ -676,6 +755,7 @@ def _reachability(norm: NormTask, config: GroundConfig, possible0: set, type_set
     seen: set = set()
     reached: list = []
     pending: list = []  # (cond DNF lifted, binding, adds lifted)
+    probe = _Folder(facts, set(), {}, type_sets)
     schemas = []
     for ai, act in enumerate(norm.actions):
         clauses = []
@@ -699,12 +779,13 @@ def _reachability(norm: NormTask, config: GroundConfig, possible0: set, type_set
                     if len(reached) > config.max_ground_actions:
                         raise located("G018", "too many ground actions", act.span, (f"action '{act.name}'",),
                                       expected=f"at most {config.max_ground_actions}", found="more")
-                    binding = dict(zip((v for v, _ in act.params), args, strict=True))
+                    names = tuple(v for v, _ in act.params)
                     for o in act.outcomes:
-                        for lit in o.base.adds:
-                            new_atoms.append(_subst_atom(lit, binding))
+                        if o.base.adds:
+                            new_atoms.extend(make(args) for _, make, _ in probe.specs(o.base.adds, names))
                         for p in o.conditional:
                             if p.adds:
+                                binding = dict(zip(names, args, strict=True))
                                 pending.append((p.cond, binding, p.adds))
         still = []
         for cond, binding, adds in pending:
@@ -749,7 +830,7 @@ def _ground_rules(norm: NormTask, facts: _Facts, folder: _Folder, type_sets, nai
             combos = sorted(found, key=args_key)
         for args in combos:
             binding = dict(zip(names, args, strict=True))
-            cond = folder.dnf(rule.cond, binding)
+            cond = folder.dnf(rule.cond, tuple(names), tuple(args))
             if not cond and not naive:
                 continue
             out.append((rule.name, tuple(args), rule, cond, binding))
