@@ -501,30 +501,14 @@ class OfflineBackend:
         source: dict[str, str] = {}
         can_change = arr.covers & (manip & ~failed)[:, None]
         reveal = arr.touches & perception[:, None]
+        latest = np.array([p in hidden_preds for p, _ in arr.parsed], dtype=bool)
+        initial, seen, eff = segment_values(R, can_change, reveal, latest)
+        for t, j in zip(*np.nonzero(eff >= 0), strict=True):
+            effects[int(t)][int(j)] = bool(eff[t, j])
         for j in range(F):
-            col = R[:, j]
-            cuts = np.nonzero(can_change[:, j])[0]
-            bounds = [0, *(int(t) + 1 for t in cuts), T + 1]
-            values: list[bool | None] = []
-            for a, b in itertools.pairwise(bounds):
-                seg = col[a:b]
-                revealed = [int(col[t]) for t in range(max(a, 1), b) if reveal[t - 1, j] and col[t] >= 0]
-                pool = revealed or [int(v) for v in seg if v >= 0]
-                values.append(_vote(pool, latest=arr.parsed[j][0] in hidden_preds))
-            first = next((v for v in values if v is not None), None)
-            if first is None:
+            if not seen[j]:
                 source[arr.facts[j]] = "default"
-                continue
-            prev = first
-            filled = []
-            for v in values:
-                prev = prev if v is None else v
-                filled.append(prev)
-            initial[j] = filled[0]
-            for i in range(1, len(filled)):
-                if filled[i] != filled[i - 1]:
-                    effects[int(cuts[i - 1])][j] = filled[i]
-            if col[0] >= 0 and bool(col[0]) == initial[j]:
+            elif R[0, j] >= 0 and bool(R[0, j]) == initial[j]:
                 source[arr.facts[j]] = "observed"
             else:
                 source[arr.facts[j]] = "backward"
@@ -1321,6 +1305,83 @@ def _perception_intents(grounding, review, options, suspect) -> dict[str, tuple[
         if best is not None:
             out[op] = best[1]
     return out
+
+
+def segment_values(R, can_change, reveal, latest):
+    """Forward-backward values of every fact of an episode at once.
+
+    ``R`` int8 (T+1, F) readings (-1 unknown); ``can_change`` bool (T, F): step t may change
+    fact f; ``reveal`` bool (T, F): step t is a look touching f; ``latest`` bool (F,): vote
+    by the latest reading. Returns the initial values, which facts had any evidence, and
+    the effects int8 (T, F) (-1 none, else the new value). :func:`segment_values_naive` is
+    the per-fact twin the tests compare against.
+    """
+    S, F = R.shape
+    cols = np.arange(F)
+    seg = np.zeros((S, F), dtype=np.int64)
+    seg[1:] = np.cumsum(can_change, axis=0)
+    known = R >= 0
+    rev = np.zeros((S, F), dtype=bool)
+    rev[1:] = reveal & known[1:]
+    cnt = np.zeros((2, S, F), dtype=np.int64)
+    ones = np.zeros((2, S, F), dtype=np.int64)
+    last = np.full((2, S, F), -1, dtype=np.int64)
+    for t in range(S):
+        for k, mask in ((0, known[t]), (1, rev[t])):
+            idx = seg[t]
+            cnt[k, idx, cols] += mask
+            ones[k, idx, cols] += mask & (R[t] == 1)
+            last[k, idx, cols] = np.where(mask, R[t], last[k, idx, cols])
+    use = (cnt[1] > 0).astype(np.int64)
+    c = np.take_along_axis(cnt, use[None], 0)[0]
+    o = np.take_along_axis(ones, use[None], 0)[0]
+    lst = np.take_along_axis(last, use[None], 0)[0]
+    majority = np.where(2 * o > c, 1, np.where(2 * o < c, 0, -1))
+    val = np.where(c == 0, -1, np.where(latest[None, :], lst, majority))
+    first_idx = np.argmax(val >= 0, axis=0)
+    seen = (val >= 0).any(axis=0)
+    first = val[first_idx, cols]
+    for k in range(1, S):
+        val[k] = np.where(val[k] < 0, val[k - 1], val[k])
+    val = np.where(val < 0, first[None, :], val)
+    initial = seen & (val[0] == 1)
+    after = seg[1:]
+    new = val[after, cols]
+    old = val[after - 1, cols]
+    eff = np.where(can_change & seen[None, :] & (new != old), new, -1).astype(np.int8)
+    return initial, seen, eff
+
+
+def segment_values_naive(R, can_change, reveal, latest):
+    """Fact by fact, segment by segment: the reference for :func:`segment_values`."""
+    S, F = R.shape
+    T = S - 1
+    initial = np.zeros(F, dtype=bool)
+    seen = np.zeros(F, dtype=bool)
+    eff = np.full((T, F), -1, dtype=np.int8)
+    for j in range(F):
+        col = R[:, j]
+        cuts = np.nonzero(can_change[:, j])[0]
+        bounds = [0, *(int(t) + 1 for t in cuts), T + 1]
+        values: list[bool | None] = []
+        for a, b in itertools.pairwise(bounds):
+            revealed = [int(col[t]) for t in range(max(a, 1), b) if reveal[t - 1, j] and col[t] >= 0]
+            pool = revealed or [int(v) for v in col[a:b] if v >= 0]
+            values.append(_vote(pool, latest=bool(latest[j])))
+        first = next((v for v in values if v is not None), None)
+        if first is None:
+            continue
+        seen[j] = True
+        prev = first
+        filled = []
+        for v in values:
+            prev = prev if v is None else v
+            filled.append(prev)
+        initial[j] = filled[0]
+        for i in range(1, len(filled)):
+            if filled[i] != filled[i - 1]:
+                eff[int(cuts[i - 1]), j] = int(filled[i])
+    return initial, seen, eff
 
 
 def _vote(pool: list[int], latest: bool) -> bool | None:
