@@ -162,7 +162,7 @@ def test_malformed_http_body_is_m012(server, make_client):
 
 
 def test_concurrency_limit_respected(server, make_client):
-    server.on("q", Reply.json(GOOD).after(0.15))
+    server.on("q", Reply.json(GOOD).after(0.3))
     client = make_client(max_concurrency=2)
     threads = [threading.Thread(target=client.ask_text, args=("s", [user_message(f"q{i}")]))
                for i in range(6)]
@@ -176,7 +176,7 @@ def test_concurrency_limit_respected(server, make_client):
 
 def test_map_runs_in_parallel_in_order_and_collects_errors(server, make_client):
     server.on("fail", Reply.error(400, "bad"))
-    server.on("q", Reply.json(GOOD).after(0.1))
+    server.on("q", Reply.json(GOOD).after(0.3))
     client = make_client(max_concurrency=3)
     answers = client.map(lambda i: client.ask_text("s", [user_message(f"q{i}")]), range(3))
     assert answers == [client.ask_text("s", [user_message("q0")])] * 3

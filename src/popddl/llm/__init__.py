@@ -1,3 +1,17 @@
-"""LLM/VLM access for popddl: an OpenAI-compatible client with a disk cache, accounting,
-prompt files, and image/video input. Import the submodules you need; nothing heavy
-(``openai``, ``av``) is imported until a client or a video reader is used."""
+"""LLM/VLM access for popddl, on any OpenAI-compatible endpoint (see ``docs/llm.md``).
+
+``config``      settings from file, environment and arguments; the key held masked
+``client``      :class:`~popddl.llm.client.LLMClient`: cache, retries, repair loop, accounting
+``cache``       answers on disk keyed by model, messages, image hashes, schema, parameters
+``accounting``  calls, cache hits, tokens and cost-equivalent tokens per stage
+``images``      images as content parts; ``messages`` chat turns
+``video``       frames per step from ``video_<camera>.mp4`` or a frame manifest
+``prompts``     the prompt files in ``prompts/*.md`` and their templating
+``stages``      a prototype LLM learning backend; ``problem``, ``planner``: section 5.1 and
+                the VLM-Planner decision step
+``testing``     :class:`~popddl.llm.testing.ReplayServer`, a local OpenAI-compatible server
+``cli``         ``python -m popddl.llm`` (config, ping, usage, frames)
+
+Importing this package is cheap: ``openai`` and ``av`` load only when a request is sent or a
+video is opened.
+"""
