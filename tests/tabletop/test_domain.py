@@ -184,3 +184,23 @@ def test_oracle_observation_model_matches_the_vlm(skill, args, mode):
     assert set(empirical) <= set(exact)
     for key, p in exact.items():
         assert abs(empirical.get(key, 0.0) - p) < 0.035, (key, p, empirical.get(key))
+
+
+def test_oracle_knock_over_branch_matches_the_world():
+    task = TASKS["cup_with_water"]
+    from popddl.tabletop.state import WorldState
+
+    state = WorldState.build({"pink_cup": "front:yellow_drawer", "green_cup": "front:green_drawer",
+                              "blue_block": "in:green_drawer", "red_block": "in:yellow_drawer",
+                              "black_box": "top:green_drawer"}, liquid=["pink_cup"])
+    model = _model(task, state)
+    words, _ = _atoms(model, state)
+    n = 40000
+    for cup, drawer, side, wet in (("pink_cup", "yellow_drawer", "left", True),
+                                   ("green_cup", "green_drawer", "right", False)):
+        a = model.action_index(f"pick_up_object_in_front_of_object_on_{side} {cup} {drawer}")
+        batch = model.step(np.repeat(words[None], n, axis=0), a, np.arange(n, dtype=np.uint64) * 31 + 5)
+        spilled = np.mean(batch.rewards < -300)
+        params = WorldConfig().params(f"pick_up_object_in_front_of_object_on_{side}")
+        assert abs(spilled - (params.knock_over if wet else 0.0)) < 0.003
+        assert abs(np.mean(batch.outcomes == 0) - params.success) < 0.006

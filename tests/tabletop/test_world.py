@@ -208,3 +208,35 @@ def test_world_copy_is_independent(scene):
 def test_world_requires_an_explicit_generator(scene):
     with pytest.raises(TypeError):
         World(scene, 42)
+
+
+from hypothesis import given, settings  # noqa: E402
+from hypothesis import strategies as st  # noqa: E402
+
+
+@settings(max_examples=40, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1), knock=st.sampled_from([0.0, 0.02]))
+def test_random_walks_keep_the_scene_physical(seed, knock):
+    """Whatever skills run (applicable or not), the scene stays valid: every object in one
+    place, at most one held, no cup both spilled and full, only drawers open."""
+    rng = np.random.default_rng(seed)
+    config = WorldConfig()
+    for name in ("pick_up_object_in_front_of_object_on_left", "place_object_on_top_of_object_on_right"):
+        config = config.with_params(name, success=0.9, knock_over=knock)
+    from popddl.tabletop.tasks import TASKS
+
+    start = TASKS["box_cups_blocks"].sample_initial(rng, distractors=1)
+    world = World(start, rng, config=config)
+    ground = trained_skills(start)
+    for _ in range(40):
+        skill, args = ground[int(rng.integers(len(ground)))]
+        before = world.state
+        outcome, obs = world.execute(skill, args)
+        after = world.state
+        after.validate()
+        assert sorted(after.objects) == sorted(start.objects)
+        assert not (after.liquid & after.knocked_over)
+        if outcome.status in ("failure", "precondition", "untrained"):
+            assert after == before
+        assert set(obs.visual_state) == set(world.observe_initial().visual_state)
+        assert obs.outcome == outcome.label
