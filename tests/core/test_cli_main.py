@@ -25,3 +25,18 @@ def test_every_registered_command_module_is_lazy():
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "False"
+
+
+def test_exit_code_of_a_command_is_returned(monkeypatch):
+    import click
+
+    import popddl.cli as cli
+
+    @click.command()
+    @click.pass_context
+    def failing(ctx):
+        ctx.exit(1)
+
+    monkeypatch.setitem(cli.COMMANDS, "failing", ("popddl.cli", "_failing", "test"))
+    monkeypatch.setattr(cli, "_failing", failing, raising=False)
+    assert cli.main(["failing"]) == 1

@@ -60,7 +60,8 @@ def main(argv: list[str] | None = None) -> int:
     from popddl.diagnostics import PopddlError
 
     try:
-        app.main(args=argv, prog_name="popddl", standalone_mode=False)
+        # Without standalone mode click returns the code of ``ctx.exit(code)``.
+        rc = app.main(args=argv, prog_name="popddl", standalone_mode=False)
     except click.exceptions.Abort:
         click.echo("Aborted.", err=True)
         return 130
@@ -76,7 +77,7 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         click.echo("Interrupted.", err=True)
         return 130
-    return 0
+    return rc if isinstance(rc, int) else 0
 
 
 def entry() -> None:
