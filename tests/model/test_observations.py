@@ -189,3 +189,16 @@ def test_likelihood_matches_enumeration_on_random_domains(seed):
             ids, _ = m.observation_distribution(s, a)
             for i in seen - set(ids.tolist()):
                 assert m.observation_likelihood(s[None, :], a, i)[0] == 0.0
+
+
+def test_unused_rule_parameter_grounds_once():
+    # 'hear-after-open' ranges over ?d without using it: one rule, uniform noise
+    from ground.helpers import ROOT
+
+    m = load_model(ROOT / "examples/tiger-classic/domain.pddl", ROOT / "examples/tiger-classic/problem.pddl")
+    a = m.action_index("(open d_left)")
+    assert m.rules_for(a) == ["(hear-after-open d_left)"]
+    s = m.state_from_atoms(["(tiger-at d_right)"])
+    ids, probs = m.observation_distribution(s, a)
+    assert sorted(m.observation_name(i) for i in ids) == ["(obs-hear d_left)", "(obs-hear d_right)"]
+    assert probs.tolist() == [0.5, 0.5]

@@ -817,6 +817,17 @@ def _relaxed(cond, binding, facts: _Facts) -> bool:
     return False
 
 
+def _used_vars(rule) -> set:
+    used = set()
+    for c in rule.cond:
+        for lit in c:
+            used.update(a for a in lit.args if a.startswith("?"))
+    for b in rule.branches:
+        for lit in (*b.true, *b.false):
+            used.update(a for a in lit.args if a.startswith("?"))
+    return used
+
+
 def _ground_rules(norm: NormTask, facts: _Facts, folder: _Folder, type_sets, naive: bool, args_key):
     out = []
     for rule in norm.rules:
@@ -828,7 +839,16 @@ def _ground_rules(norm: NormTask, facts: _Facts, folder: _Folder, type_sets, nai
             for c in rule.cond:
                 found.update(bindings(rule.params, c, facts, norm.objects_of, type_sets))
             combos = sorted(found, key=args_key)
+        # groundings that differ only in parameters the rule never mentions are one rule,
+        # not several independent samplers of the same report
+        used = _used_vars(rule)
+        keep = [i for i, n in enumerate(names) if n in used]
+        distinct = set()
         for args in combos:
+            key = tuple(args[i] for i in keep)
+            if key in distinct:
+                continue
+            distinct.add(key)
             binding = dict(zip(names, args, strict=True))
             cond = folder.dnf(rule.cond, tuple(names), tuple(args))
             if not cond and not naive:
