@@ -288,3 +288,16 @@ def test_synthetic_fixture_is_seeded(tmp_path):
         assert (a / name).read_text() == (b / name).read_text()
     res = learn(a, tmp_path / "run")
     assert res.report["counts"]["episodes"] == 5
+
+
+def test_a_new_run_removes_stale_stage_outputs(small_dataset, tmp_path):
+    run = tmp_path / "run"
+    learn(small_dataset, run)
+    assert (run / "stages" / "07_observation.json").exists()
+    res = learn(AUTHORS, run)  # text-only: the scene stages do not run
+    assert not (run / "stages" / "07_observation.json").exists()
+    assert not (run / "stages" / "03_reconstruction.json").exists()
+    assert not (run / "initial_state_prior.json").exists()
+    with pytest.raises(PopddlError):
+        learn(AUTHORS, run, from_stage="observation")
+    assert res.report["stages_run"] == ["concepts", "grounding", "operators"]

@@ -239,6 +239,10 @@ def learn(
     for name in STAGES[:start]:
         artifacts[name] = load_stage(run_dir, name)
         reloaded.append(name)
+    # outputs of the stages about to run are stale: never leave one from an earlier run
+    # behind for a later --from-stage to pick up
+    for name in STAGES[start:]:
+        stage_path(run_dir, name).unlink(missing_ok=True)
 
     scene = None
     for idx, name in enumerate(STAGES):
@@ -326,6 +330,8 @@ def learn(
     if "review" in artifacts:
         atomic_write_json(run_dir / "initial_state_prior.json", initial_state_prior(artifacts))
         report["outputs"].append("initial_state_prior.json")
+    else:  # no reconstructed states, no prior: do not leave an older run's behind
+        (run_dir / "initial_state_prior.json").unlink(missing_ok=True)
     atomic_write_text(run_dir / "domain.pddl", text)
     atomic_write_json(run_dir / "report.json", report)
     return LearnResult(run_dir=run_dir, domain_text=text, report=report, artifacts=artifacts)
