@@ -162,3 +162,27 @@ def test_unwritable_cache_is_m042(server, make_client, tmp_path, monkeypatch):
     d = exc.value.diagnostics[0]
     assert d.code == "M042" and d.breadcrumb == ("stage goal",)
     assert "No space left on device" in d.message
+
+
+def test_a_recorded_cache_served_over_http(server, make_client, tmp_path):
+    """Record a run into a cache, then serve that cache from a second server to a client
+    with no cache: the same answers, repairs included, with the recorded token counts."""
+    from popddl.llm.testing import ReplayServer
+
+    server.on("task 1", Reply.text("not json", usage=(50, 3)),
+              Reply.json({"goal": "(open drawer)"}, usage=(90, 8)))
+    server.on("task 2", Reply.json({"goal": "(holding cup)"}, usage=(60, 5)))
+    server.on("review", Reply.text("looks consistent", usage=(700, 4)))
+    first = run_stages(make_client(cache_dir=tmp_path / "c"))
+    with ReplayServer.from_cache(tmp_path / "c") as recorded:
+        client = LLMClient(LLMConfig(base_url=recorded.base_url, timeout_sec=5, max_retries=0))
+        assert run_stages(client) == first
+        assert recorded.request_count == 4  # every turn, the repair included
+        stages = client.accounting.summary()["stages"]
+        assert (stages["goal"]["input_tokens"], stages["goal"]["output_tokens"]) == (200, 16)
+        assert (stages["review"]["input_tokens"], stages["review"]["output_tokens"]) == (700, 4)
+        assert stages["goal"]["repairs"] == 1 and stages["goal"]["cache_hits"] == 0
+        # a question the recorded run never asked
+        with pytest.raises(PopddlError) as exc:
+            client.ask_text("goal", [user_message("task 3")])
+        assert "no recorded answer" in exc.value.diagnostics[0].found

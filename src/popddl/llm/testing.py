@@ -7,7 +7,9 @@ answered, in this order, by
 1. the next reply queued with :meth:`ReplayServer.enqueue` (fault sequences: 429, then OK);
 2. the first rule added with :meth:`ReplayServer.on` whose text occurs in a user turn (each rule walks through its replies; the last one repeats);
 3. a reply recorded under the request's :func:`replay_key` (``recordings``);
-4. ``fallback``, else HTTP 404 with a message naming the key.
+4. with :meth:`ReplayServer.from_cache`, the answer a popddl cache directory holds for the
+   request (text, finish reason and the token counts first reported);
+5. ``fallback``, else HTTP 404 with a message naming the key.
 
 Replies can be answers (JSON or free text), refusals, ``content_filter`` stops, HTTP errors
 (429 with ``Retry-After``, 500, 401, ...), malformed bodies, or any of these after a delay
@@ -87,6 +89,23 @@ def replay_key(body: Mapping[str, Any]) -> str:
     return hashlib.sha256(text.encode("utf-8")).hexdigest()
 
 
+def cache_key(body: Mapping[str, Any]) -> str:
+    """The popddl cache key of a request body sent in ``json_schema`` (or schema-less) mode:
+    the same key :class:`popddl.llm.client.LLMClient` filed the answer under."""
+    from popddl.llm.cache import request_key
+
+    schema = None
+    response_format = body.get("response_format") or {}
+    if response_format.get("type") == "json_schema":
+        schema = response_format.get("json_schema", {}).get("schema")
+    params = {
+        "temperature": body.get("temperature"),
+        "max_tokens": body.get("max_tokens", body.get("max_completion_tokens")),
+        "seed": body.get("seed"),
+    }
+    return request_key(str(body.get("model")), list(body.get("messages", [])), schema, params)[0]
+
+
 @dataclass
 class _Rule:
     contains: str
@@ -129,6 +148,7 @@ class ReplayServer:
         self.fallback = fallback
         self.api_key = api_key
         self.requests: list[ReceivedRequest] = []
+        self._cache = None
         self.max_in_flight = 0
         self._in_flight = 0
         self._queue: deque[Reply] = deque()
@@ -136,6 +156,17 @@ class ReplayServer:
         self._lock = threading.Lock()
         self._httpd: ThreadingHTTPServer | None = None
         self._thread: threading.Thread | None = None
+
+    @classmethod
+    def from_cache(cls, directory, **options) -> ReplayServer:
+        """A server answering from a popddl cache directory: a recorded run, replayed over
+        HTTP to any OpenAI client. Requests must send their schema as ``response_format``
+        ``json_schema`` (or have none), since the text fallback changes the messages."""
+        from popddl.llm.cache import ResponseCache
+
+        server = cls(**options)
+        server._cache = ResponseCache(directory)
+        return server
 
     # ---------------------------------------------------------------- scripting
     def enqueue(self, *replies: Reply) -> ReplayServer:
@@ -214,7 +245,17 @@ class ReplayServer:
                     reply = rule.replies[min(rule.served, len(rule.replies) - 1)]
                     rule.served += 1
                     return reply
-            return self.recordings.get(request.key, self.fallback)
+            if request.key in self.recordings:
+                return self.recordings[request.key]
+        if self._cache is not None:
+            try:
+                cached = self._cache.get(cache_key(request.body))
+            except Exception as exc:  # a damaged entry: tell the client, keep serving
+                return Reply.error(500, f"cache entry unreadable: {exc}")
+            if cached is not None:
+                return Reply.text(cached.text, finish_reason=cached.finish_reason or "stop",
+                                  usage=(cached.input_tokens, cached.output_tokens))
+        return self.fallback
 
     def _handle(self, handler: BaseHTTPRequestHandler) -> None:
         length = int(handler.headers.get("Content-Length", 0))
