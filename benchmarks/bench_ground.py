@@ -153,6 +153,11 @@ def kernels(model, rng, n=10_000, repeat=5):
     out["observe(init)"] = best(lambda: model.observe(states, INIT, seeds))
     out["likelihood(init)"] = best(lambda: model.observation_likelihood(states, INIT, int(obs[0])))
     out["is_terminal"] = best(lambda: model.is_terminal(states))
+    one, seed1 = states[:1], seeds[:1]
+    t0 = time.perf_counter()
+    for _ in range(200):
+        model.step(one, a, seed1)
+    out["step, 1 state"] = (time.perf_counter() - t0) / 200 * n  # scaled: shown per n calls
     return a, out
 
 
@@ -172,7 +177,7 @@ def main(argv=None) -> int:
         rows = [*pairs(), official]
         models = {}
         for d, p in rows:
-            label = str((p or d)).replace(str(REF) + "/", "").replace(str(ROOT) + "/", "")
+            label = str(p or d).replace(str(REF) + "/", "").replace(str(ROOT) + "/", "")
             if p == fixed:
                 label = "po_pddl_official/problem_online.pddl (on_left removed)"
             try:
@@ -209,6 +214,9 @@ def main(argv=None) -> int:
             a, times = kernels(m, rng, n=n)
             print(f"kernels on {n:,} states, {label}, action {m.action_name(a)}:")
             for k, v in times.items():
+                if k == "step, 1 state":
+                    print(f"  {k:18s} {v / n * 1e6:8.1f} us per call (single-state latency)")
+                    continue
                 print(f"  {k:18s} {v * 1e3:8.2f} ms  ({n / (v * 1e3):8.0f} states/ms)")
     return 0
 

@@ -44,9 +44,9 @@ _SCALE = 1.0 / float(1 << 53)
 def pair_uniforms(seeds: np.ndarray, draws: np.ndarray) -> np.ndarray:
     """Draw ``draws[i]`` of seed ``seeds[i]``: the value ``uniforms(seeds, ...)`` puts in
     that column, computed for scattered (seed, draw) pairs only (tests check they agree)."""
-    with np.errstate(over="ignore"):
-        counters = (np.asarray(draws, dtype=np.uint64) + _U1) * _GOLDEN
-        bits = mix64(np.asarray(seeds, dtype=np.uint64) + counters)
+    # array arithmetic on uint64 wraps silently (only numpy scalars warn)
+    counters = (np.asarray(draws, dtype=np.uint64) + _U1) * _GOLDEN
+    bits = mix64(np.asarray(seeds, dtype=np.uint64) + counters)
     return (bits >> np.uint64(11)).astype(np.float64) * _SCALE
 
 
@@ -593,7 +593,10 @@ class CompiledModel:
             return np.zeros(n, dtype=np.int64)
         u = pair_uniforms(np.asarray(seeds, dtype=np.uint64)[rows], cols + offset)
         choice = (u[:, None] >= ctx.cum[cols]).sum(axis=1)
-        starts = np.flatnonzero(np.r_[True, rows[1:] != rows[:-1]])
+        first = np.empty(len(rows), dtype=bool)
+        first[0] = True
+        np.not_equal(rows[1:], rows[:-1], out=first[1:])
+        starts = np.flatnonzero(first)
         hit = rows[starts]
         rep = np.zeros((n, self.obs_words), dtype=np.uint64)
         val = np.zeros((n, self.obs_words), dtype=np.uint64)
