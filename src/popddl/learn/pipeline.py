@@ -15,9 +15,11 @@ are learned; the source run is only read.
 
 from __future__ import annotations
 
+import gc
 import json
 import re
 import time
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -191,7 +193,33 @@ def _merge_concepts(old: Concepts, new: Concepts) -> Concepts:
     )
 
 
+@contextmanager
+def _fewer_collections():
+    """Large datasets build millions of small objects that live until the run ends; the
+    cyclic collector would rescan them again and again (superlinear time), so it runs less
+    often while learning."""
+    old = gc.get_threshold()
+    gc.set_threshold(max(old[0], 200_000), max(old[1], 50), max(old[2], 50))
+    try:
+        yield
+    finally:
+        gc.set_threshold(*old)
+
+
 def learn(
+    dataset_dir: str | Path,
+    out: str | Path,
+    options: LearnOptions | None = None,
+    *,
+    from_stage: str | None = None,
+    extend: str | Path | None = None,
+) -> LearnResult:
+    """Run the learning pipeline on ``dataset_dir`` and write the run directory ``out``."""
+    with _fewer_collections():
+        return _learn(dataset_dir, out, options, from_stage=from_stage, extend=extend)
+
+
+def _learn(
     dataset_dir: str | Path,
     out: str | Path,
     options: LearnOptions | None = None,
