@@ -6,8 +6,8 @@ import json
 
 import numpy as np
 import pytest
-from ground.helpers import OFFICIAL, corrected_official_problem, parse_pair, reachable_states
 
+from ground.helpers import OFFICIAL, corrected_official_problem, parse_pair, reachable_states
 from popddl.cli import main
 from popddl.diagnostics import PopddlError
 from popddl.ground import GroundConfig, compile_model, ground, ground_summary, load_model

@@ -643,7 +643,7 @@ def ground_task(norm: NormTask, config: GroundConfig, naive: bool = False) -> Gr
     if naive:
         universe = set()
         for pred, sig in norm.predicates.items():
-            for combo in itertools.product(*(norm.objects_of[t] for t in sig)):
+            for combo in itertools.product(*(norm.objects_of.get(t, ()) for t in sig)):
                 universe.add((pred, *combo))
                 if len(universe) > config.max_atoms:
                     raise located("G018", "too many ground atoms", None, ("grounding",),
