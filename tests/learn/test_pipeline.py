@@ -301,3 +301,23 @@ def test_a_new_run_removes_stale_stage_outputs(small_dataset, tmp_path):
     with pytest.raises(PopddlError):
         learn(AUTHORS, run, from_stage="observation")
     assert res.report["stages_run"] == ["concepts", "grounding", "operators"]
+
+
+def test_a_backend_object_can_replace_stages(small_dataset, tmp_path):
+    from popddl.learn.offline import OfflineBackend
+
+    class Edited(OfflineBackend):
+        """Like an LLM backend that formulates its own goals: here, none at all."""
+
+        name = "edited"
+
+        def grounding(self, episodes, concepts, options):
+            g = super().grounding(episodes, concepts, options)
+            return g.model_copy(update={"episodes": [e.model_copy(update={"goal": []}) for e in g.episodes]})
+
+    res = learn(small_dataset, tmp_path / "run", backend=Edited())
+    assert res.report["backend"] == "edited"
+    saved = json.loads((tmp_path / "run" / "stages" / "02_grounding.json").read_text())
+    assert all(e["goal"] == [] for e in saved["data"]["episodes"])
+    with pytest.raises(PopddlError):
+        learn(small_dataset, tmp_path / "bad", backend=object())

@@ -36,7 +36,7 @@ from popddl.learn.artifacts import (
     PredicateSpec,
     TypeSpec,
 )
-from popddl.learn.backend import get_backend
+from popddl.learn.backend import LearningBackend, get_backend
 from popddl.learn.data import learn_error, load_episodes
 from popddl.learn.emit import build_domain
 from popddl.learn.options import LearnOptions
@@ -213,10 +213,16 @@ def learn(
     *,
     from_stage: str | None = None,
     extend: str | Path | None = None,
+    backend: LearningBackend | None = None,
 ) -> LearnResult:
-    """Run the learning pipeline on ``dataset_dir`` and write the run directory ``out``."""
+    """Run the learning pipeline on ``dataset_dir`` and write the run directory ``out``.
+
+    ``backend`` overrides ``options.backend`` with a ready object (e.g. an LLM backend with
+    its client); it must implement :class:`popddl.learn.backend.LearningBackend`."""
     with _fewer_collections():
-        return _learn(dataset_dir, out, options, from_stage=from_stage, extend=extend)
+        return _learn(
+            dataset_dir, out, options, from_stage=from_stage, extend=extend, backend=backend
+        )
 
 
 def _learn(
@@ -226,6 +232,7 @@ def _learn(
     *,
     from_stage: str | None = None,
     extend: str | Path | None = None,
+    backend: LearningBackend | None = None,
 ) -> LearnResult:
     options = options or LearnOptions()
     run_dir = Path(out)
@@ -246,7 +253,15 @@ def _learn(
                 expected="an --out different from the run being extended",
                 found=str(source_run),
             )
-    backend = get_backend(options.backend)
+    if backend is None:
+        backend = get_backend(options.backend)
+    elif not isinstance(backend, LearningBackend):
+        raise learn_error(
+            "L002",
+            "backend does not implement the learning stages",
+            expected="an object with the LearningBackend methods",
+            found=type(backend).__name__,
+        )
     start = STAGES.index(from_stage) if from_stage else 0
     timings: dict[str, float] = {}
     ran: list[str] = []
@@ -355,6 +370,7 @@ def _learn(
     report = _report(
         artifacts, options, timings, ran, reloaded, not_run, diagnostics, source_run, renamed
     )
+    report["backend"] = getattr(backend, "name", options.backend)
     if "review" in artifacts:
         atomic_write_json(run_dir / "initial_state_prior.json", initial_state_prior(artifacts))
         report["outputs"].append("initial_state_prior.json")
