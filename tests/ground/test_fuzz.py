@@ -9,8 +9,8 @@ import re
 from pathlib import Path
 
 import numpy as np
-from ground.helpers import OFFICIAL, example_pairs, reference_pairs
 
+from ground.helpers import OFFICIAL, example_pairs, reference_pairs
 from popddl.diagnostics import PopddlError
 from popddl.ground import check_model, compile_model, ground
 from popddl.lang import parse_text
