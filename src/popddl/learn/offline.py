@@ -1323,15 +1323,18 @@ def segment_values(R, can_change, reveal, latest):
     known = R >= 0
     rev = np.zeros((S, F), dtype=bool)
     rev[1:] = reveal & known[1:]
+    cc = np.broadcast_to(cols, (S, F))
+    tt = np.broadcast_to(np.arange(S)[:, None], (S, F))
     cnt = np.zeros((2, S, F), dtype=np.int64)
     ones = np.zeros((2, S, F), dtype=np.int64)
     last = np.full((2, S, F), -1, dtype=np.int64)
-    for t in range(S):
-        for k, mask in ((0, known[t]), (1, rev[t])):
-            idx = seg[t]
-            cnt[k, idx, cols] += mask
-            ones[k, idx, cols] += mask & (R[t] == 1)
-            last[k, idx, cols] = np.where(mask, R[t], last[k, idx, cols])
+    for k, mask in ((0, known), (1, rev)):
+        np.add.at(cnt[k], (seg, cc), mask)
+        np.add.at(ones[k], (seg, cc), mask & (R == 1))
+        # the latest reading of each segment: the largest time with a reading
+        when = np.full((S, F), -1, dtype=np.int64)
+        np.maximum.at(when, (seg, cc), np.where(mask, tt, -1))
+        last[k] = np.where(when >= 0, R[np.maximum(when, 0), cc], -1)
     use = (cnt[1] > 0).astype(np.int64)
     c = np.take_along_axis(cnt, use[None], 0)[0]
     o = np.take_along_axis(ones, use[None], 0)[0]
