@@ -613,8 +613,10 @@ def _sort_key_factory(norm: NormTask):
     def obs_key(a):
         return (obs_index.get(a[0], len(obs_index)), a[0], tuple(obj_index.get(x, -1) for x in a[1:]))
 
+    lookup = obj_index.__getitem__
+
     def args_key(args):
-        return tuple(obj_index.get(x, -1) for x in args)
+        return tuple(map(lookup, args))
 
     return atom_key, obs_key, args_key
 
