@@ -302,3 +302,25 @@ def test_solver_conformance_official(official):
     from popddl.solvers.conformance import check_model as conformance
 
     assert conformance(official, np.random.default_rng(1), states=16, samples=2000) == []
+
+
+@pytest.mark.parametrize("name", ["coffee", "bomb-toilet"])
+def test_ppddl_probabilistic_init_belief(name):
+    m = load_model(REF / f"ppddl/mdpsim/{name}-domain.pddl", REF / f"ppddl/mdpsim/{name}-problem.pddl")
+    b = m.initial_belief()
+    states, probs = b.enumerate()
+    assert probs.sum() == pytest.approx(1.0) and len(states) == b.support_size()
+    rng = np.random.default_rng(7)
+    n = 20_000
+    counts = Counter(x.tobytes() for x in b.sample(n, rng))
+    for s, p in zip(states, probs, strict=True):
+        assert abs(counts.get(s.tobytes(), 0) / n - p) <= 4.5 * np.sqrt(p * (1 - p) / n)
+    # with no :init-belief, the true state is drawn from the same :init distribution
+    seen = Counter(m.true_initial_state(np.random.default_rng(k)).tobytes() for k in range(200))
+    assert set(seen) <= {s.tobytes() for s in states} and len(seen) >= min(len(states), 40)
+
+
+def test_mdpsim_tiger_true_state_is_random():
+    m = load_model(REF / "ppddl/mdpsim/tiger.pddl")
+    seen = {m.describe_state(m.true_initial_state(np.random.default_rng(k))) for k in range(30)}
+    assert seen == {"(tiger-on-left)", "(no fluent atom true)"}
