@@ -339,3 +339,13 @@ def test_stage_outputs_are_json(small_dataset):
     for name, art in out.items():
         data = json.loads(art.model_dump_json())
         assert type(art).model_validate(data) == art, name
+
+
+def test_names_that_cannot_be_pddl_are_located_errors(tmp_path):
+    sc = Scene("episode0", "x", {**BASE, "and(yellow_drawer)": 0})
+    sc.step("open the yellow drawer on the left", {"open(yellow_drawer)": 1})
+    sc.write(tmp_path)
+    with pytest.raises(PopddlError) as exc:
+        run_stages(tmp_path, until="grounding")
+    assert exc.value.diagnostics[0].code == "L104"
+    assert "and" in exc.value.diagnostics[0].found

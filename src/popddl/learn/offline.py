@@ -10,6 +10,7 @@ work runs on numpy arrays: readings are ``int8 (T+1, F)`` with -1 for unknown, s
 from __future__ import annotations
 
 import itertools
+import re
 from collections import Counter, defaultdict
 from dataclasses import dataclass
 
@@ -46,6 +47,11 @@ from popddl.learn.options import LearnOptions
 
 MOVABLE = "movable_item"
 FIXED = "fixed_item"
+_PDDL_NAME = re.compile(r"[a-z][a-z0-9_\-]*\Z")
+# condition and effect keywords, which cannot name a predicate
+_RESERVED = frozenset(
+    ["and", "or", "not", "imply", "exists", "forall", "all", "when", "probabilistic", "increase", "decrease", "assign", "prob", "joint", "oneof"]
+)
 
 
 # ---------------------------------------------------------------------------------------
@@ -287,12 +293,35 @@ class OfflineBackend:
                     found="no objects",
                 )
             for name, cat in (objs or {}).items():
+                for word, what in ((name, "object name"), (cat, "category")):
+                    if not _PDDL_NAME.match(word):
+                        raise learn_error(
+                            "L104",
+                            f"{what} cannot be a PDDL name",
+                            episode=rec.episode_name,
+                            file=path,
+                            expected="a letter, then letters, digits, '_' or '-'",
+                            found=repr(word),
+                        )
                 add_category(name, cat, rec, path)
             seen_values: dict[str, set[int]] = defaultdict(set)
             for s in rec.steps:
                 visual = _norm_visual(s.visual_state, rec.episode_name, s.step_index, objs)
                 for key, value in (visual or {}).items():
                     pred, args = parse_fact(key)
+                    if pred not in pred_arity and (
+                        not _PDDL_NAME.match(pred)
+                        or pred in _RESERVED
+                        or pred.startswith(("obs_", "obs-", "last_action_"))
+                    ):
+                        raise learn_error(
+                            "L104",
+                            "predicate name cannot be used in the domain",
+                            episode=rec.episode_name,
+                            step=s.step_index,
+                            expected="a PDDL name, not a keyword, not starting with obs_ or last_action_",
+                            found=repr(pred),
+                        )
                     arity = pred_arity.setdefault(pred, len(args))
                     if arity != len(args):
                         raise learn_error(
