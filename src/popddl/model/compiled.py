@@ -20,7 +20,9 @@ rule wins over a false one. ``obs-nothing`` is then dropped when another observa
 reported true. With at most 31 ground observables an id is ``rep | val << K``; otherwise
 ids are interned per model in order of first appearance (0 is always the empty
 observation). The exact distribution depends on the state only through which rules are
-enabled, so likelihoods are computed once per distinct enabled pattern and cached.
+enabled, so likelihoods are computed once per distinct set of enabled rules and cached;
+rules with disjoint scopes are independent, so the likelihood is a product over groups
+of overlapping rules (with ``obs-nothing`` combined across groups exactly).
 """
 
 from __future__ import annotations
@@ -34,7 +36,7 @@ from popddl.model.protocol import INIT, StepBatch
 from popddl.model.random import mix64, uniforms
 
 _U1 = np.uint64(1)
-_CHUNK = 1 << 21  # elements of the (n, clauses, words) temporary in one pass
+_CHUNK = 1 << 21  # (states x clauses) evaluated in one pass by ``applicable``
 
 
 _GOLDEN = np.uint64(0x9E3779B97F4A7C15)
