@@ -712,7 +712,7 @@ class CompiledModel:
             p_all *= a[0] + a[1] + a[2]
         if not nb:
             return p_all
-        p_f, p_t = p_uf - p_u, p_all - p_uf
+        p_f, p_t = max(0.0, p_uf - p_u), max(0.0, p_all - p_uf)  # differences of products: clamp rounding
         o_n = 0 if not rep & nb else (2 if val & nb else 1)
         if val & ~nb:  # a positive observable: a true obs-nothing was dropped
             return (p_u + p_t, p_f, 0.0)[o_n]
