@@ -19,11 +19,34 @@ def _load(domain: str, problem: str, dialect: str):
     return load_model(domain, problem, dialect=dialect)
 
 
+def _tabular(model, engine: str):
+    """The tabular form for the compiled kernels, or None for the numpy planners."""
+    if engine == "numpy" or not hasattr(model, "successors"):
+        if engine == "kernel":
+            raise PopddlError(Diagnostic("error", "R016", "--engine kernel needs an enumerable model",
+                                         expected="a model with successors()",
+                                         found=type(model).__name__))
+        return None
+    from popddl.solvers.tabular import TabularModel
+
+    try:
+        return TabularModel.build(model, limit=2_000_000 if engine == "kernel" else 500_000)
+    except PopddlError:
+        if engine == "kernel":
+            raise
+        return None
+
+
 def make_planner(model, solver: str, *, gamma: float, time_per_move, trials, depth: int,
                  scenarios: int, rollout_depth: int, lambda_: float, xi: float,
                  upper: str, rollout: str, r_max, c: float, horizon: int, seed: int,
-                 debug: bool = False):
-    """A planner factory for :func:`popddl.solvers.simulate.run_episodes`."""
+                 debug: bool = False, engine: str = "auto", lower: str = "rollout"):
+    """A planner factory for :func:`popddl.solvers.simulate.run_episodes`.
+
+    ``engine``: ``kernel`` runs DESPOT / POMCP in :mod:`popddl.solvers.kernels` on the
+    model's tabular form (enumerable models with at most 2 million reachable states),
+    ``numpy`` the array planners on the protocol, ``auto`` the kernel when it fits.
+    """
     import numpy as np
 
     from popddl.solvers.policies import BlindPolicy, RandomPolicy
@@ -43,11 +66,16 @@ def make_planner(model, solver: str, *, gamma: float, time_per_move, trials, dep
     else:
         b0 = model.initial_belief().sample(256, np.random.default_rng(seed))
         policy = BlindPolicy.best(model, b0, gamma, rollout_depth, np.random.default_rng(seed))
+    tab = _tabular(model, engine)
     if solver == "pomcp":
         from popddl.solvers.pomcp import Pomcp, PomcpConfig
 
         cfg = PomcpConfig(c=c, depth=depth, gamma=gamma, time_per_move=time_per_move,
                           trials=trials)
+        if tab is not None:
+            from popddl.solvers.tabular import TabularPomcp
+
+            return lambda: TabularPomcp(model, cfg, tab, policy)
         return lambda: Pomcp(model, cfg, policy)
     from popddl.solvers.bounds import MDPUpperBound, TrivialUpperBound, reward_bound
     from popddl.solvers.despot import Despot, DespotConfig
@@ -59,6 +87,13 @@ def make_planner(model, solver: str, *, gamma: float, time_per_move, trials, dep
     cfg = DespotConfig(K=scenarios, D=depth, rollout_depth=rollout_depth, lambda_=lambda_,
                        xi=xi, gamma=gamma, time_per_move=time_per_move, trials=trials,
                        debug=debug)
+    if tab is not None:
+        from popddl.solvers.tabular import TabularDespot
+
+        values = bound.values(tab.index.states, depth)
+        return lambda: TabularDespot(model, cfg, tab, values, policy, lower=lower)
+    if lower != "rollout":
+        raise click.UsageError("--lower expected needs the kernel engine (a tabular model)")
     return lambda: Despot(model, cfg, bound, policy)
 
 
@@ -86,6 +121,14 @@ def make_planner(model, solver: str, *, gamma: float, time_per_move, trials, dep
               show_default=True)
 @click.option("--rollout", type=click.Choice(["blind", "random"]), default="blind",
               show_default=True, help="Default policy: best blind action or random.")
+@click.option("--lower", type=click.Choice(["rollout", "expected"]), default="rollout",
+              show_default=True,
+              help="DESPOT ℓ0: rollouts on the scenario streams, or the default policy's "
+                   "expected value (kernel engine only).")
+@click.option("--engine", type=click.Choice(["auto", "kernel", "numpy"]), default="auto",
+              show_default=True,
+              help="kernel: compiled search on the tabular model; numpy: array planners.")
+@click.option("--debug", is_flag=True, help="DESPOT: fail on a lower > upper bound violation.")
 @click.option("--r-max", type=float, default=None, help="Reward bound for --upper trivial.")
 @click.option("--c", "c", type=float, default=10.0, show_default=True,
               help="POMCP exploration constant.")
@@ -99,8 +142,8 @@ def make_planner(model, solver: str, *, gamma: float, time_per_move, trials, dep
 @click.option("--json", "as_json", is_flag=True, help="Print the summary as one JSON object.")
 @click.option("--verbose", is_flag=True, help="Print every step.")
 def run(domain, problem, solver, episodes, seed, time_per_move, trials, gamma, max_steps, D,
-        K, rollout_depth, lambda_, xi, upper, rollout, r_max, c, horizon, belief, particles,
-        dialect, as_json, verbose):
+        K, rollout_depth, lambda_, xi, upper, rollout, lower, engine, debug, r_max, c, horizon,
+        belief, particles, dialect, as_json, verbose):
     from popddl.solvers.simulate import run_episodes
 
     if time_per_move is not None and trials is not None:
@@ -111,7 +154,8 @@ def run(domain, problem, solver, episodes, seed, time_per_move, trials, gamma, m
     factory = make_planner(model, solver, gamma=gamma, time_per_move=time_per_move,
                            trials=trials, depth=D, scenarios=K, rollout_depth=rollout_depth,
                            lambda_=lambda_, xi=xi, upper=upper, rollout=rollout, r_max=r_max,
-                           c=c, horizon=horizon, seed=seed)
+                           c=c, horizon=horizon, seed=seed, debug=debug, engine=engine,
+                           lower=lower)
 
     def on_step(tr):
         click.echo(f"episode {tr.episode} step {tr.step}: {tr.action_name} -> "

@@ -148,6 +148,9 @@ def run_episodes(model, make_planner: Callable[[], object], *, episodes: int, se
                  on_step: Callable[[StepTrace], None] | None = None,
                  on_warning: Callable[[str], None] | None = None) -> tuple[Summary, list[EpisodeResult]]:
     planner = make_planner()
+    warmup = getattr(planner, "warmup", None)
+    if warmup is not None:  # compile kernels before the clock starts on the first move
+        warmup()
     results = []
     for i, child in enumerate(np.random.SeedSequence(seed).spawn(episodes)):
         env_rng, plan_rng, belief_rng = (np.random.default_rng(s) for s in child.spawn(3))
