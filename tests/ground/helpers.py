@@ -109,8 +109,10 @@ class RandomDomain:
         self.rng = np.random.default_rng(seed)
         r = self.rng
         self.objects = {"ta": [f"a{i}" for i in range(int(r.integers(1, 4)))],
-                        "tb": [f"b{i}" for i in range(int(r.integers(1, 3)))]}
-        self.preds = {"p0": [], "pa": ["ta"], "pb": ["tb"], "pab": ["ta", "tb"], "paa": ["ta", "ta"]}
+                        "tb": [f"b{i}" for i in range(int(r.integers(1, 3)))],
+                        "tc": []}  # a declared type with no objects: empty quantifiers
+        self.preds = {"p0": [], "pa": ["ta"], "pb": ["tb"], "pab": ["ta", "tb"], "paa": ["ta", "ta"],
+                      "pac": ["ta", "tc"]}
         self.var_counter = 0
 
     def _pick(self, seq):
@@ -119,10 +121,12 @@ class RandomDomain:
     def _atom(self, scope):
         """An atom over variables in scope (name -> type) or constants/objects."""
         pred = self._pick(list(self.preds))
+        while any(not self.objects[t] and t not in scope.values() for t in self.preds[pred]):
+            pred = self._pick(list(self.preds))
         args = []
         for t in self.preds[pred]:
             vars_ = [v for v, vt in scope.items() if vt == t]
-            if vars_ and self.rng.random() < 0.75:
+            if vars_ and (self.rng.random() < 0.75 or not self.objects[t]):
                 args.append("?" + self._pick(vars_))
             else:
                 args.append(self._pick(self.objects[t]))
@@ -146,7 +150,7 @@ class RandomDomain:
             return self._atom(scope)
         self.var_counter += 1
         v = f"q{self.var_counter}"
-        t = self._pick(["ta", "tb"])
+        t = self._pick(["ta", "tb", "tc"])
         inner = {**scope, v: t}
         q = "forall" if r < 0.9 else "exists"
         return f"({q} (?{v} - {t}) {self._cond(inner, depth - 1)})"
@@ -171,7 +175,7 @@ class RandomDomain:
             return f"({self._pick(['increase', 'decrease'])} (total-reward) {amount})"
         self.var_counter += 1
         v = f"e{self.var_counter}"
-        t = self._pick(["ta", "tb"])
+        t = self._pick(["ta", "tb", "tc"])
         inner = {**scope, v: t}
         if self.rng.random() < 0.5:
             body = f"(not {self._atom(inner)})"
@@ -206,7 +210,7 @@ class RandomDomain:
             for p, ts in self.preds.items())
         return (
             "(define (domain rnd)\n  (:requirements :typing :probabilistic-effects)\n"
-            "  (:types ta tb - object)\n"
+            "  (:types ta tb tc - object)\n"
             f"  (:predicates {preds})\n"
             "  (:observables (oa ?y - ta) (ob) (obs-nothing))\n"
             "  (:functions (total-reward))\n" + "".join(acts) + "".join(rules) + ")\n")

@@ -159,3 +159,18 @@ def test_mutex_rejects_non_invariant():
     assert not any(len(g.atoms) >= 2 and {t.atoms[i][0] for i in g.atoms} == {"at"} for g in t.mutex_groups)
     m = compile_model(t)
     assert m.mutex_groups == ()
+
+
+def test_universal_over_empty_type_holds_and_does_nothing():
+    dom = """(define (domain em) (:types t u)
+      (:predicates (p ?x - t) (q ?y - u) (r ?x - t))
+      (:action a :parameters (?x - t)
+        :precondition (forall (?y - u) (and (r ?x) (not (q ?y))))
+        :effect (forall (?y - u) (and (not (p ?x)) (not (q ?y))))))"""
+    d, p = parse_pair(dom, "(define (problem emp) (:domain em) (:objects o - t) (:init (p o)))")
+    t = ground(d, p)
+    # (r o) is false, but the universal over the empty type u is true anyway; the
+    # forall effect over no objects deletes nothing, so (p o) stays static
+    assert [a.name for a in t.actions] == ["(a o)"]
+    assert ("p", "o") in t.static_atoms
+    assert "G003" in [x.code for x in t.diagnostics]

@@ -361,7 +361,9 @@ def _as_patterns(cond, subst, positive, ctx: _Ctx) -> DNF | None:
         return None
     qnames = {p.name for p in cond.params}
     for p in cond.params:
-        ctx.objects_for(p.type, p.span or cond.span)  # unknown types are still errors
+        if not ctx.objects_for(p.type, p.span or cond.span):  # unknown types are errors
+            ctx.warn_empty(p.type, p.span or cond.span)
+            return TRUE  # a universal over no objects holds
     fresh = {p.name: f"?_q{next(ctx.counter)}_{p.name}" for p in cond.params}
     qtypes_of = {fresh[p.name]: p.type for p in cond.params}
     inner = {**subst, **fresh}
@@ -453,7 +455,9 @@ def flatten_effect(eff, subst: dict[str, str], ctx: _Ctx, dialect: str, reward_o
         if _delete_only(eff.effect, lits):
             fresh = {p.name: f"?_q{next(ctx.counter)}_{p.name}" for p in eff.params}
             for p in eff.params:
-                ctx.objects_for(p.type, p.span or eff.span)
+                if not ctx.objects_for(p.type, p.span or eff.span):
+                    ctx.warn_empty(p.type, p.span or eff.span)
+                    return [_NOOP]  # a forall over no objects does nothing
             qtypes_of = {fresh[p.name]: p.type for p in eff.params}
             inner = {**subst, **fresh}
             dels = []
