@@ -438,7 +438,11 @@ class CompiledModel:
         rep = val = 0
         for name, v in assignment.items():
             key = name.strip()
-            key = key if key.startswith("(") else f"({key})"
+            if key.startswith("(") and key.endswith(")"):
+                key = key[1:-1]
+            key = "(" + " ".join(key.lower().split()) + ")"
+            if key not in index:
+                raise KeyError(f"no ground observable {name!r} in this model")
             i = index[key]
             rep |= 1 << i
             if v:
