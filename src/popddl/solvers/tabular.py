@@ -203,8 +203,9 @@ class TabularDespot:
         root_ids = np.flatnonzero(live).astype(np.int64)
         root_states = sids[live].astype(np.int64)
         A = tab.nxt.shape[0]
-        cap_v = max(4096, 64 * A)
-        cap_pool = max(16 * cfg.K, 4096)
+        # generous first capacities: np.zeros is lazily committed memory, growing copies
+        cap_v = max(1 << 16, 64 * A)
+        cap_pool = max(1 << 20, 64 * cfg.K)
         vi = np.zeros((cap_v, 5), dtype=np.int64)
         vf = np.zeros((cap_v, 3))
         qi = np.zeros((cap_v, 3), dtype=np.int64)
@@ -245,9 +246,9 @@ class TabularDespot:
                 now = time.perf_counter()
                 if now >= deadline:
                     break
-                # grow the chunk while it is short against the remaining budget
-                if chunk < 1 << 16 and (now - t0) < 0.5 * (deadline - now):
-                    chunk *= 2
+                # size the next chunk to half the remaining time at the rate seen so far
+                done = max(int(cnt[K_.C_TRIALS]), 1)
+                chunk = int(min(max(1, 0.5 * (deadline - now) * done / (now - t0)), 1 << 16))
         self.vi, self.vf, self.qi, self.qf, self.cnt = vi, vf, qi, qf, cnt
         self.stats = SearchStats(
             trials=int(cnt[K_.C_TRIALS]),
@@ -360,8 +361,8 @@ class TabularPomcp:
             now = time.perf_counter()
             if now >= deadline:
                 break
-            if chunk < 1 << 16 and (now - t0) < 0.25 * (deadline - now):
-                chunk *= 2
+            done = max(int(cnt[K_.P_SIMS]), 1)
+            chunk = int(min(max(16, 0.5 * (deadline - now) * done / (now - t0)), 1 << 20))
         self.vN, self.vfirst, self.qN, self.qV = vN, vfirst, qN, qV
         self.stats = PomcpStats(int(cnt[K_.P_SIMS]), int(cnt[K_.P_NV]), time.perf_counter() - t0)
         return self.best_action()
