@@ -247,6 +247,8 @@ def run_trial(job, artifacts: dict) -> EpisodeResult:
             rollout_depth=s["rollout_depth"],
             time_per_move=s["time_per_move"],
             trials=s.get("trials"),
+            exploit=s.get("exploit", 0.9),
+            useful_only=s.get("useful_only", True),
         )
     particles = s.get("particles", max(s["K"], 1000))
     agent = Agent(model, ParticleBelief.initial(model, particles, rng), planner, rng)

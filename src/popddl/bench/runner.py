@@ -38,7 +38,7 @@ class BenchConfig:
     trials: int = 10
     seed: int = 0
     out: str = "bench-results"
-    time_per_move: float = 0.2
+    time_per_move: float = 0.15
     K: int = 500
     D: int = 50
     rollout_depth: int = 20
