@@ -23,10 +23,11 @@ def _split(values: tuple[str, ...]) -> list[str] | None:
 @click.option("--json", "as_json", is_flag=True, help="print the results as JSON")
 @click.option(
     "--time-per-move",
-    default=0.2,
+    default=0.15,
     show_default=True,
     type=float,
-    help="DESPOT seconds per decision",
+    help="DESPOT seconds per decision (the search checks the clock between trials, so a "
+    "decision takes a little longer)",
 )
 @click.option("-K", "K", default=500, show_default=True, help="DESPOT scenarios")
 @click.option("--workers", default=None, type=int, help="processes (default: min(2, cores))")
