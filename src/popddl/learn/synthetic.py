@@ -1,6 +1,6 @@
 """A small scripted demonstration writer for the learner's tests and scaling benchmark.
 
-This is not the simulated tabletop world (:mod:`popddl.tabletop`, which the learner never
+This is not the simulated tabletop world (the world package, which the learner never
 imports): it is a compact fixture with the same perception vocabulary, so the learner can be
 tested and timed on datasets of any size before, and independently of, the real generator.
 What it models, deliberately: a cup in front of a drawer blocks opening it, a box on a drawer
