@@ -113,7 +113,10 @@ class VisualStatesAnswer(BaseModel):
     steps: list[StepVisualState]
 
 
-STAGES = ("concepts", "grounding", "goal", "visual_state")
+STAGES = ("concepts", "grounding", "goal", "visual_state", "effects", "initial_state",
+          "review", "contradiction_check", "observables", "active_observation")
+# every stage the paper puts on a model (the rest, operators, is counting)
+ALL_STAGES = STAGES
 
 
 class _Vocabulary:
@@ -181,6 +184,7 @@ class LLMBackend:
         frames_per_step: int = 1,
         max_side: int | None = 768,
         visual_batch: int = 1,
+        review_rounds: int = 3,
     ):
         unknown = sorted(set(stages) - set(STAGES))
         if unknown:
@@ -191,6 +195,15 @@ class LLMBackend:
             raise llm_error("M001", "LLM concepts need LLM grounding too",
                             expected="stages with both 'concepts' and 'grounding'",
                             found=", ".join(stages))
+        if "effects" in stages and "initial_state" not in stages:
+            # the model's effects need the model's backward pass: the base backend's initial
+            # states were inferred from its own effects and need not reach the goal with these
+            raise llm_error("M001", "LLM effects need LLM backward inference too",
+                            expected="stages with both 'effects' and 'initial_state'",
+                            found=", ".join(stages))
+        if review_rounds < 1:
+            raise llm_error("M001", "review_rounds must be at least 1", found=str(review_rounds))
+        self.review_rounds = review_rounds
         if base is None:
             from popddl.learn.offline import OfflineBackend
 
@@ -208,26 +221,49 @@ class LLMBackend:
         if visual_batch < 1:
             raise llm_error("M001", "visual_batch must be at least 1", found=str(visual_batch))
         self.visual_batch = visual_batch
+        from popddl.llm.inference import Moments
+
+        self.moments = Moments(self)
 
     def usage(self) -> dict:
         """The client's accounting summary (calls and tokens per stage), for the report."""
         return self.client.accounting.summary()
 
-    # stages 3-7 delegated as they are
+    # stages 3-7: the model's judgements where chosen, the base backend's counting around them
     def reconstruction(self, grounding, concepts, options):
-        return self.base.reconstruction(grounding, concepts, options)
+        if "initial_state" not in self.stages:
+            return self.base.reconstruction(grounding, concepts, options)
+        from popddl.llm import inference
+
+        return inference.reconstruction(self, grounding, concepts, options)
 
     def operators(self, grounding, reconstruction, concepts, options):
         return self.base.operators(grounding, reconstruction, concepts, options)
 
     def review(self, grounding, reconstruction, operators, concepts, options):
-        return self.base.review(grounding, reconstruction, operators, concepts, options)
+        if "review" not in self.stages:
+            return self.base.review(grounding, reconstruction, operators, concepts, options)
+        from popddl.llm import inference
+
+        return inference.review(self, grounding, reconstruction, operators, concepts, options)
 
     def observability(self, grounding, review, concepts, options):
-        return self.base.observability(grounding, review, concepts, options)
+        # the ablations keep their own rule: open-pass has no reconstruction to contradict,
+        # the deterministic baseline has no observables at all
+        if not {"contradiction_check", "observables"} & set(self.stages) \
+                or options.open_pass or options.deterministic:
+            return self.base.observability(grounding, review, concepts, options)
+        from popddl.llm import inference
+
+        return inference.observability(self, grounding, review, concepts, options)
 
     def observation(self, grounding, review, observability, concepts, options):
-        return self.base.observation(grounding, review, observability, concepts, options)
+        if "active_observation" not in self.stages or not observability.observables \
+                or options.open_pass or options.deterministic or options.no_active_obs:
+            return self.base.observation(grounding, review, observability, concepts, options)
+        from popddl.llm import inference
+
+        return inference.observation(self, grounding, review, observability, concepts, options)
 
     # ------------------------------------------------------------------ stage 1
     def concepts(self, episodes, options):
