@@ -34,6 +34,13 @@ from popddl.model.protocol import INIT
 from popddl.model.random import draw_seeds
 
 
+def _takes_rng(belief) -> bool:
+    """Particle beliefs draw from a Generator in ``update``; exact ones do not."""
+    import inspect
+
+    return "rng" in inspect.signature(belief.update).parameters
+
+
 def _pddl_name(key: str) -> str:
     """``"in(a,b)"`` -> ``"(in a b)"``, the compiled model's spelling."""
     from popddl.problems.scene import parse_fact
@@ -200,11 +207,11 @@ class Agent:
         if not ok:
             return False
         observation = self.encode(observed)
-        try:
+        if _takes_rng(self.belief):
             self.belief = self.belief.update(
                 self.model, INIT, observation, self.rng, step="initial observation"
             )
-        except TypeError:
+        else:
             self.belief = self.belief.update(
                 self.model, INIT, observation, step="initial observation"
             )
@@ -239,9 +246,9 @@ class Agent:
             pi = record(action, bool(feedback.success), before)
             if pi is not None:
                 self.adapted.append((self.model.action_name(action), float(1.0 - pi)))
-        try:
+        if _takes_rng(self.belief):
             self.belief = self.belief.update(self.model, action, observation, self.rng, **kwargs)
-        except TypeError:  # exact beliefs take no Generator
+        else:  # exact beliefs take no Generator
             self.belief = self.belief.update(self.model, action, observation, **kwargs)
         recovery = getattr(self.belief, "recovery", None)
         if recovery is not None and (must_set is not None or must_clear is not None):
