@@ -158,8 +158,15 @@ def test_interned_ids_when_many_observables():
     assert len(dist) == 4
     for i in dist:
         assert m.observation_id(m.observation_assignment(i)) == i
-    # the empty observation is id 0 under interning too
+    # the empty observation is id 0 under content ids too
     assert m.observation_name(0) == "(nothing)"
+    # ids depend on the observation only: a second model from the same input agrees, and
+    # decodes an id it has not produced yet once it knows the observation
+    m2 = compile_model(ground(d, p))
+    for i in dist:
+        assert m2.observation_id(m.observation_assignment(i)) == i
+    with pytest.raises(ValueError, match="never produced"):
+        compile_model(ground(d, p)).observation_name(max(dist))
     states = m.initial_belief().sample(300, rng)
     obs = m.observe(states, 0, draw_seeds(rng, 300))
     for k in range(0, 300, 37):

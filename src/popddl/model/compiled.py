@@ -18,8 +18,8 @@ ground observables written as two masks (``rep``: reported, ``val``: reported tr
 merge of several rules is the bitwise OR of both masks, so a value reported true by any
 rule wins over a false one. ``obs-nothing`` is then dropped when another observable is
 reported true. With at most 31 ground observables an id is ``rep | val << K``; otherwise
-ids are interned per model in order of first appearance (0 is always the empty
-observation). The exact distribution depends on the state only through which rules are
+it is a 63-bit content hash of the two masks (0 is always the empty observation), so ids
+agree between models compiled from the same files. The exact distribution depends on the state only through which rules are
 enabled, so likelihoods are computed once per distinct set of enabled rules and cached;
 rules with disjoint scopes are independent, so the likelihood is a product over groups
 of overlapping rules (with ``obs-nothing`` combined across groups exactly).
@@ -333,10 +333,7 @@ class CompiledModel:
         self._nothing = nothing  # observable id of obs-nothing, or -1
         self.spans = spans
         self._packed = self.num_observables <= 31
-        self._intern: dict = {}
-        self._intern_keys: list = []
-        if not self._packed:
-            self._intern_key(0, 0)
+        self._intern: dict = {0: (0, 0)}  # content id -> (rep, val), for decoding
         self._contexts = [self._build_context(c) for c in range(len(self.schema_names) + 1)]
         self._dist_cache: dict = {}
         self._pre_sets: dict = {}
@@ -451,19 +448,36 @@ class CompiledModel:
 
     # ------------------------------------------------------------------ observation ids
 
-    def _intern_key(self, rep: int, val: int) -> int:
-        key = (rep, val)
-        i = self._intern.get(key)
-        if i is None:
-            i = len(self._intern_keys)
-            self._intern[key] = i
-            self._intern_keys.append(key)
-        return i
+    def _hash_rows(self, both: np.ndarray) -> np.ndarray:
+        """Content ids for (rep | val) word rows: a SplitMix64 chain over the words, top
+        bit cleared; 0 is kept for the empty observation. The same observation gets the
+        same id in every model compiled from the same files."""
+        h = np.full(both.shape[0], 0x243F6A8885A308D3, dtype=np.uint64)
+        for k in range(both.shape[1]):
+            salt = np.uint64(((k + 1) * 0x9E3779B97F4A7C15) & 0xFFFFFFFFFFFFFFFF)
+            h = mix64(h ^ (both[:, k] + salt))
+        ids = (h >> _U1).astype(np.int64)
+        empty = ~both.any(axis=1)
+        ids[empty] = 0
+        ids[(ids == 0) & ~empty] = 1
+        return ids
+
+    def _register(self, oid: int, rep: int, val: int) -> None:
+        old = self._intern.get(oid)
+        if old is None:
+            self._intern[oid] = (rep, val)
+        elif old != (rep, val):  # a 63-bit collision: never silently merge two observations
+            raise PopddlError(Diagnostic(
+                "error", "G032", "observation id collision between two distinct observations",
+                expected="distinct ids", found=f"id {oid}"))
 
     def _encode_int(self, rep: int, val: int) -> int:
         if self._packed:
             return rep | (val << self.num_observables)
-        return self._intern_key(rep, val)
+        row = np.concatenate([int_to_words(rep, self.obs_words), int_to_words(val, self.obs_words)])
+        oid = int(self._hash_rows(row[None, :])[0])
+        self._register(oid, rep, val)
+        return oid
 
     def _decode(self, observation: int) -> tuple[int, int]:
         o = int(observation)
@@ -475,22 +489,25 @@ class CompiledModel:
             if val & ~rep:
                 raise ValueError(f"invalid observation id {o}")
             return rep, val
-        if o >= len(self._intern_keys):
-            raise ValueError(f"unknown observation id {o}")
-        return self._intern_keys[o]
+        key = self._intern.get(o)
+        if key is None:
+            raise ValueError(
+                f"observation id {o} was never produced by this model object; translate it "
+                "with observation_assignment/observation_id")
+        return key
 
     def _encode_rows(self, rep: np.ndarray, val: np.ndarray) -> np.ndarray:
         if self._packed:
             k = np.uint64(self.num_observables)
             return (rep[:, 0] | (val[:, 0] << k)).astype(np.int64)
         both = np.ascontiguousarray(np.concatenate([rep, val], axis=1))
-        keys = both.view(np.dtype((np.void, both.shape[1] * 8))).reshape(-1)
-        _, first, inv = np.unique(keys, return_index=True, return_inverse=True)
+        ids = self._hash_rows(both)
+        uniq, first = np.unique(ids, return_index=True)
         w = self.obs_words
-        ids = np.array([
-            self._intern_key(words_to_int(both[i, :w]), words_to_int(both[i, w:])) for i in first],
-            dtype=np.int64)
-        return ids[inv.reshape(-1)]
+        for oid, i in zip(uniq.tolist(), first.tolist(), strict=True):
+            if oid not in self._intern:
+                self._register(oid, words_to_int(both[i, :w]), words_to_int(both[i, w:]))
+        return ids
 
     # ------------------------------------------------------------------ protocol: kernels
 
