@@ -95,7 +95,7 @@ def dump_stage(task: GroundTask, stage: str, model=None) -> object:
             "num_atoms": len(m.atom_names),
             "num_actions": m.num_actions,
             "num_observables": m.num_observables,
-            "observation_ids": "packed" if m.num_observables <= 31 else "interned",
+            "observation_ids": "packed" if m.num_observables <= 31 else "content-hash",
             "inapplicable_reward": m.inapplicable_reward,
             "goal_reward": m.goal_reward,
             "actions": [],
