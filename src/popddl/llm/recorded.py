@@ -114,8 +114,8 @@ def record_correct_answers(server: ReplayServer, dataset: str | Path, options=No
             for fact, value in (visual or {}).items():
                 if value is not None and bool(value) != (fact in state):
                     action = ep.steps[t - 1].text if t else "the initial scene"
-                    server.on(f"In episode {ep.name} after step {index} (\"{action}\"), the "
-                              f"reconstructed state says {fact} is", Reply.json(
+                    server.on(f"In episode {ep.name} after step {index} (\"{action}\"):\nthe "
+                              f"reconstructed state says {fact} is ", Reply.json(
                                   {"verdict": "partially_observable",
                                    "reason": "the view does not show it reliably"}))
         for s in ep.steps:
