@@ -174,3 +174,14 @@ def test_universal_over_empty_type_holds_and_does_nothing():
     assert [a.name for a in t.actions] == ["(a o)"]
     assert ("p", "o") in t.static_atoms
     assert "G003" in [x.code for x in t.diagnostics]
+
+
+def test_cli_dialect_and_usage_errors(capsys):
+    from ground.helpers import REF
+
+    tiger = str(REF / "ppddl/mdpsim/tiger.pddl")
+    assert main(["ground", tiger, "--dialect", "ppddl", "--dump", "actions", "--json"]) == 0
+    data = json.loads(capsys.readouterr().out)
+    listen = next(a for a in data["data"] if a["action"] == "(listen)")
+    assert sum(o["prob"] for o in listen["outcomes"]) == pytest.approx(1.0)
+    assert main(["ground", tiger, "--dump", "nosuchstage"]) == 2
