@@ -1265,7 +1265,8 @@ def _error_persistence(grounding, review, hidden, models):
 
 def _observation_samples(grounding, review, preds, raw_truth=False):
     """Per (operator or None for s_0, predicate, pattern): [steps, known readings,
-    {truth: [n, n_reported_true]}], from the visual readings against the replayed states."""
+    {truth: [n, n_reported_true]}], from the visual readings against the replayed states.
+    A failed step with no reading is not counted among the steps."""
     trajs = {t.name: t for t in review.trajectories}
     samples: dict[tuple, list] = {}
     for ep in grounding.episodes:
@@ -1284,8 +1285,13 @@ def _observation_samples(grounding, review, preds, raw_truth=False):
                 entry = samples.setdefault(
                     (op, p, _pattern(fargs, args)), [0, 0, {True: [0, 0], False: [0, 0]}]
                 )
-                entry[0] += 1
                 r = int(arr.readings[t, j])
+                # a failed step's missing reading is part of its failure (a look that did
+                # not happen), not a sign that the pattern goes unseen: it does not count
+                # against the known fraction
+                failed = step is not None and step.failed
+                if not (failed and r < 0):
+                    entry[0] += 1
                 if r < 0:
                     continue
                 entry[1] += 1
