@@ -65,7 +65,7 @@ def test_tabular_tables_match_the_model():
     for a in range(m.num_actions):
         nxt, p, r = m.successors(states, a)
         # expected reward from the table equals the model's
-        assert np.allclose(np.sum(tab.prob[a] * tab.rew[a], axis=1), np.sum(p * r, axis=1))
+        assert np.allclose(np.sum(tab.prob[:, a] * tab.rew[:, a], axis=1), np.sum(p * r, axis=1))
     # blind-policy expected values equal a direct recursion through successors
     v = tab.policy_values(0, 0.9, 3)
     direct = np.zeros(len(states))

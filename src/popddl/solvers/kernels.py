@@ -6,8 +6,9 @@ functions run as the pure-Python twin, which the tests compare against the compi
 (same tree, same bounds, same action). Nothing else in popddl imports numba.
 
 The model is a :class:`popddl.solvers.tabular.TabularModel`: integer state ids, successor
-tables ``nxt/cum/rew (A, S, k)`` (``cum`` cumulative probabilities), observation tables
-``oid/ocum (A+1, S, m)`` (row ``A`` is the initial observation) and ``term (S,)``.
+tables ``nxt/cum/rew (S, A, k)`` (``cum`` cumulative probabilities), observation tables
+``oid/ocum (S, A+1, m)`` (column ``A`` is the initial observation) and ``term (S,)``;
+state-major so one state's rows for every action share cache lines.
 A scenario stream is one uint64 seed per (scenario, depth); draw j of a seed is
 SplitMix64(seed + (j+1)·golden), the same counter scheme as :mod:`popddl.model.random`.
 The search follows :mod:`popddl.solvers.despot` step by step (see its docstring).
@@ -39,6 +40,11 @@ def _jit(fn):
     return numba.njit(cache=True, nogil=True)(fn) if COMPILED else fn
 
 
+def _jit_inline(fn):
+    """Small helpers on the per-scenario path, inlined into their callers by numba."""
+    return numba.njit(cache=True, nogil=True, inline="always")(fn) if COMPILED else fn
+
+
 _twin_module = None
 
 
@@ -68,7 +74,7 @@ C_NV, C_NQ, C_NPOOL, C_EXPANSIONS, C_TRIALS, C_VIOLATIONS = 0, 1, 2, 3, 4, 5
 POLICY_DRAW = 64  # same draw index as popddl.solvers.policies
 
 
-@_jit
+@_jit_inline
 def uniform(seed, j):
     z = np.uint64(seed) + np.uint64(j + 1) * np.uint64(0x9E3779B97F4A7C15)
     z = (z ^ (z >> np.uint64(30))) * np.uint64(0xBF58476D1CE4E5B9)
@@ -77,7 +83,7 @@ def uniform(seed, j):
     return float(z >> np.uint64(11)) * (1.0 / 9007199254740992.0)
 
 
-@_jit
+@_jit_inline
 def _pick(cum_row, u):
     k = cum_row.shape[0]
     for j in range(k):
@@ -86,17 +92,17 @@ def _pick(cum_row, u):
     return k - 1
 
 
-@_jit
+@_jit_inline
 def step_one(nxt, cum, rew, oid, ocum, s, a, seed):
     """Successor id, reward and observation id of state ``s`` under action ``a``."""
     # deterministic rows (cum reaches 1 at once) need no draw: most RockSample steps
-    j = 0 if cum[a, s, 0] >= 1.0 else _pick(cum[a, s], uniform(seed, 0))
-    s2 = nxt[a, s, j]
-    i = 0 if ocum[a, s2, 0] >= 1.0 else _pick(ocum[a, s2], uniform(seed, 1))
-    return s2, rew[a, s, j], oid[a, s2, i]
+    j = 0 if cum[s, a, 0] >= 1.0 else _pick(cum[s, a], uniform(seed, 0))
+    s2 = nxt[s, a, j]
+    i = 0 if ocum[s2, a, 0] >= 1.0 else _pick(ocum[s2, a], uniform(seed, 1))
+    return s2, rew[s, a, j], oid[s2, a, i]
 
 
-@_jit
+@_jit_inline
 def policy_action(app, policy, s, seed):
     """policy >= 0: that action (blind); -1: uniform over the actions applicable in s."""
     if policy >= 0:
@@ -133,7 +139,7 @@ def rollout_one(nxt, cum, rew, oid, ocum, term, app, policy, s, seeds_row, start
     return value
 
 
-@_jit
+@_jit_inline
 def default_value(nxt, cum, rew, oid, ocum, term, app, policy, lbt, s, seeds_row, start, steps,
                   gamma):
     """ℓ0 of one scenario: the policy's expected value from the table ``lbt[steps, s]`` when
@@ -148,7 +154,7 @@ def default_value(nxt, cum, rew, oid, ocum, term, app, policy, lbt, s, seeds_row
 def _expand(node, vi, vf, qi, qf, pool_id, pool_s, cnt, seeds, nxt, cum, rew, oid, ocum,
             term, app, ub, policy, lbt, K, D, R, gamma, lam, discounts):
     """Expand belief node ``node``; False when the arrays are too small (caller grows them)."""
-    A = nxt.shape[0]
+    A = nxt.shape[1]
     depth = vi[node, V_DEPTH]
     start = vi[node, V_START]
     n = vi[node, V_COUNT]
@@ -165,6 +171,20 @@ def _expand(node, vi, vf, qi, qf, pool_id, pool_s, cnt, seeds, nxt, cum, rew, oi
         allowed[:] = True
     vi[node, V_FIRST_Q] = nq
     scale = discounts[depth] / K
+    # step every scenario under every allowed action, scenario by scenario, so that the
+    # table rows of one state (all actions side by side) are read while in cache
+    all_s2 = np.empty((A, n), dtype=np.int64)
+    all_o = np.empty((A, n), dtype=np.int64)
+    all_r = np.zeros(A)
+    for i in range(n):
+        s = pool_s[start + i]
+        seed = seeds[pool_id[start + i], depth]
+        for a in range(A):
+            if allowed[a]:
+                s2, r, o = step_one(nxt, cum, rew, oid, ocum, s, a, seed)
+                all_s2[a, i] = s2
+                all_o[a, i] = o
+                all_r[a] += r
     s2s = np.empty(n, dtype=np.int64)
     obs = np.empty(n, dtype=np.int64)
     live = np.empty(n, dtype=np.int64)
@@ -175,25 +195,30 @@ def _expand(node, vi, vf, qi, qf, pool_id, pool_s, cnt, seeds, nxt, cum, rew, oi
         q = nq + nqa
         nqa += 1
         qi[q, Q_ACTION] = a
-        reward = 0.0
         nlive = 0
         for i in range(n):
-            sid = pool_id[start + i]
-            s2, r, o = step_one(nxt, cum, rew, oid, ocum, pool_s[start + i], a, seeds[sid, depth])
-            reward += r
+            s2 = all_s2[a, i]
             if not term[s2]:
                 s2s[nlive] = s2
-                obs[nlive] = o
-                live[nlive] = sid
+                obs[nlive] = all_o[a, i]
+                live[nlive] = pool_id[start + i]
                 nlive += 1
-        qf[q, Q_REWARD] = scale * reward
+        qf[q, Q_REWARD] = scale * all_r[a]
         qi[q, Q_FIRST_V] = nv
         qi[q, Q_NV] = 0
         if nlive == 0:
             qf[q, Q_LOWER] = qf[q, Q_REWARD] - lam
             qf[q, Q_UPPER] = qf[q, Q_REWARD] - lam
             continue
-        order = np.argsort(obs[:nlive], kind="mergesort")
+        same = True  # moves and other uninformative actions: one child, no sort needed
+        for i in range(1, nlive):
+            if obs[i] != obs[0]:
+                same = False
+                break
+        if same:
+            order = np.arange(nlive)
+        else:
+            order = np.argsort(obs[:nlive], kind="mergesort")
         child_scale = discounts[depth + 1] / K
         steps = min(R, D - depth - 1)
         lower_sum = 0.0
@@ -398,7 +423,7 @@ def pomcp_rehash(hq, ho, hv, nq2, no2, nv2):
 def pomcp_simulations(n_sims, base, particles, vN, vfirst, qN, qV, hq, ho, hv, cnt, nxt, cum,
                       rew, oid, ocum, term, app, policy, depth_max, gamma, c):
     """Run ``n_sims`` simulations; the caller guarantees room for ``n_sims`` new nodes."""
-    A = nxt.shape[0]
+    A = nxt.shape[1]
     path_q = np.empty(depth_max + 1, dtype=np.int64)
     path_v = np.empty(depth_max + 1, dtype=np.int64)
     rewards = np.empty(depth_max + 1)

@@ -44,10 +44,10 @@ class TabularModel:
         app = model.applicable(states)
         succ = [model.successors(states, a) for a in range(A)]
         k = max(p.shape[1] for _, p, _ in succ)
-        nxt = np.zeros((A, S, k), dtype=np.int64)
-        cum = np.ones((A, S, k))
-        rew = np.zeros((A, S, k))
-        prob = np.zeros((A, S, k))
+        nxt = np.zeros((S, A, k), dtype=np.int64)
+        cum = np.ones((S, A, k))
+        rew = np.zeros((S, A, k))
+        prob = np.zeros((S, A, k))
         for a, (ns, p, r) in enumerate(succ):
             ids = index.lookup(ns.reshape(-1, ns.shape[-1])).reshape(p.shape)
             bad = (ids < 0) & (p > 0) & ~term[:, None]
@@ -55,30 +55,30 @@ class TabularModel:
                 raise error("R014", "successor outside the reachable set")
             ids = np.where(ids < 0, np.arange(S)[:, None], ids)  # only terminal rows
             kk = p.shape[1]
-            nxt[a, :, :kk] = ids
-            nxt[a, :, kk:] = ids[:, -1:]
-            rew[a, :, :kk] = r
-            prob[a, :, :kk] = p
-            cum[a, :, :kk] = _closed_cdf(p)
+            nxt[:, a, :kk] = ids
+            nxt[:, a, kk:] = ids[:, -1:]
+            rew[:, a, :kk] = r
+            prob[:, a, :kk] = p
+            cum[:, a, :kk] = _closed_cdf(p)
         oid_rows, ocum_rows = [], []
         for a in [*range(A), INIT]:
             ids, probs = _observation_table(model, states, a)
             oid_rows.append(ids)
             ocum_rows.append(probs)
         m = max(x.shape[1] for x in oid_rows)
-        oid = np.zeros((A + 1, S, m), dtype=np.int64)
-        ocum = np.ones((A + 1, S, m))
+        oid = np.zeros((S, A + 1, m), dtype=np.int64)
+        ocum = np.ones((S, A + 1, m))
         for r, (ids, probs) in enumerate(zip(oid_rows, ocum_rows, strict=True)):
             mm = ids.shape[1]
-            oid[r, :, :mm] = ids
-            oid[r, :, mm:] = ids[:, -1:]
-            ocum[r, :, :mm] = _closed_cdf(probs)
+            oid[:, r, :mm] = ids
+            oid[:, r, mm:] = ids[:, -1:]
+            ocum[:, r, :mm] = _closed_cdf(probs)
         return cls(index, nxt, cum, rew, term, app, oid, ocum, prob)
 
     def policy_values(self, policy_code: int, gamma: float, steps: int) -> np.ndarray:
         """``(steps + 1, S)``: expected discounted value of the default policy for h steps
         (h = 0..steps) from each state; terminal states are worth 0."""
-        A, S, _ = self.nxt.shape
+        S, A, _ = self.nxt.shape
         if policy_code >= 0:
             pi = np.zeros((S, A))
             pi[:, policy_code] = 1.0
@@ -87,11 +87,11 @@ class TabularModel:
             ok[ok.sum(axis=1) == 0] = 1.0
             pi = ok / ok.sum(axis=1, keepdims=True)
         out = np.zeros((steps + 1, S))
-        expected_r = np.einsum("ask,ask->sa", self.prob, self.rew)
+        expected_r = np.einsum("sak,sak->sa", self.prob, self.rew)
         live = ~self.term
         for h in range(1, steps + 1):
             prev = np.where(live, out[h - 1], 0.0)
-            cont = np.einsum("ask,ask->sa", self.prob, prev[self.nxt])
+            cont = np.einsum("sak,sak->sa", self.prob, prev[self.nxt])
             out[h] = np.where(live, np.sum(pi * (expected_r + gamma * cont), axis=1), 0.0)
         return out
 
@@ -202,7 +202,7 @@ class TabularDespot:
         live = ~tab.term[sids]
         root_ids = np.flatnonzero(live).astype(np.int64)
         root_states = sids[live].astype(np.int64)
-        A = tab.nxt.shape[0]
+        A = tab.nxt.shape[1]
         # generous first capacities: np.zeros is lazily committed memory, growing copies
         cap_v = max(1 << 16, 64 * A)
         cap_pool = max(1 << 20, 64 * cfg.K)
@@ -314,7 +314,7 @@ class TabularPomcp:
 
         cfg, tab = self.config, self.tab
         t0 = time.perf_counter()
-        A = tab.nxt.shape[0]
+        A = tab.nxt.shape[1]
         particles = tab.ids(belief.sample(cfg.particles, rng)).astype(np.int64)
         base = draw_seeds(rng, 1)[0]  # a uint64 scalar, so numba types it as one
         cap = 1 << 12
@@ -372,7 +372,7 @@ class TabularPomcp:
         _warmup(self, belief)
 
     def best_action(self) -> int:
-        A = self.tab.nxt.shape[0]
+        A = self.tab.nxt.shape[1]
         first = int(self.vfirst[0])
         if first < 0:
             return 0

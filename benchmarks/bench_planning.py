@@ -1,0 +1,235 @@
+"""Planning benchmarks: returns against the published DESPOT figures, and throughput.
+
+    python benchmarks/bench_planning.py            # a few minutes
+    python benchmarks/bench_planning.py --quick    # about a minute, fewer episodes
+    python benchmarks/bench_planning.py --full     # the published episode counts (long)
+    python benchmarks/bench_planning.py --only tiger,throughput
+
+Sections: ``tiger`` (the paper's Tiger: exact optimum, DESPOT over 2,000 episodes),
+``classic`` (classic Tiger, 90 steps, 0.01 s/move), ``rocksample`` (RockSample(7,8) and
+(11,11) at 0.1 s/move), ``throughput`` (DESPOT node expansions and trials per CPU-second
+at K = 500), ``pomcp`` (POMCP simulations per CPU-second, with pomdp_py's POUCT side by
+side when ``pomdp_py`` imports). Reference figures are those quoted in issue 3 (C++ DESPOT,
+Release build, K = 500, depth 90, discount 0.95; pomdp_py 1.3.5). CPU-seconds are this
+process's ``time.process_time``; on a shared, loaded machine wall time can be much longer.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import numpy as np
+
+from popddl.belief import ExactBelief
+from popddl.solvers import kernels
+from popddl.solvers.bounds import MDPUpperBound
+from popddl.solvers.despot import Despot, DespotConfig
+from popddl.solvers.exact import ExactSolver
+from popddl.solvers.policies import BlindPolicy, RandomPolicy
+from popddl.solvers.pomcp import Pomcp, PomcpConfig
+from popddl.solvers.simulate import run_episodes
+from popddl.solvers.tabular import TabularDespot, TabularModel, TabularPomcp
+from popddl.solvers.toys import RockSample, Tiger, classic_tiger
+
+GAMMA = 0.95
+
+
+def line(text=""):
+    print(text, flush=True)
+
+
+def despot_factory(model, cfg, policy, lower="rollout", engine="kernel"):
+    bound = MDPUpperBound(model, cfg.gamma, cfg.D)
+    if engine == "numpy":
+        return lambda: Despot(model, cfg, bound, policy)
+    tab = TabularModel.build(model)
+    values = bound.values(tab.index.states, cfg.D)
+    return lambda: TabularDespot(model, cfg, tab, values, policy, lower=lower)
+
+
+def report_returns(name, summary, reference=None, wall=None):
+    t = summary.planning_time_per_step
+    text = (f"  {name}: {summary.episodes} episodes, discounted return "
+            f"{summary.mean_discounted_return:.2f} +- {summary.se_discounted_return:.2f} (s.e.), "
+            f"undiscounted {summary.mean_return:.2f} +- {summary.se_return:.2f}, "
+            f"{summary.mean_steps:.1f} steps, plan/step median {t['median'] * 1000:.1f} ms "
+            f"max {t['max'] * 1000:.1f} ms")
+    if wall is not None:
+        text += f", wall {wall:.0f} s"
+    line(text)
+    if reference:
+        line(f"    reference: {reference}")
+
+
+# ---------------------------------------------------------------------------------------
+def bench_tiger(episodes: int, trials: int):
+    line("== The paper's Tiger (ends when a door is opened) ==")
+    m = Tiger()
+    v = ExactSolver(m, horizon=90, gamma=GAMMA).solve().value
+    v1 = ExactSolver(m, horizon=90, gamma=1.0).solve().value
+    line(f"  exact optimum from b0: {v:.4f} (discount 0.95), {v1:.4f} (undiscounted)")
+    cfg = DespotConfig(K=500, D=50, rollout_depth=20, gamma=GAMMA, time_per_move=None,
+                       trials=trials)
+    t0 = time.perf_counter()
+    s, _ = run_episodes(m, despot_factory(m, cfg, BlindPolicy(m.LISTEN)), episodes=episodes,
+                        seed=1, gamma=GAMMA, max_steps=90)
+    report_returns(f"DESPOT K=500 D=50 {trials} trials/move", s, wall=time.perf_counter() - t0)
+    z = (s.mean_discounted_return - v) / s.se_discounted_return
+    line(f"    distance to the optimum: {z:+.2f} standard errors "
+         f"({'within' if abs(z) <= 2 else 'NOT within'} two)")
+
+
+def bench_classic(episodes: int):
+    line("== Classic Tiger (no termination, 90 steps, 0.01 s/move) ==")
+    m = classic_tiger()
+    cfg = DespotConfig(K=500, D=90, rollout_depth=20, gamma=GAMMA, time_per_move=0.01)
+    t0 = time.perf_counter()
+    s, _ = run_episodes(m, despot_factory(m, cfg, BlindPolicy(m.LISTEN)), episodes=episodes,
+                        seed=2, gamma=GAMMA, max_steps=90)
+    report_returns("DESPOT (kernel)", s, "C++ DESPOT 17.7 +- 2.4 over 100 runs; SARSOP bound 19.37",
+                   time.perf_counter() - t0)
+
+
+def bench_rocksample(sizes, per_move: float):
+    for (n, k), episodes, ref in sizes:
+        line(f"== RockSample({n},{k}) at {per_move:g} s/move ==")
+        m = RockSample(n, k)
+        cfg = DespotConfig(K=500, D=90, rollout_depth=90, gamma=GAMMA, time_per_move=per_move)
+        t0 = time.perf_counter()
+        s, _ = run_episodes(m, despot_factory(m, cfg, BlindPolicy(m.EAST), lower="expected"),
+                            episodes=episodes, seed=3, gamma=GAMMA, max_steps=150)
+        report_returns("DESPOT (kernel, east default policy, MDP upper bound)", s, ref,
+                       time.perf_counter() - t0)
+
+
+# ---------------------------------------------------------------------------------------
+def despot_throughput(model, policy, lower, engine, seconds, D=90):
+    cfg = DespotConfig(K=500, D=D, rollout_depth=20, gamma=GAMMA, time_per_move=seconds)
+    planner = despot_factory(model, cfg, policy, lower, engine)()
+    if hasattr(planner, "warmup"):
+        planner.warmup()
+    b = ExactBelief.initial(model)
+    c0 = time.process_time()
+    planner.plan(b, np.random.default_rng(0))
+    cpu = time.process_time() - c0
+    st = planner.stats
+    return st.expansions / cpu, st.trials / cpu, st.vnodes, cpu
+
+
+def bench_throughput(seconds: float):
+    line(f"== DESPOT throughput at K = 500, D = 90 (one {seconds:g} s search from b0) ==")
+    cases = [
+        ("classic Tiger", classic_tiger(), BlindPolicy(0), "rollout",
+         "C++ 60,000-90,000 expansions/s"),
+        ("RockSample(7,8)", RockSample(7, 8), BlindPolicy(1), "expected",
+         "C++ 5,700-12,000 expansions/s"),
+        ("RockSample(7,8) rollouts", RockSample(7, 8), BlindPolicy(1), "rollout", None),
+    ]
+    for name, m, pol, lower, ref in cases:
+        engines = ["kernel", "numpy"] if lower == "rollout" else ["kernel"]
+        for engine in engines:
+            if engine == "kernel" and not kernels.COMPILED:
+                line(f"  {name}: kernel engine interpreted (numba missing); skipped")
+                continue
+            e, t, nodes, cpu = despot_throughput(m, pol, lower, engine, seconds)
+            line(f"  {name} [{engine}, lower={lower}]: {e:,.0f} expansions/CPU-s, "
+                 f"{t:,.0f} trials/CPU-s ({nodes:,} belief nodes, {cpu:.2f} CPU-s)")
+        if ref:
+            line(f"    reference: {ref} (goal: at least half)")
+
+
+def pomcp_rate(model, depth, c, engine, seconds):
+    cfg = PomcpConfig(c=c, depth=depth, gamma=GAMMA, time_per_move=seconds, particles=500)
+    if engine == "kernel":
+        planner = TabularPomcp(model, cfg, TabularModel.build(model), RandomPolicy())
+        planner.warmup()
+    else:
+        planner = Pomcp(model, cfg, RandomPolicy())
+    c0 = time.process_time()
+    planner.plan(ExactBelief.initial(model), np.random.default_rng(0))
+    cpu = time.process_time() - c0
+    return planner.stats.simulations / cpu
+
+
+def pomdp_py_rate(problem: str, depth: int, c: float, seconds: float):
+    """POUCT simulations per CPU-second in pomdp_py, or None if it does not import."""
+    try:
+        import pomdp_py
+        from pomdp_py.problems.rocksample import rocksample_problem as rs
+        from pomdp_py.problems.tiger import tiger_problem as tg
+    except ImportError:
+        return None
+    if problem == "tiger":
+        p = tg.make_tiger()
+    else:
+        rocks, start = RockSample(7, 8).rock_pos, RockSample(7, 8).start
+        rock_locs = {(int(x), int(y)): i for i, (x, y) in enumerate(rocks)}
+        state = rs.State(tuple(start), tuple("good" if i % 2 else "bad" for i in range(8)), False)
+        belief = rs.init_particles_belief(8, 500, state, belief="uniform")
+        p = rs.RockSampleProblem(7, 8, state, rock_locs, belief)
+    planner = pomdp_py.POUCT(max_depth=depth, discount_factor=GAMMA, planning_time=seconds,
+                             exploration_const=c, rollout_policy=p.agent.policy_model,
+                             show_progress=False)
+    c0 = time.process_time()
+    planner.plan(p.agent)
+    cpu = time.process_time() - c0
+    return planner.last_num_sims / cpu
+
+
+def bench_pomcp(seconds: float):
+    line(f"== POMCP simulations per CPU-second (one {seconds:g} s search from b0) ==")
+    cases = [("classic Tiger", classic_tiger(), 20, 110.0, "tiger", 11_000, 230_000),
+             ("RockSample(7,8)", RockSample(7, 8), 90, 20.0, "rocksample", 2_300, 45_000)]
+    for name, m, depth, c, key, ref_py, ref_cpp in cases:
+        rates = {}
+        for engine in ("kernel", "numpy"):
+            if engine == "kernel" and not kernels.COMPILED:
+                continue
+            rates[engine] = pomcp_rate(m, depth, c, engine, seconds)
+        other = pomdp_py_rate(key, depth, c, seconds)
+        text = ", ".join(f"{e}: {r:,.0f}/CPU-s" for e, r in rates.items())
+        line(f"  {name} depth {depth}: {text}")
+        best = max(rates.values())
+        if other is not None:
+            line(f"    pomdp_py POUCT measured in this run: {other:,.0f}/CPU-s; ratio "
+                 f"{best / other:.1f}x (goal 10x)")
+        else:
+            line(f"    pomdp_py not importable here; reference {ref_py:,}/s -> ratio "
+                 f"{best / ref_py:.1f}x (goal 10x)")
+        line(f"    C++ DESPOT's POMCP reference: about {ref_cpp:,}/s")
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    mode = ap.add_mutually_exclusive_group()
+    mode.add_argument("--quick", action="store_true")
+    mode.add_argument("--full", action="store_true")
+    ap.add_argument("--only", default="tiger,classic,rocksample,throughput,pomcp")
+    args = ap.parse_args(argv)
+    only = set(args.only.split(","))
+    line(f"numba kernels: {'compiled' if kernels.COMPILED else 'interpreted twin (no numba)'}; "
+         "figures from a shared, loaded 2-core machine")
+    start = time.perf_counter()
+    if "tiger" in only:
+        bench_tiger(300 if args.quick else 2000, 50 if args.quick else 100)
+    if "classic" in only:
+        bench_classic(5 if args.quick else 100 if args.full else 20)
+    if "rocksample" in only:
+        sizes = [((7, 8), 3 if args.quick else 50 if args.full else 8,
+                  "C++ DESPOT 21.2 +- 0.9 (50 runs) at 0.1 s/move"),
+                 ((11, 11), 2 if args.quick else 30 if args.full else 4,
+                  "C++ DESPOT 22.5 +- 1.2 (30 runs) at 0.1 s/move")]
+        bench_rocksample(sizes, 0.1)
+        if args.full:
+            bench_rocksample([((7, 8), 30, "C++ DESPOT 22.8 +- 1.2 (30 runs) at 1 s/move")], 1.0)
+    if "throughput" in only:
+        bench_throughput(0.5 if args.quick else 2.0)
+    if "pomcp" in only:
+        bench_pomcp(0.5 if args.quick else 2.0)
+    line(f"total wall time {time.perf_counter() - start:.0f} s")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
