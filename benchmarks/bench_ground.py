@@ -64,7 +64,7 @@ def tabletop_domain() -> str:
     :precondition (and (gripper_empty) (in_front_of ?c ?f))
     :effect (decrease (total-reward) 15))
   (:observation see_in :last-action look_into_drawer :parameters (?d - drawer ?x - block)
-    :condition (in ?x ?d) :distribution (probabilistic 0.95 (obs_in ?x ?d) 0.05 (not (obs_in ?x ?d))))
+    :condition (and (open ?d) (in ?x ?d)) :distribution (probabilistic 0.95 (obs_in ?x ?d) 0.05 (not (obs_in ?x ?d))))
   (:observation see_not_in :last-action look_into_drawer :parameters (?d - drawer ?x - block)
     :condition (and (open ?d) (not (in ?x ?d))) :distribution (not (obs_in ?x ?d)))
   (:observation glance_cup :parameters (?c - cup) :condition (has_dark_liquid ?c)

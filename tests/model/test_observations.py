@@ -209,3 +209,40 @@ def test_unused_rule_parameter_grounds_once():
     ids, probs = m.observation_distribution(s, a)
     assert sorted(m.observation_name(i) for i in ids) == ["(obs-hear d_left)", "(obs-hear d_right)"]
     assert probs.tolist() == [0.5, 0.5]
+
+
+def _both_methods_agree(m, states, action, observations):
+    for o in observations:
+        fast = m.observation_likelihood(states, action, int(o))
+        exact = m.observation_likelihood(states, action, int(o), method="patterns")
+        assert np.allclose(fast, exact, rtol=1e-12, atol=1e-15), m.observation_name(int(o))
+
+
+@pytest.mark.parametrize("seed", range(20))
+def test_vectorized_likelihood_equals_patterns_random(seed):
+    from ground.helpers import RandomDomain, reachable_states
+
+    rd = RandomDomain(seed)
+    d, p = parse_pair(rd.domain_text(), rd.problem_text())
+    m = compile_model(ground(d, p))
+    rng = np.random.default_rng(seed)
+    states = reachable_states(m, rng, limit=30)
+    for a in [INIT, *range(m.num_actions)]:
+        obs = np.unique(m.observe(np.repeat(states, 5, axis=0), a, draw_seeds(rng, 5 * len(states))))
+        _both_methods_agree(m, states, a, obs)
+
+
+def test_vectorized_likelihood_equals_patterns_overlap_and_official(overlap, tmp_path):
+    rng = np.random.default_rng(9)
+    m = overlap
+    states = m.initial_belief().sample(64, rng) | m.state_from_atoms(["(looked)"])
+    for a in (INIT, m.action_index("look"), m.action_index("wait")):
+        obs = np.unique(m.observe(states, a, draw_seeds(rng, 64)))
+        _both_methods_agree(m, states, a, obs)
+    off = load_model(OFFICIAL / "domain.pddl", corrected_official_problem(tmp_path))
+    from ground.helpers import reachable_states
+
+    states = reachable_states(off, rng, limit=80, walk=15, walks=20)
+    for a in (INIT, *range(0, off.num_actions, 3)):
+        obs = np.unique(off.observe(states, a, draw_seeds(rng, len(states))))
+        _both_methods_agree(off, states, a, obs)

@@ -218,6 +218,10 @@ class _ObsContext:
     rep: np.ndarray  # (m, B, Wo)
     val: np.ndarray  # (m, B, Wo)
     branches: list  # per rule: [(p, rep int, val int)]
+    prob: np.ndarray | None = None  # (m, B) branch probabilities, 0 for padding
+    scope: np.ndarray | None = None  # (m, Wo) observables a rule may report, obs-nothing aside
+    nstate: np.ndarray | None = None  # (m, B) obs-nothing in the branch: 0 no, 1 false, 2 true
+    pairs: tuple | None = None  # rule pairs whose scopes overlap; None: too many, use patterns
 
 
 class CompiledBelief:
@@ -374,7 +378,45 @@ class CompiledModel:
             if live:
                 cum[j, len(live) - 1] = 1.0
             branches.append(br)
-        return _ObsContext(ids, block, cum, rep, val, branches)
+        ctx = _ObsContext(ids, block, cum, rep, val, branches)
+        self._prepare_likelihood(ctx)
+        return ctx
+
+    def _prepare_likelihood(self, ctx: _ObsContext) -> None:
+        """Arrays for the vectorized likelihood: per-rule scopes, branch probabilities,
+        the obs-nothing state of each branch, and which rules can overlap."""
+        m, B = ctx.cum.shape
+        nb = np.zeros(self.obs_words, dtype=np.uint64)
+        if self._nothing >= 0:
+            nb[self._nothing >> 6] = _U1 << np.uint64(self._nothing & 63)
+        prob = np.zeros((m, B))
+        for j, br in enumerate(ctx.branches):
+            for b, (p, _, _) in enumerate(br):
+                prob[j, b] = p
+        ctx.prob = prob
+        ctx.scope = np.bitwise_or.reduce(ctx.rep, axis=1) & ~nb if m else np.zeros((0, self.obs_words), np.uint64)
+        has_n = (ctx.rep & nb).any(axis=2)
+        true_n = (ctx.val & nb).any(axis=2)
+        ctx.nstate = np.where(has_n, np.where(true_n, 2, 1), 0)
+        # rules reporting a common observable (their conditions may still exclude each other)
+        by_obs: dict[int, list[int]] = {}
+        for j in range(m):
+            x = words_to_int(ctx.scope[j])
+            while x:
+                low = x & -x
+                by_obs.setdefault(low.bit_length() - 1, []).append(j)
+                x ^= low
+        pairs = set()
+        limit = 8 * m + 10_000
+        for rules in by_obs.values():
+            if len(rules) * (len(rules) - 1) // 2 + len(pairs) > limit:
+                ctx.pairs = None
+                return
+            for i, j in enumerate(rules):
+                for k in rules[i + 1:]:
+                    pairs.add((j, k))
+        srt = sorted(pairs)
+        ctx.pairs = (np.array([p[0] for p in srt], dtype=np.int64), np.array([p[1] for p in srt], dtype=np.int64))
 
     def _context(self, action: int) -> _ObsContext:
         if action == INIT:
@@ -739,16 +781,70 @@ class CompiledModel:
             return (p_u + p_t, p_f, 0.0)[o_n]
         return (p_u, p_f, p_t)[o_n]
 
-    def observation_likelihood(self, states: np.ndarray, action: int, observation: int) -> np.ndarray:
+    def observation_likelihood(self, states: np.ndarray, action: int, observation: int,
+                               *, method: str = "auto") -> np.ndarray:
+        """``Z(o | s', a)`` per state. ``method="patterns"`` forces the exact per-pattern
+        computation (the twin the tests compare the vectorized path against)."""
         s = self._states(states)
         ctx = self._context(action)
         rep, val = self._decode(observation)
         if len(ctx.rules) == 0:
             return np.full(s.shape[0], 1.0 if (rep, val) == (0, 0) else 0.0)
+        if method == "auto" and ctx.pairs is not None:
+            return self._likelihood_vectorized(s, ctx, self._ctx_id(action), rep, val)
+        return self._likelihood_patterns(s, ctx, self._ctx_id(action), rep, val)
+
+    def _likelihood_patterns(self, s, ctx: _ObsContext, cid: int, rep: int, val: int) -> np.ndarray:
         pats, inv = self._patterns(s, ctx)
-        cid = self._ctx_id(action)
         probs = np.array([self._likelihood(cid, ctx, p, rep, val) for p in pats])
         return probs[inv]
+
+    def _likelihood_vectorized(self, s, ctx: _ObsContext, cid: int, rep: int, val: int) -> np.ndarray:
+        """States whose enabled rules report disjoint observables: the likelihood is a
+        product over enabled rules of the chance that the rule's branch agrees with the
+        observation on its scope (obs-nothing combined as in :meth:`_likelihood`); the
+        other states go through the exact per-pattern computation."""
+        n, W = s.shape[0], self.obs_words
+        nbit = (1 << self._nothing) if self._nothing >= 0 else 0
+        R = int_to_words(rep & ~nbit, W)
+        V = int_to_words(val & ~nbit, W)
+        nbw = int_to_words(nbit, W)
+        rj, vj = R[None, :] & ctx.scope, V[None, :] & ctx.scope  # (m, W)
+        match = (((ctx.rep & ~nbw) == rj[:, None, :]) & ((ctx.val & ~nbw) == vj[:, None, :])).all(axis=2)
+        pm = ctx.prob * match
+        a = np.stack([(pm * (ctx.nstate == v)).sum(axis=1) for v in range(3)], axis=1)  # (m, 3)
+        en = ctx.cond.eval(s)
+        rows, cols = np.nonzero(en)
+        p_u, p_uf, p_all = np.ones(n), np.ones(n), np.ones(n)
+        union = np.zeros((n, W), dtype=np.uint64)
+        if len(rows):
+            first = np.empty(len(rows), dtype=bool)
+            first[0] = True
+            np.not_equal(rows[1:], rows[:-1], out=first[1:])
+            starts = np.flatnonzero(first)
+            hit = rows[starts]
+            ac = a[cols]
+            p_u[hit] = np.multiply.reduceat(ac[:, 0], starts)
+            p_uf[hit] = np.multiply.reduceat(ac[:, 0] + ac[:, 1], starts)
+            p_all[hit] = np.multiply.reduceat(ac.sum(axis=1), starts)
+            union[hit] = np.bitwise_or.reduceat(ctx.scope[cols], starts, axis=0)
+        if nbit:
+            p_f, p_t = np.maximum(0.0, p_uf - p_u), np.maximum(0.0, p_all - p_uf)
+            o_n = 0 if not rep & nbit else (2 if val & nbit else 1)
+            if val & ~nbit:
+                out = (p_u + p_t, p_f, np.zeros(n))[o_n]
+            else:
+                out = (p_u, p_f, p_t)[o_n]
+        else:
+            out = p_all
+        out = np.where((R[None, :] & ~union).any(axis=1), 0.0, out)
+        pj, pk = ctx.pairs
+        if len(pj):
+            over = (en[:, pj] & en[:, pk]).any(axis=1)
+            if over.any():
+                out = out.copy()
+                out[over] = self._likelihood_patterns(s[over], ctx, cid, rep, val)
+        return out
 
     def observation_distribution(self, state: np.ndarray, action: int) -> tuple[np.ndarray, np.ndarray]:
         s = self._states(state)[:1]
