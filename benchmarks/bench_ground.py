@@ -1,7 +1,7 @@
 """Parse, ground and compile times for every reference file and example that grounds, for a
 generated large tabletop-like problem (about 10,000 ground actions), and kernel throughput.
 
-    python benchmarks/bench_ground.py [--blocks 80 --drawers 30] [--repeat 3]
+    python benchmarks/bench_ground.py [--blocks 82 --drawers 30] [--repeat 3]
 
 Figures are wall-clock on whatever machine runs this; the goal is grounding 10,000 ground
 actions in under 1 second.
@@ -163,7 +163,7 @@ def kernels(model, rng, n=10_000, repeat=5):
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--blocks", type=int, default=80)
+    ap.add_argument("--blocks", type=int, default=82)
     ap.add_argument("--drawers", type=int, default=30)
     ap.add_argument("--repeat", type=int, default=3)
     args = ap.parse_args(argv)
