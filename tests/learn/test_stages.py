@@ -349,3 +349,27 @@ def test_names_that_cannot_be_pddl_are_located_errors(tmp_path):
         run_stages(tmp_path, until="grounding")
     assert exc.value.diagnostics[0].code == "L104"
     assert "and" in exc.value.diagnostics[0].found
+
+
+def test_an_unknown_reading_is_the_rules_unreported_branch(tmp_path):
+    for i in range(4):
+        sc = cup_then_drawer(f"episode{i}", block_inside=i % 2 == 0)
+        for rec in sc.records[1:3]:
+            rec["visual_state"]["in(red_block,yellow_drawer)"] = 0
+        if i == 0:  # once, after placing the cup, the closed drawer gets no report at all
+            sc.records[2]["visual_state"]["in(red_block,yellow_drawer)"] = None
+        sc.write(tmp_path)
+    out = run_stages(tmp_path, LearnOptions(known_fraction=0.7))
+    rules = {r.name: r for r in out["observation"].rules}
+    true = rules["passive_place_object_on_top_of_object_on_left_in_true"]
+    assert (true.p_positive, true.p_unreported, true.samples) == (0.0, 0.5, 2)
+    false = rules["passive_place_object_on_top_of_object_on_left_in_false"]
+    assert (false.p_positive, false.p_unreported) == (0.0, 0.0)
+    from popddl.lang import check, write
+    from popddl.learn.emit import build_domain
+
+    domain = build_domain(
+        "t", out["concepts"], out["review"].operators, out["observability"].observables, out["observation"]
+    )
+    assert not [d for d in check(domain) if d.is_error]
+    assert "0.5 (and)" in write(domain)

@@ -211,6 +211,7 @@ class ObservationRuleSpec(_Model):
     context: list[LiftedLiteral]  # successor-state literals the operator establishes
     truth: bool  # the rule's condition: the predicate holds (True) or not
     p_positive: float  # Z(obs+ | truth, a)
+    p_unreported: float = 0.0  # Z(no report | truth, a); Z(obs- | truth, a) is the rest
     samples: int
 
 

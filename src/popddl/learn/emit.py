@@ -160,7 +160,11 @@ def _rule(r: ObservationRuleSpec, op: OperatorModel | None, encoding: str, ariti
     params = tuple(ast.TypedVar(v[1:], var_types[v]) for v in order)
     obs = _atom(f"obs_{r.predicate}", r.pattern)
     p = r.p_positive
-    dist = ast.Probabilistic((ast.Branch(p, obs), ast.Branch(round(1.0 - p, 6), ast.Not(obs))))
+    none = r.p_unreported
+    branches = [ast.Branch(p, obs), ast.Branch(round(1.0 - p - none, 6), ast.Not(obs))]
+    if none > 0:  # an unknown reading: the rule reports nothing
+        branches.append(ast.Branch(none, ast.AndEffect()))
+    dist = ast.Probabilistic(tuple(branches))
     return ast.ObservationRule(
         name=r.name,
         last_action=last_action,

@@ -1107,6 +1107,7 @@ class OfflineBackend:
                 for truth in (True, False):
                     pooled[truth][(p, "n")] += by[truth][0]
                     pooled[truth][(p, "pos")] += by[truth][1]
+                    pooled[truth][(p, "none")] += by[truth][2]
         noisy, persistent = _error_persistence(grounding, review, hidden, models)
         rules: list[ObservationRuleSpec] = []
         skipped: list[str] = []
@@ -1162,14 +1163,18 @@ class OfflineBackend:
                 # so the model does not claim a glance that the demonstrator did not trust
                 smooth = kind != "active" and p not in noisy and not raw_truth
                 for truth in (True, False):
-                    n, pos = by[truth]
+                    n, pos, none = by[truth]
                     if as_passive:
-                        n, pos = pooled[truth][(p, "n")], pooled[truth][(p, "pos")]
+                        n, pos, none = (pooled[truth][(p, k)] for k in ("n", "pos", "none"))
                     if n == 0:
                         skipped.append(f"{label}/{p}/{'true' if truth else 'false'}: no samples")
                         continue
                     if smooth:
                         pos, n = pos + 1, n + 2
+                    # reported true / reported false / not reported (an unknown reading):
+                    # the rule's three branches, so an observation without the report keeps
+                    # the likelihood the data gave it
+                    p_pos, _p_neg, p_none = _rounded_probabilities([pos, n - pos, none])
                     rules.append(
                         ObservationRuleSpec(
                             name=f"{kind}_{label}_{p}_{'true' if truth else 'false'}",
@@ -1180,8 +1185,9 @@ class OfflineBackend:
                             var_types=dict(sorted(var_types.items())),
                             context=context,
                             truth=truth,
-                            p_positive=round(pos / n, 6),
-                            samples=n,
+                            p_positive=p_pos,
+                            p_unreported=p_none,
+                            samples=n + none,
                         )
                     )
         return ObservationModel(rules=rules, skipped=skipped)
@@ -1265,8 +1271,9 @@ def _error_persistence(grounding, review, hidden, models):
 
 def _observation_samples(grounding, review, preds, raw_truth=False):
     """Per (operator or None for s_0, predicate, pattern): [steps, known readings,
-    {truth: [n, n_reported_true]}], from the visual readings against the replayed states.
-    A failed step with no reading is not counted among the steps."""
+    {truth: [n_reported, n_reported_true, n_unreported]}], from the visual readings
+    against the replayed states. A failed step with no reading is not counted among the
+    steps (for the known fraction) but is an unreported sample."""
     trajs = {t.name: t for t in review.trajectories}
     samples: dict[tuple, list] = {}
     for ep in grounding.episodes:
@@ -1283,7 +1290,7 @@ def _observation_samples(grounding, review, preds, raw_truth=False):
                 if p not in preds:
                     continue
                 entry = samples.setdefault(
-                    (op, p, _pattern(fargs, args)), [0, 0, {True: [0, 0], False: [0, 0]}]
+                    (op, p, _pattern(fargs, args)), [0, 0, {True: [0, 0, 0], False: [0, 0, 0]}]
                 )
                 r = int(arr.readings[t, j])
                 # a failed step's missing reading is part of its failure (a look that did
@@ -1293,6 +1300,8 @@ def _observation_samples(grounding, review, preds, raw_truth=False):
                 if not (failed and r < 0):
                     entry[0] += 1
                 if r < 0:
+                    if not raw_truth:  # no report at all: the rule's "unreported" branch
+                        entry[2][arr.facts[j] in state][2] += 1
                     continue
                 entry[1] += 1
                 truth = bool(r) if raw_truth else (arr.facts[j] in state)
