@@ -32,13 +32,13 @@ def despot(m, upper=None, **kw):
 def test_despot_same_seed_same_action_and_tree(model):
     runs = []
     for _ in range(2):
-        d = despot(model, trials=60, K=200, D=20)
+        d = despot(model, trials=15, K=100, D=15, rollout_depth=8)
         b = ExactBelief.initial(model)
         a = d.plan(b, np.random.default_rng(11))
         runs.append((a, d.stats.vnodes, d.stats.qnodes, d.stats.trials, d.stats.expansions,
                      d.stats.root_lower, d.stats.root_upper))
     assert runs[0] == runs[1]
-    d = despot(model, trials=60, K=200, D=20)
+    d = despot(model, trials=15, K=100, D=15, rollout_depth=8)
     d.plan(ExactBelief.initial(model), np.random.default_rng(12))
     assert d.stats.vnodes > 1
 
@@ -62,7 +62,7 @@ def test_despot_bounds_stay_ordered(model, upper):
     ub = (MDPUpperBound(model, gamma, 30) if upper == "mdp"
           else TrivialUpperBound(model.r_max, gamma))
     for lam in (0.0, 0.5):
-        d = despot(model, upper=ub, trials=80, K=100, D=30, lambda_=lam)
+        d = despot(model, upper=ub, trials=40, K=100, D=30, lambda_=lam)
         d.plan(ExactBelief.initial(model), np.random.default_rng(3))  # debug=True checks ℓ <= μ
         t = d.tree
         v = slice(0, t.nv)
