@@ -151,3 +151,98 @@ _FILES = [p for p in reference_pairs() + example_pairs() if "rectangle" not in p
 def test_files_match_interpreter(pair):
     domain, problem, _ = load(*pair)
     assert compare_with_interpreter(domain, problem) > 0
+
+
+def _interpret_observations(interp, domain, atoms, schema_name):
+    """The language's generative semantics, read literally off the AST: every grounding
+    of every rule whose context matches and whose condition holds samples one branch;
+    the branches merge (a true report wins); obs-nothing is dropped next to a positive
+    observable. Returns {frozenset(assignment items): p}."""
+    dist = {frozenset(): 1.0}
+    for rule in domain.observations:
+        if rule.last_action is not None and rule.last_action != schema_name:
+            continue
+        used = set()
+
+        def collect(node):
+            if isinstance(node, ast.Var):
+                used.add(node.name)
+            elif isinstance(node, tuple):
+                for x in node:
+                    collect(x)
+            elif hasattr(node, "__slots__"):
+                for f in node.__slots__:
+                    if f != "span":
+                        collect(getattr(node, f))
+
+        collect(rule.condition)
+        collect(rule.distribution)
+        seen = set()
+        for env in interp.bindings(rule.parameters):
+            key = tuple(env[p.name] for p in rule.parameters if p.name in used)
+            if key in seen:
+                continue
+            seen.add(key)
+            if not interp.holds(rule.condition, atoms, env):
+                continue
+            branches = interp.outcomes(rule.distribution, atoms, env)
+            nxt = {}
+            for assign, p in dist.items():
+                for q, true, false, _ in branches:
+                    cur = dict(assign)
+                    for a in false:
+                        cur.setdefault(a, False)
+                    for a in true:
+                        cur[a] = True  # a true report wins
+                    k = frozenset(cur.items())
+                    nxt[k] = nxt.get(k, 0.0) + p * q
+            dist = nxt
+    out = {}
+    for assign, p in dist.items():
+        d = dict(assign)
+        nothing = [a for a in d if a[0] in ("obs-nothing", "obs_nothing") and len(a) == 1]
+        if any(d[a] for a in nothing) and any(v for a, v in d.items() if a not in nothing):
+            for a in nothing:
+                del d[a]
+        k = frozenset(("(" + " ".join(a) + ")", v) for a, v in d.items())
+        out[k] = out.get(k, 0.0) + p
+    return out
+
+
+def compare_observations(domain, problem, seed=0):
+    from popddl.model.protocol import INIT
+
+    task = ground(domain, problem)
+    model = compile_model(task)
+    interp = Interp(task)
+    rng = np.random.default_rng(seed)
+    checked = 0
+    for s in reachable_states(model, rng, limit=25):
+        atoms = _atoms(model, task, s)
+        for a in [INIT, *range(model.num_actions)]:
+            schema = "init" if a == INIT else model.schema_names[model.action_schema[a]]
+            expect = _interpret_observations(interp, domain, atoms, schema)
+            if a == INIT:
+                expect = _interpret_observations(interp, domain, atoms, "init")
+            ids, probs = model.observation_distribution(s, a)
+            got = {}
+            for i, p in zip(ids.tolist(), probs.tolist(), strict=True):
+                k = frozenset(model.observation_assignment(i).items())
+                got[k] = got.get(k, 0.0) + p
+            keys = set(expect) | set(got)
+            assert all(abs(expect.get(k, 0) - got.get(k, 0)) < 1e-9 for k in keys), (model.action_name(a), expect, got)
+            checked += 1
+    return checked
+
+
+@pytest.mark.parametrize("seed", range(40))
+def test_random_domains_observations_match_interpreter(seed):
+    rd = RandomDomain(seed)
+    domain, problem = parse_pair(rd.domain_text(), rd.problem_text())
+    assert compare_observations(domain, problem, seed) > 0
+
+
+@pytest.mark.parametrize("pair", [p for p in _FILES if "examples" in p[0]], ids=lambda p: (p[1] or p[0]).split("/")[-1])
+def test_example_observations_match_interpreter(pair):
+    domain, problem, _ = load(*pair)
+    assert compare_observations(domain, problem) > 0
