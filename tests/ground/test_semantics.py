@@ -153,6 +153,18 @@ def test_files_match_interpreter(pair):
     assert compare_with_interpreter(domain, problem) > 0
 
 
+def _collect_vars(node, used: set) -> None:
+    if isinstance(node, ast.Var):
+        used.add(node.name)
+    elif isinstance(node, tuple):
+        for x in node:
+            _collect_vars(x, used)
+    elif hasattr(node, "__slots__"):
+        for f in node.__slots__:
+            if f != "span":
+                _collect_vars(getattr(node, f), used)
+
+
 def _interpret_observations(interp, domain, atoms, schema_name):
     """The language's generative semantics, read literally off the AST: every grounding
     of every rule whose context matches and whose condition holds samples one branch;
@@ -162,21 +174,9 @@ def _interpret_observations(interp, domain, atoms, schema_name):
     for rule in domain.observations:
         if rule.last_action is not None and rule.last_action != schema_name:
             continue
-        used = set()
-
-        def collect(node):
-            if isinstance(node, ast.Var):
-                used.add(node.name)
-            elif isinstance(node, tuple):
-                for x in node:
-                    collect(x)
-            elif hasattr(node, "__slots__"):
-                for f in node.__slots__:
-                    if f != "span":
-                        collect(getattr(node, f))
-
-        collect(rule.condition)
-        collect(rule.distribution)
+        used: set = set()
+        _collect_vars(rule.condition, used)
+        _collect_vars(rule.distribution, used)
         seen = set()
         for env in interp.bindings(rule.parameters):
             key = tuple(env[p.name] for p in rule.parameters if p.name in used)
