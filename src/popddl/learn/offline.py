@@ -195,6 +195,11 @@ def _arrays(ep: EpisodeGrounding, extra: list[str] = ()) -> _Arrays:
     return arr
 
 
+def clear_caches() -> None:
+    """Forget the per-episode arrays (the pipeline calls it after each run)."""
+    _ARRAY_CACHE.clear()
+
+
 def _build_arrays(ep: EpisodeGrounding, extra: list[str] = ()) -> _Arrays:
     keys: dict[str, None] = {}
     visuals = [ep.initial_visual] + [s.visual for s in ep.steps]

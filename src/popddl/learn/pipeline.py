@@ -219,10 +219,15 @@ def learn(
 
     ``backend`` overrides ``options.backend`` with a ready object (e.g. an LLM backend with
     its client); it must implement :class:`popddl.learn.backend.LearningBackend`."""
-    with _fewer_collections():
-        return _learn(
-            dataset_dir, out, options, from_stage=from_stage, extend=extend, backend=backend
-        )
+    from popddl.learn.offline import clear_caches
+
+    try:
+        with _fewer_collections():
+            return _learn(
+                dataset_dir, out, options, from_stage=from_stage, extend=extend, backend=backend
+            )
+    finally:
+        clear_caches()  # a long process (the bench) learns many runs: keep no episode alive
 
 
 def _learn(
