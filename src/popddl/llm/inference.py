@@ -15,7 +15,7 @@ counting readings, estimating likelihoods) is the base backend's code, called as
     After the base review, one representative step per effect mode is shown to the VLM
     with its pre-state and effect. Disagreements revise that step's trajectory, the base
     backend re-derives operators and review from it, and the loop repeats (at most
-    ``review_rounds`` rounds) until the model finds nothing.
+    ``review_rounds`` revision rounds, each checked again) until the model finds nothing.
 ``contradiction_check`` / ``observables`` (stage 6, paper 4.2.1 b, c)
     Every contradiction between a known reading and the reviewed state is shown to the VLM,
     which calls it a perception error, a reconstruction error, or partial observability.
@@ -405,7 +405,7 @@ def _operator_text(model) -> str:
 
 def review(backend, grounding, reconstruction, operators, concepts, options):
     """The base review, then the VLM's check of one step per effect mode, revised until the
-    model agrees (at most ``backend.review_rounds`` rounds)."""
+    model agrees (at most ``backend.review_rounds`` revisions, each checked again)."""
     from popddl.learn.artifacts import Reconstruction, Revision
 
     result = backend.base.review(grounding, reconstruction, operators, concepts, options)
@@ -413,7 +413,9 @@ def review(backend, grounding, reconstruction, operators, concepts, options):
     order = {(ep.name, s.index): k for k, ep in enumerate(grounding.episodes) for s in ep.steps}
     vlm_revisions: list[Revision] = []
     left: list = []
-    for _round in range(backend.review_rounds):
+    # check, revise, check again: at most review_rounds revisions, then what the model
+    # still disputes is left unresolved (and not applied: nothing would check it)
+    for revision_round in range(backend.review_rounds + 1):
         trajs = {t.name: t for t in result.trajectories}
         chosen = {}
         for sm in sorted(operators.step_modes, key=lambda sm: order.get((sm.episode, sm.step), 0)):
@@ -425,7 +427,7 @@ def review(backend, grounding, reconstruction, operators, concepts, options):
         answers = backend.client.map(lambda it: _review_one(backend, *it), items)
         left = [(it[2], m) for it, answer in zip(items, answers, strict=True)
                 for m in answer.mismatches]
-        if not left:
+        if not left or revision_round == backend.review_rounds:
             break
         revised = {}
         for sm, mismatch in left:
@@ -438,11 +440,10 @@ def review(backend, grounding, reconstruction, operators, concepts, options):
             revisions=list(reconstruction.revisions))
         operators = backend.base.operators(grounding, reconstruction, concepts, options)
         result = backend.base.review(grounding, reconstruction, operators, concepts, options)
-        left = []
     unresolved = [Revision(stage="review", episode=sm.episode, step=sm.step,
                            kind="vlm review unresolved",
                            detail=f"{m.fact} ({m.part}): model {m.model_value}, seen "
-                           f"{m.observed_value} after {backend.review_rounds} round(s)")
+                           f"{m.observed_value} after {backend.review_rounds} revision round(s)")
                   for sm, m in left]
     return result.model_copy(update={"revisions": vlm_revisions + list(result.revisions),
                                      "unresolved": list(result.unresolved) + unresolved})
