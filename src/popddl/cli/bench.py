@@ -111,7 +111,7 @@ def bench(
         if matplotlib_available():
             written.append(write_figure(out / "figure.png", rows, method_ids, task_ids, labels))
         else:
-            err.print(
+            click.echo(
                 "matplotlib is not installed (pip install 'popddl[bench]'): no figure written"
             )
     if adaptation_run:
@@ -122,9 +122,10 @@ def bench(
         if (out / "adaptation.png").exists():
             written.append(out / "adaptation.png")
         for r in result["runs"]:
-            err.print(
+            click.echo(
                 f"adaptation run {r['trial']}: {r['right_grasp_failures']} failed right-drawer grasps, "
-                f"first left-drawer grasp at step {r['first_left_grasp_step']}, success {r['success']}"
+                f"first left-drawer grasp at step {r['first_left_grasp_step']}, success {r['success']}",
+                err=True,
             )
     if as_json:
         click.echo(json.dumps({"results": json_rows(rows)}, indent=2))
