@@ -33,7 +33,7 @@ import numpy as np
 
 from popddl.diagnostics import Diagnostic, PopddlError
 from popddl.model.protocol import INIT, StepBatch
-from popddl.model.random import mix64, uniforms
+from popddl.model.random import uniforms
 
 _U1 = np.uint64(1)
 _CHUNK = 1 << 21  # (states x clauses) evaluated in one pass by ``applicable``
@@ -43,12 +43,25 @@ _GOLDEN = np.uint64(0x9E3779B97F4A7C15)
 _SCALE = 1.0 / float(1 << 53)
 
 
+_M1 = np.uint64(0xBF58476D1CE4E5B9)
+_M2 = np.uint64(0x94D049BB133111EB)
+
+
+def _mix(z: np.ndarray) -> np.ndarray:
+    """SplitMix64's finalizer on a uint64 array (array arithmetic wraps without warnings)."""
+    z = z ^ (z >> np.uint64(30))
+    z = z * _M1
+    z = z ^ (z >> np.uint64(27))
+    z = z * _M2
+    return z ^ (z >> np.uint64(31))
+
+
 def pair_uniforms(seeds: np.ndarray, draws: np.ndarray) -> np.ndarray:
     """Draw ``draws[i]`` of seed ``seeds[i]``: the value ``uniforms(seeds, ...)`` puts in
     that column, computed for scattered (seed, draw) pairs only (tests check they agree)."""
     # array arithmetic on uint64 wraps silently (only numpy scalars warn)
     counters = (np.asarray(draws, dtype=np.uint64) + _U1) * _GOLDEN
-    bits = mix64(np.asarray(seeds, dtype=np.uint64) + counters)
+    bits = _mix(np.asarray(seeds, dtype=np.uint64) + counters)
     return (bits >> np.uint64(11)).astype(np.float64) * _SCALE
 
 
@@ -338,6 +351,7 @@ class CompiledModel:
         self.spans = spans
         self._packed = self.num_observables <= 31
         self._intern: dict = {0: (0, 0)}  # content id -> (rep, val), for decoding
+        self._salts = None
         self._contexts = [self._build_context(c) for c in range(len(self.schema_names) + 1)]
         self._dist_cache: dict = {}
         self._pre_sets: dict = {}
@@ -491,14 +505,21 @@ class CompiledModel:
     # ------------------------------------------------------------------ observation ids
 
     def _hash_rows(self, both: np.ndarray) -> np.ndarray:
-        """Content ids for (rep | val) word rows: a SplitMix64 chain over the words, top
-        bit cleared; 0 is kept for the empty observation. The same observation gets the
-        same id in every model compiled from the same files."""
-        h = np.full(both.shape[0], 0x243F6A8885A308D3, dtype=np.uint64)
-        for k in range(both.shape[1]):
-            salt = np.uint64(((k + 1) * 0x9E3779B97F4A7C15) & 0xFFFFFFFFFFFFFFFF)
-            h = mix64(h ^ (both[:, k] + salt))
-        ids = (h >> _U1).astype(np.int64)
+        """Content ids for (rep | val) word rows: the SplitMix64 finalizer of the sum of
+        the mixed nonzero words (each salted by its position), top bit cleared; 0 is kept
+        for the empty observation. Zero words contribute nothing, so only the columns set
+        somewhere in the batch are visited, and the same observation gets the same id in
+        every batch and in every model compiled from the same files."""
+        n, width = both.shape
+        if self._salts is None or len(self._salts) != width:
+            self._salts = np.array([((k + 1) * 0x9E3779B97F4A7C15) & 0xFFFFFFFFFFFFFFFF
+                                    for k in range(width)], dtype=np.uint64)
+        acc = np.zeros(n, dtype=np.uint64)
+        zero = np.uint64(0)
+        for k in np.flatnonzero(both.any(axis=0)):
+            w = both[:, k]
+            acc += np.where(w != zero, _mix(w ^ self._salts[k]), zero)
+        ids = (_mix(acc) >> _U1).astype(np.int64)
         empty = ~both.any(axis=1)
         ids[empty] = 0
         ids[(ids == 0) & ~empty] = 1
