@@ -43,16 +43,21 @@ class _Checker:
                 for part in o.conditional:
                     self.cond_adders.update(part.adds)
         self.inits = [task.belief] + ([task.init] if task.init is not None else [])
-        self.init_data = [
-            (_bits(b.certain), [[_bits(ids) for _, ids in f.rows] for f in b.factors])
-            for b in self.inits
-        ]
+        self.init_data = []
+        for b in self.inits:
+            rows = [[_bits(ids) for _, ids in f.rows] for f in b.factors]
+            touched: dict[int, list[int]] = {}  # atom -> factors whose scope has it
+            for k, f in enumerate(b.factors):
+                for i in f.scope:
+                    touched.setdefault(i, []).append(k)
+            self.init_data.append((_bits(b.certain), rows, touched))
 
     def holds(self, group: int, members: list[int]) -> bool:
-        for certain, factors in self.init_data:
+        for certain, rows, touched in self.init_data:
             count = (certain & group).bit_count()
-            for rows in factors:
-                count += max(((r & group).bit_count() for r in rows), default=0)
+            factors = {k for i in members for k in touched.get(i, ())}
+            for k in factors:
+                count += max(((r & group).bit_count() for r in rows[k]), default=0)
             if count > 1:
                 return False
         seen = set()
