@@ -57,3 +57,31 @@ def test_pair_uniforms_equal_uniforms_columns():
 def test_masks_pack_ids():
     m = _masks([(0, 63, 64), (), (130,)], 3)
     assert [words_to_int(r) for r in m] == [(1 << 0) | (1 << 63) | (1 << 64), 0, 1 << 130]
+
+
+def test_sparse_branch_scatter_matches_dense():
+    from ground.helpers import parse_pair
+
+    from popddl.ground import compile_model, ground
+    from popddl.model.random import draw_seeds
+
+    n = 300  # 300 observables: 5 words, past the dense limit
+    d, p = parse_pair("""
+    (define (domain wide) (:types c)
+      (:predicates (on ?c - c))
+      (:observables (lit ?c - c) (obs-nothing))
+      (:action tick :parameters () :precondition (and) :effect (and))
+      (:observation glance :parameters (?c - c) :condition (on ?c)
+        :distribution (probabilistic 0.6 (lit ?c) 0.3 (not (lit ?c)) 0.1 (obs-nothing))))
+    """, f"""(define (problem wp) (:domain wide) (:objects {' '.join(f'c{i}' for i in range(n))} - c)
+      (:init-belief {' '.join(f'(prob (on c{i}) 0.1)' for i in range(n))}))""")
+    m = compile_model(ground(d, p))
+    assert m.obs_words == 5 and m.obs_words > m.SPARSE_OBS_WORDS
+    rng = np.random.default_rng(0)
+    states = m.initial_belief().sample(400, rng)
+    seeds = draw_seeds(rng, 400)
+    sparse = m.observe(states, 0, seeds)
+    m.SPARSE_OBS_WORDS = 99  # the dense twin on the same model
+    dense = m.observe(states, 0, seeds)
+    assert np.array_equal(sparse, dense)
+    assert len(np.unique(dense)) > 100

@@ -235,6 +235,7 @@ class _ObsContext:
     scope: np.ndarray | None = None  # (m, Wo) observables a rule may report, obs-nothing aside
     nstate: np.ndarray | None = None  # (m, B) obs-nothing in the branch: 0 no, 1 false, 2 true
     pairs: tuple | None = None  # rule pairs whose scopes overlap; None: too many, use patterns
+    sparse: tuple | None = None  # nonzero words of each branch, built on first use
 
 
 class CompiledBelief:
@@ -667,6 +668,33 @@ class CompiledModel:
         # step(...).observations == observe(step(...).next_states, action, same seeds)
         return self._sample_obs(s, ctx, seeds, 1)
 
+    SPARSE_OBS_WORDS = 4  # wider observation masks: scatter the few set words instead
+
+    def _scatter_branches(self, ctx: _ObsContext, rows, cols, choice, rep, val) -> None:
+        """OR the chosen branches into ``rep``/``val`` through their nonzero words only: a
+        branch reports a handful of observables, so with wide masks this touches a few
+        words per (state, rule) pair instead of all of them."""
+        if ctx.sparse is None:
+            m, B, W = ctx.rep.shape
+            flat = ctx.rep.reshape(m * B, W)
+            r, w = np.nonzero(flat)  # sorted by branch
+            count = np.bincount(r, minlength=m * B)
+            start = np.concatenate([[0], np.cumsum(count)[:-1]])
+            ctx.sparse = (start, count, w, flat[r, w], ctx.val.reshape(m * B, W)[r, w])
+        start, count, word, rbits, vbits = ctx.sparse
+        B = ctx.rep.shape[1]
+        branch = cols * B + choice
+        c = count[branch]
+        total = int(c.sum())
+        if total == 0:
+            return
+        begin = np.repeat(start[branch], c)
+        offs = np.arange(total) - np.repeat(np.cumsum(c) - c, c)
+        e = begin + offs
+        target = np.repeat(rows, c)
+        np.bitwise_or.at(rep, (target, word[e]), rbits[e])
+        np.bitwise_or.at(val, (target, word[e]), vbits[e])
+
     def _sample_obs(self, s: np.ndarray, ctx: _ObsContext, seeds: np.ndarray, offset: int) -> np.ndarray:
         """Each enabled rule ``j`` picks its branch with draw ``offset + j`` of the state's
         seed; only enabled (state, rule) pairs are touched, so a context with thousands of
@@ -686,8 +714,11 @@ class CompiledModel:
         hit = rows[starts]
         rep = np.zeros((n, self.obs_words), dtype=np.uint64)
         val = np.zeros((n, self.obs_words), dtype=np.uint64)
-        rep[hit] = np.bitwise_or.reduceat(ctx.rep[cols, choice], starts, axis=0)
-        val[hit] = np.bitwise_or.reduceat(ctx.val[cols, choice], starts, axis=0)
+        if self.obs_words > self.SPARSE_OBS_WORDS:
+            self._scatter_branches(ctx, rows, cols, choice, rep, val)
+        else:
+            rep[hit] = np.bitwise_or.reduceat(ctx.rep[cols, choice], starts, axis=0)
+            val[hit] = np.bitwise_or.reduceat(ctx.val[cols, choice], starts, axis=0)
         if self._nothing >= 0:
             w, b = self._nothing >> 6, np.uint64(self._nothing & 63)
             nbit = _U1 << b
