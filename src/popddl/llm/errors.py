@@ -23,6 +23,10 @@ Images, video and frame manifests:
 Prompts:
     M060  prompt file not found
     M061  prompt template variable missing or unused
+Baselines:
+    M070  an LLM method needs an endpoint and none is configured
+    M071  the LLM-written POMDP program failed while planning
+    M072  a goal condition cannot be read
 """
 
 from __future__ import annotations
@@ -48,6 +52,9 @@ CODES: dict[str, str] = {
     "M055": "output file cannot be written",
     "M060": "prompt file not found",
     "M061": "prompt template variable missing or unused",
+    "M070": "no LLM endpoint for an LLM method",
+    "M071": "LLM-written POMDP program failed",
+    "M072": "goal condition unreadable",
 }
 
 
