@@ -308,3 +308,30 @@ def test_contradictions_are_found_against_the_reviewed_state(demos):
         visual = ep.initial_visual if t == 0 else ep.steps[t - 1].visual
         assert visual[fact] == perceived != reconstructed
         assert (fact in trajs[ep.name].states[t]) == bool(reconstructed)
+
+
+def test_llm_learn_command_writes_usage_into_the_report(server, demos, tmp_path, monkeypatch,
+                                                        capsys):
+    from popddl.llm.cli import main
+
+    from .conftest import TEST_KEY
+
+    root, offline = demos
+    record_correct_answers(server, root / "data", OPTIONS, tmp_path / "rec")
+    monkeypatch.setenv("POPDDL_LLM_BASE_URL", server.base_url)
+    monkeypatch.setenv("POPDDL_LLM_API_KEY", TEST_KEY)
+    run = tmp_path / "run"
+    assert main(["learn", str(root / "text"), "--out", str(run), "--domain-name", "tabletop"]) == 0
+    out = capsys.readouterr().out
+    assert f"wrote {run / 'domain.pddl'}" in out and "active_observation" in out
+    assert (run / "domain.pddl").read_text() == offline.domain_text
+    report = json.loads((run / "report.json").read_text())
+    usage = report["llm_usage"]
+    assert usage == json.loads((run / "llm_usage.json").read_text())
+    assert usage["stages_on_model"] == list(ALL_STAGES)
+    assert usage["total"]["calls"] == server.request_count
+    assert usage["stages"]["effects"]["cost_equivalent_tokens"] > 0
+    assert "llm_usage.json" in report["outputs"]
+    assert main(["learn", str(root / "text"), "--out", str(tmp_path / "bad"),
+                 "--stages", "grounding,efects"]) == 1
+    assert "unknown LLM learning stage 'efects'" in capsys.readouterr().err

@@ -1,5 +1,6 @@
-"""``popddl llm ...`` (also ``python -m popddl.llm ...``): check the endpoint, read what a
-cached run cost, and turn episode videos into frame manifests."""
+"""``popddl llm ...`` (also ``python -m popddl.llm ...``): check the endpoint, learn a
+domain with the LLM stages, read what a cached run cost, and turn episode videos into frame
+manifests."""
 
 from __future__ import annotations
 
@@ -141,6 +142,50 @@ def frames(episode_dir: Path, camera: str, per_step: int, image_format: str, max
         raise llm_error("M055", f"cannot write: {exc.strerror or exc}", file=str(current),
                         expected="a writable output directory") from None
     click.echo(f"wrote {count} frames for {len(per)} steps and {target}")
+
+
+@llm.command("learn")
+@click.argument("dataset", type=click.Path(file_okay=False, exists=True, path_type=Path))
+@click.option("--out", "out_dir", type=click.Path(file_okay=False, path_type=Path), required=True,
+              help="The run directory (stages/, domain.pddl, report.json, llm_usage.json).")
+@_config_option
+@click.option("--stages", default="all", show_default=True,
+              help="Comma-separated LLM stages, or 'all' (the rest run offline).")
+@click.option("--variant", type=click.Choice(["full", "open-pass", "no-active-obs",
+                                              "deterministic"]), default="full", show_default=True)
+@click.option("--cameras", default="head,wrist", show_default=True,
+              help="Cameras whose video_<camera>.mp4 or frames_<camera>.json the VLM is shown.")
+@click.option("--visual-batch", type=click.IntRange(1, 64), default=1, show_default=True,
+              help="Steps per visual-state call.")
+@click.option("--review-rounds", type=click.IntRange(1, 20), default=3, show_default=True)
+@click.option("--domain-name", default=None, help="Name of the learned domain.")
+def learn(dataset: Path, out_dir: Path, config_path: Path | None, stages: str, variant: str,
+          cameras: str, visual_batch: int, review_rounds: int, domain_name: str | None) -> None:
+    """Learn a domain from DATASET with the chosen stages on the model."""
+    from popddl.learn.options import LearnOptions
+    from popddl.learn.pipeline import VARIANTS
+    from popddl.llm.client import LLMClient
+    from popddl.llm.config import load_config
+    from popddl.llm.stages import ALL_STAGES, learn_with_llm
+
+    chosen = ALL_STAGES if stages.strip() == "all" else tuple(
+        s.strip() for s in stages.split(",") if s.strip())
+    options = LearnOptions(backend="llm", domain_name=domain_name, **VARIANTS[variant])
+    result = learn_with_llm(
+        dataset, out_dir, options, client=LLMClient(load_config(config_path)), stages=chosen,
+        cameras=tuple(c.strip() for c in cameras.split(",") if c.strip()),
+        visual_batch=visual_batch, review_rounds=review_rounds)
+    counts = result.report["counts"]
+    usage = result.report["llm_usage"]
+    click.echo(f"wrote {result.domain_path}: {counts['operators']} operators, "
+               f"{counts['observables']} observables, {counts['observation_rules']} observation "
+               f"rules, from {counts['episodes']} episodes ({counts['steps']} steps)")
+    click.echo(f"{'stage':<22}{'calls':>7}{'cached':>8}{'repairs':>9}{'input':>10}"
+               f"{'output':>9}{'cost-eq.':>11}")
+    for name, row in [*usage["stages"].items(), ("total", usage["total"])]:
+        click.echo(f"{name:<22}{row['calls']:>7}{row['cache_hits']:>8}{row['repairs']:>9}"
+                   f"{row['input_tokens']:>10}{row['output_tokens']:>9}"
+                   f"{row['cost_equivalent_tokens']:>11.1f}")
 
 
 def main(argv: list[str] | None = None) -> int:

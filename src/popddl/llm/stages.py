@@ -623,3 +623,28 @@ def describe_episodes(episodes) -> str:
                 lines.append(f"     scene after: {step.scene_description}")
         blocks.append("\n".join(lines))
     return "\n\n".join(blocks)
+
+
+def learn_with_llm(dataset_dir, out, options=None, *, client: LLMClient | None = None,
+                   stages: Sequence[str] = ALL_STAGES, **backend_options):
+    """The learning pipeline with these stages on the model, and the model's bill in the
+    learning report: ``report.json`` gains ``llm_usage`` (calls, cache hits, tokens and
+    cost-equivalent tokens per stage), also written alone as ``llm_usage.json``."""
+    import json
+
+    from popddl.learn import pipeline
+    from popddl.util.io import atomic_write_json
+
+    backend = LLMBackend(client if client is not None else LLMClient(), stages=stages,
+                         **backend_options)
+    result = pipeline.learn(dataset_dir, out, options, backend=backend)
+    usage = backend.usage()
+    usage["stages_on_model"] = list(backend.stages)
+    run = Path(out)
+    atomic_write_json(run / "llm_usage.json", usage)
+    report = json.loads((run / "report.json").read_text(encoding="utf-8"))
+    report["llm_usage"] = usage
+    report["outputs"] = [*report.get("outputs", []), "llm_usage.json"]
+    atomic_write_json(run / "report.json", report)
+    result.report = report
+    return result
