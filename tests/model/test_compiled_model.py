@@ -324,3 +324,14 @@ def test_mdpsim_tiger_true_state_is_random():
     m = load_model(REF / "ppddl/mdpsim/tiger.pddl")
     seen = {m.describe_state(m.true_initial_state(np.random.default_rng(k))) for k in range(30)}
     assert seen == {"(tiger-on-left)", "(no fluent atom true)"}
+
+
+def test_goal_and_schema_helpers(official, tiger):
+    assert tiger.has_goal and tiger.describe_goal() == "(and (opened))"
+    a = official.action_index("(open_object_on_left green_drawer)")
+    assert official.action_schema_name(a) == "open_object_on_left"
+    goal = official.describe_goal()
+    assert goal.count("(and ") == 2 and "(not (open green_drawer))" in goal
+    m = load_model(REF / "ppddl/mdpsim/tiger.pddl")
+    assert not m.has_goal and m.describe_goal() == "(no goal)"
+    assert not m.is_terminal(m.initial_belief().sample(5, np.random.default_rng(0))).any()

@@ -464,6 +464,26 @@ class CompiledModel:
             raise KeyError(f"no fluent atom {name!r} (static or unreachable atoms are folded away)")
         return self._atom_index[key]
 
+    def action_schema_name(self, action: int) -> str:
+        return self.schema_names[int(self.action_schema[action])]
+
+    @property
+    def has_goal(self) -> bool:
+        return self._goal is not None
+
+    def describe_goal(self) -> str:
+        """The folded goal in DNF over fluent atoms (static facts already decided)."""
+        if self._goal is None:
+            return "(no goal)"
+        g = self._goal
+        clauses = []
+        for q in range(g.pos.shape[0]):
+            if (g.pos[q] & g.neg[q]).any():
+                continue  # the packed "false" clause
+            lits = [n for n in self.atoms_of(g.pos[q])] + [f"(not {n})" for n in self.atoms_of(g.neg[q])]
+            clauses.append("(and " + " ".join(lits) + ")" if lits else "true")
+        return " | ".join(clauses) if clauses else "false"
+
     def describe_state(self, state: np.ndarray) -> str:
         return " ".join(self.atoms_of(state)) or "(no fluent atom true)"
 
