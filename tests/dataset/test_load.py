@@ -128,15 +128,68 @@ def test_episode_level_consistency(tmp_path):
     assert d.code == "D009" and d.breadcrumb == ("episode30", "step 2")
 
 
-def test_visual_state_facts_checked(tmp_path):
-    data = good()
+def with_scene(data: dict) -> dict:
     data["objects"] = {"yellow_drawer": "drawer", "red_block": "block"}
+    for step in data["steps"]:
+        step["visual_state"] = {"open(yellow_drawer)": 0}
+    return data
+
+
+def test_visual_state_facts_checked(tmp_path):
+    data = with_scene(good())
+    assert load_episode(write(tmp_path / "ok", data)).has_scene_data
     data["steps"][1]["visual_state"] = {"open(yellow_drawer)": 1, "in(red_block,green_drawer)": None}
     [d] = error_of(write(tmp_path, data))
     assert d.code == "D010" and "green_drawer" in d.message
     data["steps"][1]["visual_state"] = {"open yellow_drawer": 1}
     [d] = error_of(write(tmp_path / "m", data))
     assert d.code == "D010" and d.found == "'open yellow_drawer'"
+
+
+def test_scene_data_is_all_or_nothing(tmp_path):
+    data = with_scene(good())
+    data["steps"][3]["visual_state"] = None
+    [d] = error_of(write(tmp_path, data))
+    assert d.code == "D010" and d.breadcrumb == ("episode30", "step 3") and d.found == "null"
+    data = with_scene(good())
+    del data["objects"]
+    [d] = error_of(write(tmp_path / "o", data))
+    assert d.code == "D010" and "no objects map" in d.message and d.breadcrumb == ("episode30",)
+
+
+def test_non_finite_numbers_are_rejected(tmp_path):
+    # json.loads reads NaN and Infinity; a NaN time would pass every order check
+    raw = json.dumps(good(), indent=2).replace('"start_time_sec": 0.0', '"start_time_sec": NaN', 1)
+    assert "NaN" in raw
+    [d] = error_of(write(tmp_path, None, raw=raw))
+    assert d.code == "D002" and "finite" in d.message and d.breadcrumb == ("episode30", "step 1")
+    data = good()
+    data["total_duration_sec"] = float("inf")
+    [d] = error_of(write(tmp_path / "i", data))
+    assert d.code == "D002" and "total_duration_sec" in d.message
+
+
+def test_unknown_extra_info_label(tmp_path):
+    data = good()
+    data["steps"][2]["extra_info"] = "failed"  # would otherwise count as a success
+    [d] = error_of(write(tmp_path, data))
+    assert d.code == "D012" and d.found == "'failed'" and d.breadcrumb == ("episode30", "step 2")
+
+
+def test_file_level_problems(tmp_path):
+    [d] = error_of(write(tmp_path / "list", None, raw="[1, 2]", name="episode30"))
+    assert d.code == "D002" and "one JSON object" in d.message
+    [d] = error_of(write(tmp_path / "empty", None, raw=""))
+    assert d.code == "D001" and (d.line, d.column) == (1, 1)
+    folder = tmp_path / "bytes" / "episode30"
+    folder.mkdir(parents=True)
+    (folder / "annotations.json").write_bytes(b'{\n  "episode_name": "ep\xff"\n}')
+    [d] = error_of(folder)
+    assert d.code == "D001" and (d.line, d.column) == (2, 22) and d.found == "byte 0xFF"
+    folder = tmp_path / "dir" / "episode30"
+    (folder / "annotations.json").mkdir(parents=True)
+    [d] = error_of(folder)
+    assert d.code == "D006" and d.found == "a folder"
 
 
 def test_folder_errors(tmp_path):
@@ -150,6 +203,11 @@ def test_folder_errors(tmp_path):
     with pytest.raises(PopddlError) as err:
         load_dataset(tmp_path)
     assert err.value.diagnostics[0].code == "D006"
+    (tmp_path / "plain.txt").write_text("x")
+    with pytest.raises(PopddlError) as err:
+        load_dataset(tmp_path / "plain.txt")
+    [d] = err.value.diagnostics
+    assert d.code == "D007" and "is a file" in d.message
 
 
 def test_a_bad_episode_in_a_dataset_names_its_file(tmp_path):
@@ -162,3 +220,17 @@ def test_a_bad_episode_in_a_dataset_names_its_file(tmp_path):
         load_dataset(tmp_path)
     d = err.value.diagnostics[0]
     assert d.file.endswith("episode1/annotations.json") and d.code == "D001"
+
+
+def test_every_bad_episode_is_reported(tmp_path):
+    for k in range(4):
+        data = copy.deepcopy(good())
+        data["episode_name"] = f"episode{k}"
+        if k in (1, 3):
+            data["steps"][2]["start_time_sec"] = "late"
+        write(tmp_path, data, name=f"episode{k}")
+    with pytest.raises(PopddlError) as err:
+        load_dataset(tmp_path)
+    *bad, summary = err.value.diagnostics
+    assert [d.breadcrumb for d in bad] == [("episode1", "step 2"), ("episode3", "step 2")]
+    assert summary.code == "D007" and summary.found == "2 invalid" and "2 of 4" in summary.message

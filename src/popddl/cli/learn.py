@@ -15,6 +15,13 @@ import click
 from popddl.learn.artifacts import STAGES
 
 
+def _fraction(ctx, param, value):
+    # click's FloatRange lets NaN through (every comparison with it is false)
+    if value is not None and not 0.0 <= value <= 1.0:
+        raise click.BadParameter(f"{value} is not a number from 0 to 1", ctx=ctx, param=param)
+    return value
+
+
 @click.command("learn")
 @click.argument("dataset_dir", type=click.Path(file_okay=False))
 @click.option("--out", "out", required=True, type=click.Path(file_okay=False),
@@ -32,8 +39,8 @@ from popddl.learn.artifacts import STAGES
 @click.option("--no-active-obs", is_flag=True, help="Ablation: perception operators as passive.")
 @click.option("--deterministic", is_flag=True,
               help="Baseline: most frequent effect only, no observation model.")
-@click.option("--threshold", type=float, default=None,
-              help="Contradiction rate that makes a predicate partially observable.")
+@click.option("--threshold", type=float, default=None, callback=_fraction,
+              help="Contradiction rate (0 to 1) that makes a predicate partially observable.")
 @click.option("--json", "as_json", is_flag=True, help="Print the report as JSON.")
 def learn(dataset_dir, out, backend, from_stage, extend, encoding, open_pass, no_active_obs,
           deterministic, threshold, as_json) -> None:
@@ -41,6 +48,15 @@ def learn(dataset_dir, out, backend, from_stage, extend, encoding, open_pass, no
     from popddl.learn import LearnOptions
     from popddl.learn import learn as run_learn
 
+    # the ablations and the baseline are separate methods of the paper: combining them
+    # has no meaning (e.g. --deterministic learns no observation model at all)
+    chosen = [flag for flag, on in (("--open-pass", open_pass), ("--no-active-obs", no_active_obs),
+                                    ("--deterministic", deterministic)) if on]
+    if len(chosen) > 1:
+        raise click.UsageError(f"{' and '.join(chosen)} are alternative methods; give at most one")
+    if extend is not None and from_stage is not None:
+        raise click.UsageError("--extend starts a fresh run over both datasets and --from-stage "
+                               "resumes one; give at most one")
     kw = {}
     if threshold is not None:
         kw["observability_threshold"] = threshold
@@ -87,7 +103,8 @@ def analyze(learned, reference, as_json) -> None:
     """Compare LEARNED with a reference domain operator by operator."""
     from rich.console import Console
 
-    from popddl.lang import parse_file
+    from popddl.diagnostics import PopddlError
+    from popddl.lang import check, parse_file
     from popddl.learn.analyze import compare, render
     from popddl.learn.data import learn_error
 
@@ -96,6 +113,10 @@ def analyze(learned, reference, as_json) -> None:
         defs = parse_file(path).domains
         if not defs:
             raise learn_error("L800", "no domain in file", file=path, expected="(define (domain ...))")
+        # a comparison with a domain that popddl check rejects would be meaningless
+        errors = [d for d in check(defs[0]) if d.is_error]
+        if errors:
+            raise PopddlError(errors)
         domains.append(defs[0])
     result = compare(domains[0], domains[1])
     if as_json:

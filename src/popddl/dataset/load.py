@@ -11,7 +11,9 @@ missing field); D003 step indices not 0, 1, 2, ... in order; D004 step times out
 or overlapping; D005 episode totals inconsistent with the steps or fps; D006 an episode
 folder without ``annotations.json``; D007 not a dataset folder, or no episodes; D008
 ``episode_name`` differs from the folder name; D009 step 0 with an action, or a later step
-without one; D010 a malformed ``visual_state`` fact or an object not in ``objects``.
+without one; D010 a malformed ``visual_state`` fact, an object not in ``objects``, scene data without an
+``objects`` map, or scene data missing on some steps; D011 (popddl demos generate) an output folder that is not a dataset; D012 an ``extra_info`` other than
+``"failure"`` or null.
 """
 
 from __future__ import annotations
@@ -65,11 +67,20 @@ def natural_key(name: str) -> tuple:
     return tuple(int(part) if part.isdigit() else part for part in re.split(r"(\d+)", name))
 
 
+MAX_REPORTED = 50  # diagnostics shown for a dataset with many bad episodes
+
+
 def load_dataset(root: str | Path) -> Dataset:
+    """Every episode of ``root``; a :class:`PopddlError` with the diagnostics of every bad
+    episode (not only the first, so one run shows what to repair)."""
     root = Path(root)
     if not root.is_dir():
-        raise PopddlError(Diagnostic("error", "D007", "dataset folder not found", file=str(root),
-                                     expected="a folder of episode folders", found="no such folder"))
+        exists = root.exists()
+        raise PopddlError(Diagnostic(
+            "error", "D007", "dataset path is a file, not a folder" if exists
+            else "dataset folder not found", file=str(root),
+            expected="a folder of episode folders",
+            found="a file" if exists else "no such folder"))
     folders = sorted(
         (p for p in root.iterdir() if p.is_dir() and not p.name.startswith(".")),
         key=lambda p: natural_key(p.name),
@@ -79,8 +90,23 @@ def load_dataset(root: str | Path) -> Dataset:
                                      file=str(root), expected="<dir>/<episode>/annotations.json",
                                      found="no sub-folders"))
     episodes = []
+    problems: list[Diagnostic] = []
+    bad = 0
     for folder in folders:
-        episodes.append(load_episode(folder))
+        try:
+            episodes.append(load_episode(folder))
+        except PopddlError as exc:
+            bad += 1
+            problems.extend(exc.diagnostics)
+    if problems:
+        if len(problems) > MAX_REPORTED:
+            rest = len(problems) - MAX_REPORTED
+            problems = [*problems[:MAX_REPORTED], Diagnostic(
+                "error", "D007", f"... and {rest} more diagnostics", file=str(root))]
+        problems.append(Diagnostic("error", "D007", f"{bad} of {len(folders)} episodes are invalid",
+                                   file=str(root), expected="every episode valid",
+                                   found=f"{bad} invalid"))
+        raise PopddlError(problems)
     return Dataset(root, tuple(episodes), tuple(f / ANNOTATIONS for f in folders))
 
 
@@ -91,12 +117,23 @@ def load_episode(path: str | Path) -> EpisodeRecord:
     if not file.is_file():
         raise PopddlError(Diagnostic("error", "D006", f"episode folder has no {ANNOTATIONS}",
                                      file=str(file), breadcrumb=(folder.name,),
-                                     expected=ANNOTATIONS, found="no such file"))
+                                     expected=f"{ANNOTATIONS}, a file",
+                                     found="a folder" if file.exists() else "no such file"))
     try:
-        text = file.read_text(encoding="utf-8")
-    except (OSError, UnicodeDecodeError) as exc:
-        raise PopddlError(Diagnostic("error", "D001", f"cannot read the file: {exc}",
+        raw = file.read_bytes()
+    except OSError as exc:
+        raise PopddlError(Diagnostic("error", "D001", f"cannot read the file: {exc.strerror or exc}",
                                      file=str(file), breadcrumb=(folder.name,))) from None
+    try:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        before = raw[: exc.start]
+        line = before.count(b"\n") + 1
+        column = len(before[before.rfind(b"\n") + 1 :].decode("utf-8", errors="replace")) + 1
+        raise PopddlError(Diagnostic("error", "D001", "file is not UTF-8 text", file=str(file),
+                                     line=line, column=column, breadcrumb=(folder.name,),
+                                     expected="UTF-8 JSON",
+                                     found=f"byte 0x{raw[exc.start]:02X}")) from None
     try:
         data = json.loads(text)
     except json.JSONDecodeError as exc:
@@ -138,7 +175,10 @@ def _schema_diagnostic(err: dict, file: Path, episode: str, data, spans) -> Diag
         field_path = loc
     where = ".".join(str(x) for x in field_path) or "episode"
     kind = err.get("type", "")
-    if kind == "extra_forbidden":
+    if not field_path and kind in ("model_type", "dict_type"):
+        message = "the file must hold one JSON object, the episode"
+        expected = '{"episode_name": ..., "steps": [...], ...}'
+    elif kind == "extra_forbidden":
         message = f"unknown field {where!r}"
         expected = "only the fields of docs/data-format.md"
     elif kind == "missing":
@@ -187,6 +227,10 @@ def _check_episode(record: EpisodeRecord, file: Path, folder: Path, spans) -> No
         if not step.action_text:
             at(i, "D009", "step without an action text", "a non-empty action_text",
                repr(step.action_text))
+        if step.extra_info not in (None, "failure"):
+            # any other label would silently count as a success
+            at(i, "D012", "unknown extra_info label", '"failure" (a failed attempt) or null',
+               repr(step.extra_info))
         start, end = step.start_time_sec, step.end_time_sec
         if start is None or end is None:
             at(i, "D004", "step without start or end time", "start_time_sec and end_time_sec",
@@ -210,6 +254,15 @@ def _check_episode(record: EpisodeRecord, file: Path, folder: Path, spans) -> No
                f"about {frames:.0f}", f"{record.total_frames}")
     if record.steps and record.steps[0].step_index == 0:
         problems.extend(_check_visual(record.steps[0], record, file, name, spans, 0, valid))
+    if record.has_scene_data:
+        # scene data is all or nothing: a step without it would read as "nothing seen"
+        if record.objects is None:
+            at(None, "D010", "episode has visual states but no objects map",
+               '"objects": {"pink_cup": "cup", ...}', "no objects")
+        for i, step in enumerate(record.steps):
+            if step.visual_state is None:
+                at(i, "D010", "step without a visual_state in an episode with scene data",
+                   "a visual_state on every step", "null")
     if problems:
         raise PopddlError(problems)
 

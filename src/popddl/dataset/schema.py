@@ -23,11 +23,13 @@ from typing import Literal, Optional
 
 from pydantic import BaseModel, ConfigDict, Field
 
+# Both models reject NaN and infinities (``allow_inf_nan=False``): JSON readers accept
+# ``NaN``, and a NaN time compares false with everything, so it would pass every order check.
 FactValue = Optional[Literal[0, 1]]
 
 
 class StepRecord(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True, strict=True)
+    model_config = ConfigDict(extra="forbid", frozen=True, strict=True, allow_inf_nan=False)
 
     step_index: int = Field(ge=0)
     step_name: Optional[Literal["manipulation", "observe"]] = None
@@ -52,7 +54,7 @@ class StepRecord(BaseModel):
 
 
 class EpisodeRecord(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True, strict=True)
+    model_config = ConfigDict(extra="forbid", frozen=True, strict=True, allow_inf_nan=False)
 
     episode_name: str
     task_group: Optional[str] = None

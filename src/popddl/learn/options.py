@@ -33,6 +33,39 @@ class LearnOptions:
     domain_name: str | None = None
     category_nouns: tuple[str, ...] = field(default=DEFAULT_CATEGORY_NOUNS)
 
+    def __post_init__(self) -> None:
+        # a NaN or out-of-range setting would silently change which predicates are hidden
+        # or which rules are learned (NaN compares false everywhere), so refuse it here
+        from popddl.learn.data import learn_error
+
+        for name in ("observability_threshold", "mode_merge_ratio", "known_fraction"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int | float) or not 0 <= value <= 1:
+                raise learn_error(
+                    "L002",
+                    f"learning option {name} out of range",
+                    expected="a number from 0 to 1",
+                    found=repr(value),
+                )
+        if (
+            isinstance(self.min_contradictions, bool)
+            or not isinstance(self.min_contradictions, int)
+            or self.min_contradictions < 0
+        ):
+            raise learn_error(
+                "L002",
+                "learning option min_contradictions out of range",
+                expected="a whole number >= 0",
+                found=repr(self.min_contradictions),
+            )
+        if self.observation_encoding not in ("last-action", "marker"):
+            raise learn_error(
+                "L002",
+                "unknown observation encoding",
+                expected="last-action or marker",
+                found=repr(self.observation_encoding),
+            )
+
     def to_json(self) -> dict:
         return {
             "backend": self.backend,

@@ -71,7 +71,13 @@ def load_stage(run_dir: Path, name: str) -> BaseModel:
             found="no file",
         )
     try:
-        doc = json.loads(path.read_text(encoding="utf-8"))
+        text = path.read_text(encoding="utf-8")
+    except (OSError, UnicodeDecodeError) as exc:
+        raise learn_error(
+            "L001", f"cannot read the saved stage output: {exc}", file=str(path)
+        ) from None
+    try:
+        doc = json.loads(text)
     except json.JSONDecodeError as exc:
         raise PopddlError(
             Diagnostic(
@@ -226,6 +232,16 @@ def learn(
             return _learn(
                 dataset_dir, out, options, from_stage=from_stage, extend=extend, backend=backend
             )
+    except OSError as exc:
+        # an unwritable or impossible run directory (or a disk that fills up): every file
+        # is written atomically, so what exists is whole; say which path failed
+        raise learn_error(
+            "L004",
+            f"cannot write the run directory: {exc.strerror or exc}",
+            file=str(exc.filename or out),
+            expected="a run directory that can be created and written",
+            found=type(exc).__name__,
+        ) from None
     finally:
         clear_caches()  # a long process (the bench) learns many runs: keep no episode alive
 
@@ -249,7 +265,31 @@ def _learn(
     source_run = Path(extend) if extend is not None else None
     if source_run is not None:
         if not source_run.is_dir():
-            raise learn_error("L003", "run to extend not found", file=str(source_run))
+            raise learn_error(
+                "L003",
+                "run to extend not found",
+                file=str(source_run),
+                expected="a run directory written by popddl learn",
+                found="no such directory",
+            )
+        if not stage_path(source_run, "concepts").is_file():
+            raise learn_error(
+                "L003",
+                "the run to extend is not a learned run directory",
+                file=str(source_run),
+                expected=f"{stage_path(Path(), 'concepts')} inside it (written by popddl learn)",
+                found="no saved stages",
+            )
+        if from_stage is not None:
+            # extending merges the source run at the first two stages; resuming later
+            # stages would silently ignore it
+            raise learn_error(
+                "L003",
+                "--extend and --from-stage cannot be combined",
+                file=str(source_run),
+                expected="--extend (a fresh run over both datasets) or --from-stage (resume)",
+                found=f"--extend {source_run} --from-stage {from_stage}",
+            )
         if source_run.resolve() == run_dir.resolve():
             raise learn_error(
                 "L003",
