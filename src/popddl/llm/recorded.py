@@ -54,9 +54,10 @@ def _reading(value) -> str:
 
 
 def record_correct_answers(server: ReplayServer, dataset: str | Path, options=None,
-                           run_dir: str | Path | None = None):
+                           run_dir: str | Path | None = None, visual_batch: int = 1):
     """Rules on ``server`` answering every LLM stage as the offline backend's artifacts on
-    ``dataset`` say. Returns the offline :class:`popddl.learn.pipeline.LearnResult`."""
+    ``dataset`` say (visual states also ``visual_batch`` scenes per question). Returns the
+    offline :class:`popddl.learn.pipeline.LearnResult`."""
     from popddl.learn import pipeline
     from popddl.learn.data import fact_key
     from popddl.learn.offline import _ground_literal
@@ -90,6 +91,12 @@ def record_correct_answers(server: ReplayServer, dataset: str | Path, options=No
             if visual is not None:
                 server.on(f"Scene (episode {ep.name}, after step {index}):",
                           Reply.json({"facts": visual}))
+        if visual_batch > 1:  # the backend asks for consecutive scenes, in order
+            known = [(i, v) for i, v in zip(indices, visuals, strict=True) if v is not None]
+            for start in range(0, len(known), visual_batch):
+                chunk = known[start:start + visual_batch]
+                server.on(f"Scenes of episode {ep.name}:\n\nStep {chunk[0][0]} (", Reply.json(
+                    {"steps": [{"step": i, "facts": v} for i, v in chunk]}))
         server.on(f"Steps of episode {ep.name}:", Reply.json(
             {"steps": [{"index": s.index, "operator": s.operator, "args": s.args}
                        for s in ep.steps]}))
@@ -158,7 +165,8 @@ def measure(episodes: int = 29, seed: int = 0, visual_batch: int = 1) -> dict:
         generate(root / "data", episodes=episodes, seed=seed)
         text_only_copy(root / "data", root / "text")
         options = LearnOptions(domain_name="tabletop")
-        offline = record_correct_answers(server, root / "data", options, root / "offline")
+        offline = record_correct_answers(server, root / "data", options, root / "offline",
+                                         visual_batch)
         figures = {}
         for label, replay in (("first", False), ("replay", True)):
             config = LLMConfig(base_url=server.base_url, api_key="sk-local", timeout_sec=30,
