@@ -42,6 +42,9 @@ def test_clause_sets_match_python(words):
     assert (cs.buckets is not None) == (words > ClauseSet.WORDWISE_MAX_WORDS)
     expect = np.array([[_python_sat(words_to_int(s), p, n) for p, n in clauses] for s in states])
     assert np.array_equal(got, expect)
+    # one state at a time takes the small-batch path where there is one
+    one = np.concatenate([cs.sat(states[i:i + 1]) for i in range(len(states))])
+    assert np.array_equal(one, expect)
     assert expect.any() and not expect.all()
 
 

@@ -90,10 +90,11 @@ class ClauseSet:
     costs three lookups whatever the state width.
     """
 
-    __slots__ = ("buckets", "never", "plan", "q", "words")
+    __slots__ = ("buckets", "dense_mask", "dense_pos", "never", "plan", "q", "words")
 
     WORDWISE_MAX_WORDS = 4
     _GATHER_BUDGET = 1 << 23  # elements of one (states, clauses, literals) temporary
+    _DENSE_MAX = 1 << 12  # (states x clauses x words) up to which one dense test is cheaper
 
     def __init__(self, pos: np.ndarray, neg: np.ndarray):
         self.q = pos.shape[0]
@@ -103,8 +104,11 @@ class ClauseSet:
         self.never = never if never.any() else None
         self.buckets = None
         self.plan = []
+        self.dense_mask = self.dense_pos = None
         if self.words <= self.WORDWISE_MAX_WORDS or self.q == 0:
             self.plan = self._word_plan(pos, neg)
+            # small batches (one state in POMCP) are cheaper as a single dense test
+            self.dense_mask, self.dense_pos = pos | neg, pos.copy()
             return
         lit_p, lit_n = self._literals(pos), self._literals(neg)
 
@@ -171,7 +175,12 @@ class ClauseSet:
     def sat(self, states: np.ndarray) -> np.ndarray:
         """``bool (n, q)``: clause ``j`` holds in state ``i``."""
         n = states.shape[0]
-        if self.buckets is None:
+        if self.dense_mask is not None and n * self.q * self.words <= self._DENSE_MAX:
+            if self.words == 1:
+                ok = (states[:, :1] & self.dense_mask[:, 0]) == self.dense_pos[:, 0]
+            else:
+                ok = ((states[:, None, :] & self.dense_mask) == self.dense_pos).all(axis=2)
+        elif self.buckets is None:
             bad = np.zeros((n, self.q), dtype=np.uint64)
             for k, idx, m, p in self.plan:
                 sw = states[:, k:k + 1]
