@@ -321,3 +321,74 @@ def test_a_backend_object_can_replace_stages(small_dataset, tmp_path):
     assert all(e["goal"] == [] for e in saved["data"]["episodes"])
     with pytest.raises(PopddlError):
         learn(small_dataset, tmp_path / "bad", backend=object())
+
+
+def test_cli_unwritable_run_directory_is_located(small_dataset, tmp_path, capsys):
+    blocker = tmp_path / "a-file"
+    blocker.write_text("x")
+    assert main(["learn", str(small_dataset), "--out", str(blocker / "run")]) == 1
+    err = capsys.readouterr().err
+    assert "L004" in err and str(blocker) in err and "cannot write the run directory" in err
+    assert blocker.read_text() == "x"
+
+
+@pytest.mark.parametrize("value", ["2", "-0.1", "nan"])
+def test_cli_threshold_out_of_range_is_a_usage_error(small_dataset, tmp_path, capsys, value):
+    assert main(["learn", str(small_dataset), "--out", str(tmp_path / "run"), "--threshold", value]) == 2
+    assert "--threshold" in capsys.readouterr().err
+    assert not (tmp_path / "run").exists()
+
+
+def test_options_out_of_range_are_refused_by_the_library():
+    for bad in ({"observability_threshold": float("nan")}, {"known_fraction": 1.5},
+                {"min_contradictions": -1}, {"observation_encoding": "markers"}):
+        with pytest.raises(PopddlError) as exc:
+            LearnOptions(**bad)
+        assert exc.value.diagnostics[0].code == "L002"
+    assert LearnOptions(observability_threshold=0, known_fraction=1).known_fraction == 1
+
+
+@pytest.mark.parametrize("flags", [["--open-pass", "--deterministic"],
+                                   ["--no-active-obs", "--open-pass"],
+                                   ["--from-stage", "review", "--extend", "elsewhere"]])
+def test_cli_conflicting_options_are_usage_errors(small_dataset, tmp_path, capsys, flags):
+    assert main(["learn", str(small_dataset), "--out", str(tmp_path / "run"), *flags]) == 2
+    assert "give at most one" in capsys.readouterr().err
+    assert not (tmp_path / "run").exists()
+
+
+def test_extend_needs_a_learned_run(small_dataset, tmp_path):
+    not_a_run = tmp_path / "plain"
+    not_a_run.mkdir()
+    with pytest.raises(PopddlError) as exc:
+        learn(small_dataset, tmp_path / "new", extend=not_a_run)
+    d = exc.value.diagnostics[0]
+    assert d.code == "L003" and "not a learned run directory" in d.message
+    base = tmp_path / "base"
+    learn(small_dataset, base)
+    with pytest.raises(PopddlError) as exc:
+        learn(small_dataset, tmp_path / "new", extend=base, from_stage="review")
+    assert exc.value.diagnostics[0].code == "L003"
+
+
+def test_non_utf8_stage_file_is_a_located_error(small_dataset, tmp_path):
+    run = tmp_path / "run"
+    learn(small_dataset, run)
+    (run / "stages" / "01_concepts.json").write_bytes(b'{"stage": "concepts\xff"}')
+    with pytest.raises(PopddlError) as exc:
+        learn(small_dataset, run, from_stage="grounding")
+    d = exc.value.diagnostics[0]
+    assert d.code == "L001" and d.file.endswith("01_concepts.json")
+
+
+def test_cli_analyze_refuses_a_domain_that_fails_check(small_dataset, tmp_path, capsys):
+    run = tmp_path / "run"
+    assert main(["learn", str(small_dataset), "--out", str(run)]) == 0
+    capsys.readouterr()
+    bad = tmp_path / "bad.pddl"
+    bad.write_text("(define (domain x)\n  (:predicates (p ?x - foo)))\n")
+    assert main(["analyze", str(run / "domain.pddl"), "--reference", str(bad)]) == 1
+    captured = capsys.readouterr()
+    assert f"{bad}:2:" in captured.err and "C001" in captured.err and captured.out == ""
+    assert main(["analyze", str(tmp_path / "missing.pddl"), "--reference", str(bad)]) == 1
+    assert "P002" in capsys.readouterr().err

@@ -135,3 +135,36 @@ def test_episode_json_layout(dataset):
     assert list(data["steps"][1]) == ["step_index", "step_name", "task_index", "start_time_sec",
                                       "end_time_sec", "action_text", "extra_info", "visual_state",
                                       "scene_description"]
+
+
+def test_generate_into_an_impossible_folder_is_located(tmp_path, capsys):
+    blocker = tmp_path / "a-file"
+    blocker.write_text("x")
+    assert main(["demos", "generate", "--out", str(blocker / "data")]) == 1
+    err = capsys.readouterr().err
+    assert "D011" in err and "cannot write the dataset" in err and str(blocker) in err
+    assert "Traceback" not in err and blocker.read_text() == "x"
+
+
+def test_replay_says_what_differs_and_why(tmp_path, capsys):
+    out = tmp_path / "data"
+    generate_dataset(out, seed=3, scale=0.1)  # 3 episodes
+    assert main(["demos", "replay", str(out), "--seed", "4"]) == 1
+    err = capsys.readouterr().err
+    assert "recorded" in err and "replayed" in err  # which value came from where
+    assert "3 of 3 episodes do not replay with seed 4" in err
+    # an edited action text the world cannot run is located in its file
+    path = out / "episode1" / "annotations.json"
+    data = json.loads(path.read_text())
+    data["steps"][1]["action_text"] = "juggle the pink cup"
+    path.write_text(json.dumps(data))
+    assert main(["demos", "replay", str(out), "--seed", "3"]) == 1
+    err = capsys.readouterr().err
+    assert f"{path}: error[R402]" in err and "1 of 3 episodes do not replay" in err
+
+
+def test_replay_refuses_a_dataset_it_did_not_generate(capsys):
+    authors = "/work/shared/reference/po_pddl_official/example_data"
+    assert main(["demos", "replay", authors]) == 1
+    err = capsys.readouterr().err
+    assert "29 of 29 episodes are not from popddl demos generate" in err and "B406" not in err

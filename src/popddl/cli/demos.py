@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import time
+from dataclasses import replace
 
 import click
 
@@ -61,14 +62,34 @@ def replay(directory: str, seed: int) -> None:
     data = load_dataset(directory)
     problems = []
     for index, (episode, path) in enumerate(zip(data.episodes, data.paths, strict=True)):
-        if episode.episode_name != f"episode{index}":
-            problems.append(Diagnostic("error", "B405", "not a generated dataset episode",
-                                       file=str(path), expected=f"episode{index}",
-                                       found=episode.episode_name))
+        # only `demos generate` output can be re-simulated: episode k comes from seed and k
+        if episode.episode_name != f"episode{index}" or not episode.has_scene_data:
+            problems.append(Diagnostic(
+                "error", "B405", "not an episode of a generated dataset", file=str(path),
+                breadcrumb=(episode.episode_name,),
+                expected=f"episode{index} with scene data, as popddl demos generate writes it",
+                found=episode.episode_name + ("" if episode.has_scene_data else " without scene data")))
             continue
-        for text in replay_episode(episode, seed, index):
+        try:
+            differences = replay_episode(episode, seed, index)
+        except PopddlError as exc:  # an edited action text the world cannot run
+            problems.extend(replace(d, file=d.file or str(path),
+                                    breadcrumb=d.breadcrumb or (episode.episode_name,))
+                            for d in exc.diagnostics)
+            continue
+        for text in differences:
             problems.append(Diagnostic("error", "B406", text, file=str(path),
                                        breadcrumb=(episode.episode_name,)))
     if problems:
+        foreign = len({d.file for d in problems if d.code == "B405"})
+        differ = len({d.file for d in problems if d.code != "B405"})
+        if differ:
+            problems.append(Diagnostic(
+                "error", "B406", f"{differ} of {len(data)} episodes do not replay with seed {seed}",
+                file=str(directory), expected="the seed the dataset was generated with, unedited files"))
+        if foreign:
+            problems.append(Diagnostic(
+                "error", "B405", f"{foreign} of {len(data)} episodes are not from popddl demos generate",
+                file=str(directory), expected="a dataset written by popddl demos generate"))
         raise PopddlError(problems)
     click.echo(f"{len(data)} episodes replay to their recorded outcomes (seed {seed})")

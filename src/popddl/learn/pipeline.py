@@ -430,7 +430,12 @@ def write_and_check(domain) -> tuple[str, list[Diagnostic]]:
     """Canonical text through the project's writer; the checker's verdict, when present."""
     from popddl.lang.writer import write
 
-    text = write(domain)
+    try:
+        text = write(domain)
+    except ValueError as exc:  # e.g. a non-finite reward: a learner bug, never a traceback
+        raise PopddlError(
+            Diagnostic("error", "L900", f"the learned domain cannot be written: {exc}")
+        ) from None
     diagnostics: list[Diagnostic] = []
     try:
         from popddl.lang import parse_text

@@ -368,6 +368,18 @@ def generate_dataset(out: str | Path, seed: int = 0, scale: float = 1.0, workers
     dataset does not have are removed so the folder holds exactly the new dataset."""
     out = Path(out)
     count = episode_count(scale)
+    try:
+        return _generate(out, count, seed, workers)
+    except OSError as exc:
+        # an impossible or unwritable folder, or a full disk: each file is written
+        # atomically, so the episodes already there are whole
+        raise PopddlError(Diagnostic(
+            "error", "D011", f"cannot write the dataset: {exc.strerror or exc}",
+            file=str(exc.filename or out), expected="a folder that can be created and written",
+            found=type(exc).__name__)) from None
+
+
+def _generate(out: Path, count: int, seed: int, workers: int) -> int:
     _check_target(out)
     out.mkdir(parents=True, exist_ok=True)
 
@@ -424,18 +436,34 @@ def replay_episode(record: EpisodeRecord, seed: int, index: int) -> list[str]:
     problems = []
     scene = world.observe_initial()
     if record.steps[0].visual_state is not None and scene.visual_state != record.steps[0].visual_state:
-        problems.append("step 0: visual state differs")
+        problems.append("step 0: visual state differs: "
+                        + _fact_changes(record.steps[0].visual_state, scene.visual_state))
+    if len(record.steps) != len(recorded.data["steps"]):
+        problems.append(f"{len(record.steps) - 1} steps recorded, "
+                        f"the demonstrator takes {len(recorded.data['steps']) - 1}")
     for step in record.steps[1:]:
         skill, args = parse_action_text(step.action_text or "", world.state)
         outcome, observation = world.execute(skill, args)
         label = None if outcome.success else "failure"
         if label != step.extra_info:
-            problems.append(f"step {step.step_index}: recorded {step.extra_info!r}, replayed {label!r}")
+            problems.append(f"step {step.step_index}: outcome recorded {step.extra_info!r}, "
+                            f"replayed {label!r}")
         if step.duration_sec is not None and abs(step.duration_sec - outcome.duration) > 0.051:
-            problems.append(f"step {step.step_index}: duration {step.duration_sec} vs {outcome.duration}")
+            problems.append(f"step {step.step_index}: duration recorded {step.duration_sec:.1f} s, "
+                            f"replayed {outcome.duration:.1f} s")
         if step.visual_state is not None and observation.visual_state != step.visual_state:
-            problems.append(f"step {step.step_index}: visual state differs")
+            problems.append(f"step {step.step_index}: visual state differs: "
+                            + _fact_changes(step.visual_state, observation.visual_state))
         if step.scene_description is not None and observation.description != step.scene_description:
             problems.append(f"step {step.step_index}: description differs")
     return problems
+
+
+def _fact_changes(recorded: dict, replayed: dict, shown: int = 3) -> str:
+    """The first few facts whose readings differ, as ``fact recorded -> replayed``."""
+    keys = sorted(set(recorded) | set(replayed))
+    diff = [f"{k} {recorded.get(k, 'absent')} -> {replayed.get(k, 'absent')}"
+            for k in keys if recorded.get(k, "absent") != replayed.get(k, "absent")]
+    more = f" (and {len(diff) - shown} more)" if len(diff) > shown else ""
+    return ", ".join(diff[:shown]) + more
 
