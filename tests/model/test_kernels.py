@@ -51,10 +51,11 @@ def test_clause_sets_match_python(words):
 def test_pair_uniforms_equal_uniforms_columns():
     rng = np.random.default_rng(0)
     seeds = rng.integers(0, 2**64 - 1, size=300, dtype=np.uint64)
-    table = uniforms(seeds, 7, offset=1)  # draws 1..7
+    table = uniforms(seeds, 8)  # draws 0..7
     rows = rng.integers(0, 300, size=500)
-    cols = rng.integers(0, 7, size=500)
-    assert np.array_equal(pair_uniforms(seeds[rows], cols + 1), table[rows, cols])
+    cols = rng.integers(0, 8, size=500)
+    assert np.array_equal(pair_uniforms(seeds[rows], cols), table[rows, cols])
+    assert np.array_equal(uniforms(seeds, 3, offset=1), table[:, 1:4])
 
 
 def test_masks_pack_ids():

@@ -33,7 +33,6 @@ import numpy as np
 
 from popddl.diagnostics import Diagnostic, PopddlError
 from popddl.model.protocol import INIT, StepBatch
-from popddl.model.random import uniforms
 
 _U1 = np.uint64(1)
 _CHUNK = 1 << 21  # (states x clauses) evaluated in one pass by ``applicable``
@@ -673,10 +672,11 @@ class CompiledModel:
     def step(self, states: np.ndarray, action: int, seeds: np.ndarray) -> StepBatch:
         s = self._states(states)
         ctx = self._context(action)
-        u = uniforms(seeds, 1)
+        seeds = np.asarray(seeds, dtype=np.uint64).reshape(-1)
+        u0 = pair_uniforms(seeds, np.zeros(len(seeds), dtype=np.uint64))  # draw 0: the outcome
         ok = self.applicable_action(s, action)
         o0, o1 = self.out_start[action], self.out_start[action + 1]
-        k = np.minimum(np.searchsorted(self._out_cum[o0:o1], u[:, 0], side="right"), o1 - o0 - 1)
+        k = np.minimum(np.searchsorted(self._out_cum[o0:o1], u0, side="right"), o1 - o0 - 1)
         add, dele, rew = self._effects(s, action, k)
         nxt = (s & ~dele) | add
         if not ok.all():
