@@ -7,10 +7,13 @@
 ``images``      images as content parts; ``messages`` chat turns
 ``video``       frames per step from ``video_<camera>.mp4`` or a frame manifest
 ``prompts``     the prompt files in ``prompts/*.md`` and their templating
-``stages``      a prototype LLM learning backend; ``problem``, ``planner``: section 5.1 and
-                the VLM-Planner decision step
+``stages``      the LLM learning backend (stages 1-2; ``inference``: stages 3, 5-7);
+                ``recorded``: right answers from offline artifacts, and a run's cost
+``problem``     problem inputs from an image and an instruction (section 5.1)
+``planner``     the VLM-Planner decision step; ``coder``: pomdp_coder*'s programs;
+                ``methods``: both baselines as bench methods
 ``testing``     :class:`~popddl.llm.testing.ReplayServer`, a local OpenAI-compatible server
-``cli``         ``python -m popddl.llm`` (config, ping, usage, frames)
+``cli``         ``python -m popddl.llm`` (config, ping, learn, usage, frames)
 
 Importing this package is cheap: ``openai`` and ``av`` load only when a request is sent or a
 video is opened.

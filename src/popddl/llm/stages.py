@@ -1,7 +1,8 @@
-"""A prototype LLM learning backend: the language stages by prompting, the rest offline.
+"""The LLM learning backend: the paper's model judgements by prompting, the counting offline.
 
 :class:`LLMBackend` implements :class:`popddl.learn.backend.LearningBackend`. The stages it
-puts on the model are chosen with ``stages`` (default ``("grounding", "goal")``):
+puts on the model are chosen with ``stages`` (default ``("grounding", "goal")``;
+``ALL_STAGES`` for every one):
 
 ``concepts``
     Stage 1 (prompt ``concepts``): types, object categories, predicates and operator
@@ -15,19 +16,20 @@ puts on the model are chosen with ``stages`` (default ``("grounding", "goal")``)
     perceived ``visual_state`` gets one, fact by fact 1/0/unknown, from its scene
     description, or else by the VLM from the frames at the end of the step (the episode's
     ``video_<camera>.mp4`` or frame manifest, see :mod:`popddl.llm.video`).
+``effects``, ``initial_state``, ``review``, ``contradiction_check``, ``observables``,
+``active_observation``
+    Stages 3, 5, 6 and 7: see :mod:`popddl.llm.inference`.
 
 Every answer is checked against what is known (operator and predicate names, arities, the
-episode's objects, argument types, step indices, the fact universe) and problems go back to
-the model through the client's repair loop. Stages 3-7 are delegated to a base backend (the
-offline one by default): they are statistics over the perceived states, which the paper
-also computes without a model.
+episode's objects, argument types, step indices, the fact universe, the goal) and problems
+go back to the model through the client's repair loop. Stage 4 (operators) and the
+bookkeeping of the others are the base backend's (the offline one by default): statistics
+over the states, which the paper also computes without a model.
 
 Without ``concepts`` the base backend's grounding supplies each step's data (outcome,
 duration, perceived state) and the model replaces ``operator``, ``args``, ``kind`` and the
 goal. With ``concepts`` the operator names are the model's, so the episodes are read here
-directly. The remaining LLM stages of issue 7 item 4 (effects from frames, backward
-inference, review, observables, active-observation intent) have prompts in
-``popddl/llm/prompts`` but are not wired yet.
+directly.
 """
 
 from __future__ import annotations
