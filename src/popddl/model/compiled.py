@@ -19,10 +19,15 @@ merge of several rules is the bitwise OR of both masks, so a value reported true
 rule wins over a false one. ``obs-nothing`` is then dropped when another observable is
 reported true. With at most 31 ground observables an id is ``rep | val << K``; otherwise
 it is a 63-bit content hash of the two masks (0 is always the empty observation), so ids
-agree between models compiled from the same files. The exact distribution depends on the state only through which rules are
-enabled, so likelihoods are computed once per distinct set of enabled rules and cached;
-rules with disjoint scopes are independent, so the likelihood is a product over groups
-of overlapping rules (with ``obs-nothing`` combined across groups exactly).
+agree between models compiled from the same files.
+
+Likelihoods. When the enabled rules of a state report disjoint observables the
+likelihood is a vectorized product over those rules; otherwise it is computed exactly
+per distinct set of enabled rules (components of overlapping rules enumerated, cached),
+with ``obs-nothing`` combined across rules exactly in both paths.
+
+Randomness. ``step`` uses draw 0 of each state's seed for the outcome and draw ``1 + j``
+for rule ``j`` of the action's context (``observe`` uses the same draws).
 """
 
 from __future__ import annotations
@@ -36,12 +41,9 @@ from popddl.model.protocol import INIT, StepBatch
 
 _U1 = np.uint64(1)
 _CHUNK = 1 << 21  # (states x clauses) evaluated in one pass by ``applicable``
-
-
+# SplitMix64 constants, as in popddl.model.random (a test checks the draws agree)
 _GOLDEN = np.uint64(0x9E3779B97F4A7C15)
 _SCALE = 1.0 / float(1 << 53)
-
-
 _M1 = np.uint64(0xBF58476D1CE4E5B9)
 _M2 = np.uint64(0x94D049BB133111EB)
 
