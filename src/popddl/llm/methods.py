@@ -126,7 +126,9 @@ class VLMPlannerMethod(_LLMMethod):
 
     id = "vlm-planner"
 
-    def prepare(self, dataset_dir, work_dir) -> dict:
+    def prepare(self, dataset_dir, work_dir, learn_run=None) -> dict:
+        """The demonstrations as text (``learn_run`` is not needed: accepted so both methods
+        take the same arguments)."""
         from popddl.learn.data import load_episodes
         from popddl.llm.stages import describe_episodes
 
