@@ -4,8 +4,6 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import pytest
-
 ROOT = Path(__file__).resolve().parents[2]
 REFERENCE = Path("/work/shared/reference")
 EXAMPLES = ROOT / "examples"
@@ -23,6 +21,7 @@ def dialect_of(path: Path) -> str:
 
 def ref(rel: str) -> Path:
     path = REFERENCE / rel
-    if not path.exists():
-        pytest.skip(f"reference file {rel} is not available")
+    # the reference inputs are part of the test contract: a missing one is a failure,
+    # never a skip that would hide an untested feature
+    assert path.exists(), f"reference file {rel} is missing from {REFERENCE}"
     return path

@@ -11,7 +11,7 @@ from __future__ import annotations
 import re
 
 from popddl.diagnostics import PopddlError
-from popddl.lang import check
+from popddl.lang import check, parse_text, write
 from popddl.lang.parser import parse_bytes
 
 KINDS = ("delete", "duplicate", "swap", "replace", "truncate", "bytes")
@@ -59,7 +59,12 @@ def outcome(data: bytes, dialect: str = "auto") -> str:
             assert d.line is not None and d.column is not None, d.format()
             assert d.line >= 1 and d.column >= 1, d.format()
         return "diagnostic"
-    # what parses must also check without crashing, every diagnostic located
+    # what parses must write back to the same tree (mutants reach corners that the
+    # hand-written round-trip cases do not)
+    for defn in pf.definitions:
+        back = parse_text(write(defn), dialect=defn.dialect).definitions
+        assert back == (defn,), write(defn)
+    # and check without crashing, every diagnostic located
     domains, problems = pf.domains, pf.problems
     if domains:
         for d in check(domains[0], problems[0] if problems else None):

@@ -137,3 +137,35 @@ def test_examples_pass_check():
         data = json.loads(r.output)
         assert r.exit_code == 0 and data["ok"], r.output
         assert not [x for x in data["diagnostics"] if x["severity"] != "hint"], r.output
+
+
+def test_summary_counts_of_the_hidden_item_example():
+    r = run(EXAMPLES / "hidden-item/domain.pddl", EXAMPLES / "hidden-item/problem.pddl", "--json")
+    s = json.loads(r.output)["summary"]
+    # one item, two containers: in(key, c) x2, open(c) x2, holding(key); nothing static
+    assert (s["ground_atoms_fluent"], s["ground_atoms_static"]) == (5, 0)
+    # open(c) x2 and take(key, c) x2
+    assert s["ground_actions"] == 4
+    # obs-seen(key, c) x2; each of the two rules over both containers
+    assert (s["ground_observables"], s["ground_observation_rules"]) == (2, 4)
+    # two joint factors over where the key is, the lids surely closed
+    assert s["initial_belief_support"] == 2
+    assert (s["types"], s["predicates"], s["actions"], s["observation_rules"], s["objects"]) == (
+        2, 3, 2, 2, 3)
+
+
+@pytest.mark.parametrize("content", [b"", b"\xff\xfe(define", b"(define (domain x"])
+def test_bad_files_exit_1_with_a_located_error(tmp_path, content):
+    path = tmp_path / "d.pddl"
+    path.write_bytes(content)
+    r = run(path, "--json")
+    data = json.loads(r.output)
+    assert r.exit_code == 1 and data["ok"] is False
+    [d] = data["diagnostics"]
+    assert d["severity"] == "error" and d["file"] == str(path) and d["line"] >= 1
+
+
+def test_a_directory_or_bad_option_is_a_usage_error(tmp_path):
+    assert run(tmp_path).exit_code == 2  # a directory
+    assert run(EXAMPLES / "tiger/domain.pddl", "--dialect", "pddl3").exit_code == 2
+    assert run(EXAMPLES / "tiger/domain.pddl", "--bogus").exit_code == 2

@@ -23,22 +23,27 @@ operations = st.lists(
 
 @settings(max_examples=400, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(st.sampled_from(range(len(SOURCES))), operations)
-def test_mutated_files_fail_only_with_located_diagnostics(index, ops):
+def _mutated_file_gives_ok_or_located_diagnostics(index, ops):
     data, dialect = SOURCES[index]
-    result = outcome(mutate(data, ops), dialect)
+    result = outcome(mutate(data, ops), dialect)  # raises on any other outcome
     TRIED["inputs"] += 1
     TRIED[result] += 1
 
 
-def test_unmutated_sources_are_ok():
-    for data, dialect in SOURCES:
-        assert outcome(data, dialect) == "ok"
-
-
-def test_fuzz_count(record_property):
-    # runs after the property test (file order): report how much was tried
+def test_mutated_files_fail_only_with_located_diagnostics(record_property):
+    # the Hypothesis property runs inside this test, so the count below is this run's own
+    # (no reliance on test order)
+    for key in TRIED:
+        TRIED[key] = 0
+    _mutated_file_gives_ok_or_located_diagnostics()
     record_property("fuzz_inputs", TRIED["inputs"])
     print(f"\nfuzz: {TRIED['inputs']} inputs, {TRIED['ok']} parsed, "
-          f"{TRIED['diagnostic']} located diagnostics, 0 other outcomes")
-    assert TRIED["inputs"] >= 200
-    assert TRIED["diagnostic"] > 0
+          f"{TRIED['diagnostic']} located diagnostics")
+    assert TRIED["inputs"] == TRIED["ok"] + TRIED["diagnostic"] >= 200
+    assert TRIED["diagnostic"] > 0 and TRIED["ok"] > 0
+
+
+def test_unmutated_sources_are_ok():
+    assert len(SOURCES) >= 20
+    for data, dialect in SOURCES:
+        assert outcome(data, dialect) == "ok"
