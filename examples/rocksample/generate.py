@@ -60,7 +60,11 @@ def domain_text(n: int, k: int, rocks, name: str) -> str:
                 tx, ty = x + dx, y + dy
                 here = cell(x, y)
                 if 0 <= tx < n and 0 <= ty < n:
-                    out.append(f"      (when (at {here}) (and (not (at {here})) (at {cell(tx, ty)})))")
+                    # the (not (at target)) guard makes the clauses of neighbouring cells
+                    # exclusive, so no outcome can both add and delete one atom
+                    there = cell(tx, ty)
+                    out.append(f"      (when (and (at {here}) (not (at {there})))"
+                               f" (and (not (at {here})) (at {there})))")
                 elif act == "east":
                     out.append(f"      (when (at {here}) (and (exited) (increase (total-reward) 10)))")
                 else:

@@ -20,11 +20,9 @@
     :effect (and
       (when (tiger-at ?d) (decrease (total-reward) 100))
       (when (not (tiger-at ?d)) (increase (total-reward) 10))
-      (not (tiger-at d_left))
-      (not (tiger-at d_right))
       (probabilistic
-        0.5 (tiger-at d_left)
-        0.5 (tiger-at d_right))))
+        0.5 (and (tiger-at d_left) (not (tiger-at d_right)))
+        0.5 (and (tiger-at d_right) (not (tiger-at d_left))))))
 
   ; Listening is 85% accurate.
   (:observation hear-left-tiger
@@ -42,7 +40,7 @@
   ; After opening, the observation is uniform noise, as in the classic model.
   (:observation hear-after-open
     :last-action open
-    :parameters (?d - door)
+    :parameters ()
     :condition (and)
     :distribution (probabilistic 0.5 (obs-hear d_left) 0.5 (obs-hear d_right)))
 )
