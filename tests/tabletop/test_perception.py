@@ -36,7 +36,7 @@ def test_closed_drawer_contents_are_not_seen(scene):
         for key in ("in(blue_block,green_drawer)", "in(blue_block,yellow_drawer)"):
             values.append(visual[key])
     assert set(values) == {0, None}  # never the truth 1: the drawer is closed
-    assert abs(values.count(0) / len(values) - 0.7) < 0.03
+    assert abs(values.count(0) / len(values) - PerceptionConfig().hidden_reported_absent) < 0.03
 
 
 def test_open_drawer_shows_content_and_looking_reveals_it(scene):
@@ -61,7 +61,7 @@ def test_passive_liquid_judgement(scene):
         visual = p.initial(scene, rng).visual_state
         assert visual["has_dark_liquid(green_cup)"] == 0  # never judged full when empty
         full.append(visual["has_dark_liquid(pink_cup)"])
-    assert abs(np.mean(full) - 0.86) < 0.02
+    assert abs(np.mean(full) - PerceptionConfig().passive_liquid_detect) < 0.02
 
 
 @pytest.mark.parametrize("mode", ["initial", "persistent", "independent"])

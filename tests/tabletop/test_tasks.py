@@ -177,6 +177,10 @@ def test_optimal_plan_lengths_under_full_observability():
     assert optimal_plan_length(t4, scene4(red="in:yellow_drawer")) == 0
     lengths4 = [optimal_plan_length(t4, s) for s in initial_states(t4)]
     lengths5 = [optimal_plan_length(t5, s) for s in initial_states(t5)]
+    # task 4: a scene whose blocks already share a drawer needs nothing, any other PLAN4's
+    # 10 skills (the cups stand in front of both drawers whichever way they are swapped)
+    together = [s.place("blue_block") == s.place("red_block") for s in initial_states(t4)]
+    assert lengths4 == [0 if t else 10 for t in together] and 0 < sum(together) < len(together)
     assert np.mean(lengths4) == 5.0 and np.mean(lengths5) == 8.0
     assert optimal_plan_length(TASKS["push_box"], initial_states(TASKS["push_box"])[0]) == 1
 
