@@ -94,3 +94,12 @@ def test_rocksample_generator_matches_the_hand_written_model(tmp_path):
     text = (tmp_path / "domain.pddl").read_text()
     assert "check_0_good_" in text and "(:goal (exited))" in (tmp_path / "problem.pddl").read_text()
     assert np.isfinite(v_toy)
+
+
+def test_classic_tiger_example_matches_the_hand_written_model(capsys):
+    from popddl.solvers.toys import classic_tiger
+
+    code, out, _ = run_cli(capsys, "solve", *CLASSIC, "--exact", "--horizon", "40", "--json")
+    assert code == 0
+    expected = ExactSolver(classic_tiger(), horizon=40, gamma=0.95).solve().value
+    assert json.loads(out)["value"] == pytest.approx(expected, abs=1e-9)
