@@ -199,12 +199,18 @@ def test_likelihood_matches_enumeration_on_random_domains(seed):
 
 
 def test_unused_rule_parameter_grounds_once():
-    # 'hear-after-open' ranges over ?d without using it: one rule, uniform noise
-    from ground.helpers import ROOT
-
-    m = load_model(ROOT / "examples/tiger-classic/domain.pddl", ROOT / "examples/tiger-classic/problem.pddl")
+    # 'noise' ranges over ?d without using it: one rule, uniform noise, not two samplers
+    d, p = parse_pair("""
+    (define (domain un) (:types door) (:constants d_left d_right - door)
+      (:predicates (tiger-at ?d - door))
+      (:observables (obs-hear ?d - door))
+      (:action open :parameters (?d - door) :precondition (and) :effect (and))
+      (:observation noise :last-action open :parameters (?d - door) :condition (and)
+        :distribution (probabilistic 0.5 (obs-hear d_left) 0.5 (obs-hear d_right))))
+    """, "(define (problem up) (:domain un) (:init-belief (oneof (and (tiger-at d_left)) (and (tiger-at d_right)))))")
+    m = compile_model(ground(d, p))
     a = m.action_index("(open d_left)")
-    assert m.rules_for(a) == ["(hear-after-open d_left)"]
+    assert m.rules_for(a) == ["(noise d_left)"]
     s = m.state_from_atoms(["(tiger-at d_right)"])
     ids, probs = m.observation_distribution(s, a)
     assert sorted(m.observation_name(i) for i in ids) == ["(obs-hear d_left)", "(obs-hear d_right)"]
