@@ -96,7 +96,8 @@ def test_malformed_fact_and_unknown_object_in_visual_state(tmp_path):
     sc.write(tmp_path)
     with pytest.raises(PopddlError) as exc:
         run_stages(tmp_path, until="grounding")
-    assert exc.value.diagnostics[0].code in {"L104", "D010"}  # ours, or the loader's
+    d = exc.value.diagnostics[0]
+    assert d.code == "D010" and d.found == "'open(yellow_drawer'" and d.breadcrumb == ("episode0", "step 0")
 
 
 # ---------------------------------------------------------------------------------------

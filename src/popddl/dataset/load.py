@@ -218,6 +218,8 @@ def _check_episode(record: EpisodeRecord, file: Path, folder: Path, spans) -> No
     previous_end = None
     previous_index = None
     valid: set[str] = set()
+    if record.steps and record.steps[0].step_index == 0:  # first, so errors come in file order
+        problems.extend(_check_visual(record.steps[0], record, file, name, spans, 0, valid))
     for i, step in enumerate(record.steps):
         if step.step_index == 0:
             if step.action_text is not None:
@@ -252,8 +254,6 @@ def _check_episode(record: EpisodeRecord, file: Path, folder: Path, spans) -> No
         if abs(record.total_frames - frames) > 1.0 + 1e-9:
             at(None, "D005", "total_frames does not match total_duration_sec * fps",
                f"about {frames:.0f}", f"{record.total_frames}")
-    if record.steps and record.steps[0].step_index == 0:
-        problems.extend(_check_visual(record.steps[0], record, file, name, spans, 0, valid))
     if record.has_scene_data:
         # scene data is all or nothing: a step without it would read as "nothing seen"
         if record.objects is None:

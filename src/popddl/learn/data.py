@@ -1,21 +1,17 @@
 """What the learner reads: episodes, facts and located errors.
 
-The learner sees only the dataset on disk. It uses the team's loader
-(:func:`popddl.dataset.load.load_dataset`) when that module is installed and otherwise reads
-the same layout itself (one folder per episode with ``annotations.json``, validated with
-:mod:`popddl.dataset.schema`), so a half-finished loader never blocks learning.
+The learner sees only the dataset on disk, read by the strict loader
+(:func:`popddl.dataset.load.load_dataset`), which locates every malformed episode.
 """
 
 from __future__ import annotations
 
-import json
 import re
 from collections.abc import Sequence
 from functools import lru_cache
 from pathlib import Path
 
-from pydantic import ValidationError
-
+from popddl.dataset.load import load_dataset
 from popddl.dataset.schema import EpisodeRecord
 from popddl.diagnostics import Diagnostic, PopddlError
 
@@ -77,45 +73,6 @@ def _natural(name: str) -> tuple:
     return tuple(int(p) if p.isdigit() else p for p in re.split(r"(\d+)", name))
 
 
-def _read_own(root: Path) -> list[tuple[EpisodeRecord, str]]:
-    files = sorted(root.glob("*/annotations.json"), key=lambda p: _natural(p.parent.name))
-    if not files and (root / "annotations.json").is_file():
-        files = [root / "annotations.json"]
-    out = []
-    for path in files:
-        text = path.read_text(encoding="utf-8")
-        try:
-            data = json.loads(text)
-        except json.JSONDecodeError as exc:
-            raise PopddlError(
-                Diagnostic(
-                    "error",
-                    "L100",
-                    f"annotations are not valid JSON: {exc.msg}",
-                    file=str(path),
-                    line=exc.lineno,
-                    column=exc.colno,
-                )
-            ) from None
-        try:
-            record = EpisodeRecord.model_validate(data)
-        except ValidationError as exc:
-            first = exc.errors()[0]
-            loc = " > ".join(str(x) for x in first["loc"])
-            raise PopddlError(
-                Diagnostic(
-                    "error",
-                    "L100",
-                    f"annotations do not match the dataset schema: {first['msg']}",
-                    file=str(path),
-                    breadcrumb=(loc,),
-                    found=repr(first.get("input"))[:80],
-                )
-            ) from None
-        out.append((record, str(path)))
-    return out
-
-
 def load_episodes(dataset_dir: str | Path) -> list[tuple[EpisodeRecord, str]]:
     """Episodes in natural name order, each with the file it came from."""
     root = Path(dataset_dir)
@@ -123,21 +80,8 @@ def load_episodes(dataset_dir: str | Path) -> list[tuple[EpisodeRecord, str]]:
         raise learn_error(
             "L100", "dataset directory not found", file=str(root), expected="a directory"
         )
-    episodes: list[tuple[EpisodeRecord, str]] | None = None
-    try:
-        from popddl.dataset.load import load_dataset  # type: ignore[import-not-found]
-    except ImportError:
-        load_dataset = None
-    if load_dataset is not None:
-        loaded = load_dataset(root)
-        records = list(getattr(loaded, "episodes", ()))
-        paths = list(getattr(loaded, "paths", ()))
-        if len(paths) != len(records):
-            paths = [root / r.episode_name for r in records]
-        if records and all(isinstance(r, EpisodeRecord) for r in records):
-            episodes = [(r, str(p)) for r, p in zip(records, paths, strict=True)]
-    if episodes is None:
-        episodes = _read_own(root)
+    loaded = load_dataset(root)  # the team's strict loader: located D-coded errors
+    episodes = [(r, str(p)) for r, p in zip(loaded.episodes, loaded.paths, strict=True)]
     if not episodes:
         raise learn_error(
             "L100",
