@@ -335,3 +335,28 @@ def test_llm_learn_command_writes_usage_into_the_report(server, demos, tmp_path,
     assert main(["learn", str(root / "text"), "--out", str(tmp_path / "bad"),
                  "--stages", "grounding,efects"]) == 1
     assert "unknown LLM learning stage 'efects'" in capsys.readouterr().err
+
+
+def test_a_run_resumed_at_the_review_rereads_its_episodes(server, make_client, demos, tmp_path):
+    import shutil
+
+    root, offline = demos
+    record_correct_answers(server, root / "data", OPTIONS, tmp_path / "rec")
+    data = tmp_path / "text"
+    shutil.copytree(root / "text", data)
+    run = tmp_path / "run"
+    cache = {"cache_dir": tmp_path / "cache"}
+    backend = LLMBackend(make_client(**cache), stages=ALL_STAGES)
+    pipeline.learn(data, run, OPTIONS, backend=backend)
+    sent = server.request_count
+    again = LLMBackend(make_client(**cache, replay_only=True), stages=ALL_STAGES)
+    resumed = pipeline.learn(data, run, OPTIONS, from_stage="review", backend=again)
+    assert resumed.domain_text == offline.domain_text and server.request_count == sent
+    assert "review" in again.usage()["stages"] and "effects" not in again.usage()["stages"]
+    first = next(iter(sorted(data.glob("*/annotations.json"))))
+    first.unlink()
+    with pytest.raises(PopddlError) as exc:
+        pipeline.learn(data, run, OPTIONS, from_stage="review",
+                       backend=LLMBackend(make_client(**cache), stages=ALL_STAGES))
+    d = exc.value.diagnostics[0]
+    assert d.code == "M056" and d.file == str(first)

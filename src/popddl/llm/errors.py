@@ -20,6 +20,7 @@ Images, video and frame manifests:
     M053  frame manifest invalid
     M054  image file missing or of an unsupported type
     M055  output file (sampled frames, manifest) cannot be written
+    M056  an episode named by a saved stage cannot be read again (a resumed run)
 Prompts:
     M060  prompt file not found
     M061  prompt template variable missing or unused
@@ -50,6 +51,7 @@ CODES: dict[str, str] = {
     "M053": "frame manifest invalid",
     "M054": "image file missing or unsupported",
     "M055": "output file cannot be written",
+    "M056": "episode unreadable for a later LLM stage",
     "M060": "prompt file not found",
     "M061": "prompt template variable missing or unused",
     "M070": "no LLM endpoint for an LLM method",

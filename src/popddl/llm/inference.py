@@ -38,6 +38,7 @@ from typing import Literal, Optional
 import numpy as np
 from pydantic import BaseModel, ConfigDict
 
+from popddl.llm.errors import llm_error
 from popddl.llm.messages import system_message, user_message
 from popddl.llm.prompts import render
 
@@ -111,16 +112,30 @@ class Moments:
         self._frames: dict[str, object] = {}
         self._lock = threading.Lock()
 
+    def remember(self, episodes) -> None:
+        """The (record, path) pairs the pipeline loaded, so later stages need not reread."""
+        with self._lock:
+            for record, path in episodes:
+                self._records.setdefault(str(path), record)
+
     def _record(self, source: str):
         with self._lock:
             if source not in self._records:
+                # a run resumed at a later stage: read the episode again
+                from pydantic import ValidationError
+
                 from popddl.dataset.schema import EpisodeRecord
 
                 path = Path(source)
                 if path.is_dir():
                     path = path / "annotations.json"
-                self._records[source] = EpisodeRecord.model_validate_json(
-                    path.read_text(encoding="utf-8"))
+                try:
+                    self._records[source] = EpisodeRecord.model_validate_json(
+                        path.read_text(encoding="utf-8"))
+                except (OSError, ValidationError) as exc:
+                    raise llm_error("M056", "cannot read the episode the grounding names",
+                                    file=str(path), expected="the episode's annotations.json",
+                                    found=str(exc).splitlines()[0][:200]) from None
             return self._records[source]
 
     def at(self, ep, t: int) -> tuple[str, list]:
@@ -130,12 +145,16 @@ class Moments:
         step = next((s for s in record.steps if s.step_index == index), None)
         if step is not None and step.scene_description:
             return step.scene_description, []
-        with self._lock:  # one decoder per episode, even when its steps are asked in parallel
-            frames = self._frames.get(ep.source)
-            if frames is None:
+        with self._lock:
+            if ep.source not in self._frames:
                 from popddl.llm.stages import _LazyFrames
 
-                frames = self._frames[ep.source] = _LazyFrames(self.backend, record, ep.source)
+                self._frames[ep.source] = (threading.Lock(),
+                                           _LazyFrames(self.backend, record, ep.source))
+            lock, frames = self._frames[ep.source]
+        # one decoder per episode, even when its steps are asked in parallel; episodes decode
+        # side by side
+        with lock:
             if step is not None and set(self.backend.cameras) & set(_cameras(frames.folder)):
                 images = frames.at(index)
                 if images:

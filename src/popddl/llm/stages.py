@@ -269,6 +269,7 @@ class LLMBackend:
 
     # ------------------------------------------------------------------ stage 1
     def concepts(self, episodes, options):
+        self.moments.remember(episodes)
         if "concepts" not in self.stages:
             return self.base.concepts(episodes, options)
         from popddl.learn.artifacts import Concepts, OperatorSpec, PredicateSpec, TypeSpec
@@ -329,6 +330,7 @@ class LLMBackend:
         from popddl.learn.artifacts import Grounding, GroundLiteral
 
         vocab = _Vocabulary(concepts)
+        self.moments.remember(episodes)
         records = {rec.episode_name: rec for rec, _ in episodes}
         if "concepts" in self.stages:
             skeletons = [_skeleton(rec, path, concepts) for rec, path in episodes]
