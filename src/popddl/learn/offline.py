@@ -181,6 +181,26 @@ class _Arrays:
 _ARRAY_CACHE: dict[int, tuple[EpisodeGrounding, tuple, _Arrays]] = {}
 
 
+def _replayed(grounding: Grounding, review: Review):
+    """Each grounded episode that has a replayed trajectory, with it and its readings."""
+    trajs = {t.name: t for t in review.trajectories}
+    for ep in grounding.episodes:
+        traj = trajs.get(ep.name)
+        if traj is not None:
+            yield ep, traj, _arrays(ep)
+
+
+def _truth(arr: _Arrays, traj) -> np.ndarray:
+    """The reconstructed truth of each read fact at each step, shaped like the readings."""
+    col = {f: j for j, f in enumerate(arr.facts)}
+    truth = np.zeros(arr.readings.shape, dtype=bool)
+    for t, st in enumerate(traj.states):
+        for f in st:
+            if f in col:
+                truth[t, col[f]] = True
+    return truth
+
+
 def _arrays(ep: EpisodeGrounding, extra: list[str] = ()) -> _Arrays:
     """The episode's readings as arrays; stages 3, 6 and 7 read the same episode, so the
     arrays are kept (keyed by the episode object, which is immutable) for the process."""
@@ -1009,15 +1029,10 @@ class OfflineBackend:
     def observability(
         self, grounding: Grounding, review: Review, concepts: Concepts, options: LearnOptions
     ) -> Observability:
-        trajs = {t.name: t for t in review.trajectories}
         readings = Counter()
         unknown = Counter()
         contra = Counter()
-        for ep in grounding.episodes:
-            traj = trajs.get(ep.name)
-            if traj is None:
-                continue
-            arr = _arrays(ep)
+        for _ep, traj, arr in _replayed(grounding, review):
             pred = np.array([p for p, _ in arr.parsed] or [""], dtype=object)[: len(arr.parsed)]
             R = arr.readings
             if options.open_pass:
@@ -1032,12 +1047,7 @@ class OfflineBackend:
                     unknown[p] += int((~known[:, j]).sum())
                     contra[p] += int(bad[j])
                 continue
-            truth = np.zeros(R.shape, dtype=bool)
-            col = {f: j for j, f in enumerate(arr.facts)}
-            for t, st in enumerate(traj.states):
-                for f in st:
-                    if f in col:
-                        truth[t, col[f]] = True
+            truth = _truth(arr, traj)
             known = R >= 0
             wrong = known & (R.astype(bool) != truth)
             for j, p in enumerate(pred):
@@ -1241,21 +1251,11 @@ def _error_persistence(grounding, review, hidden, models):
     """Which hidden predicates are ever misread passively (``noisy``), and which repeat a
     misreading after a manipulation step that did not change the fact (``persistent``: in
     at least 90% of the cases seen)."""
-    trajs = {t.name: t for t in review.trajectories}
     wrong = Counter()
     again = Counter()
     noisy = set()
-    for ep in grounding.episodes:
-        traj = trajs.get(ep.name)
-        if traj is None:
-            continue
-        arr = _arrays(ep)
-        col = {f: j for j, f in enumerate(arr.facts)}
-        truth = np.zeros(arr.readings.shape, dtype=bool)
-        for t, st in enumerate(traj.states):
-            for f in st:
-                if f in col:
-                    truth[t, col[f]] = True
+    for ep, traj, arr in _replayed(grounding, review):
+        truth = _truth(arr, traj)
         R = arr.readings
         for j, (p, _) in enumerate(arr.parsed):
             if p not in hidden:
@@ -1279,13 +1279,8 @@ def _observation_samples(grounding, review, preds, raw_truth=False):
     {truth: [n_reported, n_reported_true, n_unreported]}], from the visual readings
     against the replayed states. A failed step with no reading is not counted among the
     steps (for the known fraction) but is an unreported sample."""
-    trajs = {t.name: t for t in review.trajectories}
     samples: dict[tuple, list] = {}
-    for ep in grounding.episodes:
-        traj = trajs.get(ep.name)
-        if traj is None:
-            continue
-        arr = _arrays(ep)
+    for ep, traj, arr in _replayed(grounding, review):
         for t in range(len(ep.steps) + 1):
             step = ep.steps[t - 1] if t else None
             args = step.args if step else []
