@@ -360,3 +360,19 @@ def test_a_run_resumed_at_the_review_rereads_its_episodes(server, make_client, d
                        backend=LLMBackend(make_client(**cache), stages=ALL_STAGES))
     d = exc.value.diagnostics[0]
     assert d.code == "M056" and d.file == str(first)
+
+
+def test_contradiction_limit_bounds_the_checks_not_the_evidence(server, make_client, demos,
+                                                                tmp_path):
+    root, _ = demos
+    server.on("the reconstructed state says", Reply.json({"verdict": "perception_error"}))
+    record_correct_answers(server, root / "data", OPTIONS, tmp_path / "rec")
+    ours, backend = learn_on_model(make_client, root, tmp_path / "run", contradiction_limit=1)
+    assert backend.usage()["stages"]["contradiction_check"]["calls"] == 1
+    stats = {p.predicate: p for p in ours.artifacts["observability"].predicates}
+    # one rejected, one unchecked and kept: below the offline threshold (2), but a
+    # confirmed contradiction makes the predicate a candidate, and the model proposed it
+    assert stats["in_front_of"].contradictions == 1
+    assert ours.artifacts["observability"].observables == ["has_dark_liquid", "in_front_of"]
+    assert "0 of 1 contradiction(s) confirmed, 1 perception error(s), 0 reconstruction " \
+           "error(s), 1 not checked (limit)" in stats["in_front_of"].reason

@@ -574,6 +574,20 @@ def observability(backend, grounding, review, concepts, options):
     notes: dict[str, Counter] = {}
     if "contradiction_check" in backend.stages:
         found = contradictions(grounding, review)
+        limit = backend.contradiction_limit
+        if limit is not None:
+            # the first ``limit`` of each predicate, in dataset order, are checked; the rest
+            # stand as found (confirmed), so the limit bounds the cost, not the evidence
+            seen: Counter = Counter()
+            checked = []
+            for c in found:
+                pred = c[2].split("(", 1)[0]
+                seen[pred] += 1
+                if seen[pred] <= limit:
+                    checked.append(c)
+                else:
+                    notes.setdefault(pred, Counter())["unchecked"] += 1
+            found = checked
         verdicts = backend.client.map(lambda c: _check_contradiction(backend, *c), found)
         corrected: dict[tuple[str, int], dict] = {}
         for (ep, t, fact, reconstructed, _), verdict in zip(found, verdicts, strict=True):
@@ -602,9 +616,11 @@ def observability(backend, grounding, review, concepts, options):
     for p in result.predicates:
         if p.predicate in notes:
             n = notes[p.predicate]
-            checked = (f"VLM check: {n['partially_observable']} of {sum(n.values())} "
-                       f"contradiction(s) confirmed, {n['perception_error']} perception "
-                       f"error(s), {n['reconstruction_error']} reconstruction error(s)")
+            checked = (f"VLM check: {n['partially_observable']} of "
+                       f"{sum(n.values()) - n['unchecked']} contradiction(s) confirmed, "
+                       f"{n['perception_error']} perception error(s), "
+                       f"{n['reconstruction_error']} reconstruction error(s)"
+                       + (f", {n['unchecked']} not checked (limit)" if n["unchecked"] else ""))
             p = p.model_copy(update={"reason": "; ".join(x for x in (p.reason, checked) if x)})
         stats.append(p)
     result = result.model_copy(update={"predicates": stats})

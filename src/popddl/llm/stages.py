@@ -187,6 +187,7 @@ class LLMBackend:
         max_side: int | None = 768,
         visual_batch: int = 1,
         review_rounds: int = 3,
+        contradiction_limit: int | None = None,
     ):
         unknown = sorted(set(stages) - set(STAGES))
         if unknown:
@@ -206,6 +207,11 @@ class LLMBackend:
         if review_rounds < 1:
             raise llm_error("M001", "review_rounds must be at least 1", found=str(review_rounds))
         self.review_rounds = review_rounds
+        # VLM checks per predicate (None: every contradiction, as the paper does)
+        if contradiction_limit is not None and contradiction_limit < 0:
+            raise llm_error("M001", "contradiction_limit must be at least 0",
+                            found=str(contradiction_limit))
+        self.contradiction_limit = contradiction_limit
         if base is None:
             from popddl.learn.offline import OfflineBackend
 
