@@ -214,7 +214,7 @@ def main(argv=None) -> int:
     if "tiger" in only:
         bench_tiger(300 if args.quick else 2000, 50 if args.quick else 100)
     if "classic" in only:
-        bench_classic(5 if args.quick else 100 if args.full else 20)
+        bench_classic(5 if args.quick else 100 if args.full else 50)
     if "rocksample" in only:
         sizes = [((7, 8), 3 if args.quick else 50 if args.full else 8,
                   "C++ DESPOT 21.2 +- 0.9 (50 runs) at 0.1 s/move"),
