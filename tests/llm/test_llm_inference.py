@@ -376,3 +376,16 @@ def test_contradiction_limit_bounds_the_checks_not_the_evidence(server, make_cli
     assert ours.artifacts["observability"].observables == ["has_dark_liquid", "in_front_of"]
     assert "0 of 1 contradiction(s) confirmed, 1 perception error(s), 0 reconstruction " \
            "error(s), 1 not checked (limit)" in stats["in_front_of"].reason
+
+
+def test_cost_measurement_prints_a_table_per_stage(capsys):
+    from popddl.llm.recorded import main
+
+    assert main(["--episodes", "4", "--seed", "2"]) == 0
+    out = capsys.readouterr().out.splitlines()
+    assert "replay-only rerun 0 requests" in out[0]
+    assert out[0].endswith("domain equals the offline backend's: True")
+    rows = {line.split(" | ")[0].strip("| "): line for line in out[3:]}
+    assert {"concepts", "effects", "initial_state", "review", "total"} <= set(rows)
+    calls = [int(line.split(" | ")[1]) for name, line in rows.items() if name != "total"]
+    assert int(rows["total"].split(" | ")[1]) == sum(calls)

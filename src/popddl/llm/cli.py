@@ -158,9 +158,12 @@ def frames(episode_dir: Path, camera: str, per_step: int, image_format: str, max
 @click.option("--visual-batch", type=click.IntRange(1, 64), default=1, show_default=True,
               help="Steps per visual-state call.")
 @click.option("--review-rounds", type=click.IntRange(1, 20), default=3, show_default=True)
+@click.option("--contradiction-limit", type=click.IntRange(0), default=None,
+              help="VLM checks per predicate (default: every contradiction).")
 @click.option("--domain-name", default=None, help="Name of the learned domain.")
 def learn(dataset: Path, out_dir: Path, config_path: Path | None, stages: str, variant: str,
-          cameras: str, visual_batch: int, review_rounds: int, domain_name: str | None) -> None:
+          cameras: str, visual_batch: int, review_rounds: int, contradiction_limit: int | None,
+          domain_name: str | None) -> None:
     """Learn a domain from DATASET with the chosen stages on the model."""
     from popddl.learn.options import LearnOptions
     from popddl.learn.pipeline import VARIANTS
@@ -174,7 +177,8 @@ def learn(dataset: Path, out_dir: Path, config_path: Path | None, stages: str, v
     result = learn_with_llm(
         dataset, out_dir, options, client=LLMClient(load_config(config_path)), stages=chosen,
         cameras=tuple(c.strip() for c in cameras.split(",") if c.strip()),
-        visual_batch=visual_batch, review_rounds=review_rounds)
+        visual_batch=visual_batch, review_rounds=review_rounds,
+        contradiction_limit=contradiction_limit)
     counts = result.report["counts"]
     usage = result.report["llm_usage"]
     click.echo(f"wrote {result.domain_path}: {counts['operators']} operators, "
