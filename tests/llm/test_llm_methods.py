@@ -96,6 +96,8 @@ def test_program_sandbox_rules():
     assert any("'__class__'" in p for p in check_source(
         naive_program() + "\nx = ().__class__\n"))
     assert any("'open'" in p for p in check_source(naive_program() + "\nf = open\n"))
+    assert any("'gi_frame'" in p for p in check_source(
+        naive_program() + "\ng = (x for x in [1])\nh = g.gi_frame\n"))
     assert check_source("def reward(s, a, n):\n    return 0\n") == [
         "function sample_initial_state is missing", "function sample_next_state is missing",
         "function sample_observation is missing"]

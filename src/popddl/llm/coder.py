@@ -3,8 +3,9 @@
 The model is given a small interface (below, ``INTERFACE``), the vocabulary of the
 demonstrations and a representative subset of grounded demonstration records, and writes
 four functions: an initial state sampler, a transition sampler, an observation sampler and
-a reward. The program runs in a restricted namespace (no imports, no dunder or private
-attributes, a small set of builtins, a line budget per call). It is scored by coverage of
+a reward. The program runs in a restricted namespace (no imports, no private attributes or frame
+internals, a small set of builtins, a line budget per call): a guard against a model's
+mistakes (an import, an endless loop), not a security boundary against hostile code. It is scored by coverage of
 the records: a record is covered when the program reproduces its outcome within a fixed
 Monte Carlo budget (rewards: within a tolerance). Uncovered records go back to the model
 as mismatch feedback, for at most ``coverage_rounds`` rewrites; the program with the best
@@ -59,6 +60,8 @@ _SAFE_BUILTINS = {
                  "reversed", "round", "set", "sorted", "str", "sum", "tuple", "zip",
                  "ValueError", "KeyError", "Exception")
 }
+# private attributes, and the frame/code/generator internals that lead back to our globals
+_FORBIDDEN_PREFIXES = ("_", "f_", "gi_", "cr_", "ag_", "tb_", "co_")
 _FORBIDDEN_NAMES = {"eval", "exec", "open", "compile", "globals", "locals", "vars", "getattr",
                     "setattr", "delattr", "input", "breakpoint", "help", "memoryview", "type",
                     "object", "super", "classmethod", "staticmethod", "property"}
@@ -104,7 +107,7 @@ def check_source(code: str) -> list[str]:
         if isinstance(node, (ast.Import, ast.ImportFrom)):
             problems.append(f"line {line}: imports are not available (everything needed is "
                             "in the interface)")
-        elif isinstance(node, ast.Attribute) and node.attr.startswith("_"):
+        elif isinstance(node, ast.Attribute) and node.attr.startswith(_FORBIDDEN_PREFIXES):
             problems.append(f"line {line}: attribute {node.attr!r} is not allowed")
         elif isinstance(node, ast.Name) and (node.id.startswith("__") or node.id in _FORBIDDEN_NAMES):
             problems.append(f"line {line}: name {node.id!r} is not allowed")
