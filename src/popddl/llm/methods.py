@@ -202,7 +202,8 @@ class PomdpCoderMethod(_LLMMethod):
         cov = learned.coverage
         report = {"covered": cov.covered, "total": cov.total,
                   "by_component": {k: list(v) for k, v in cov.by_component.items()},
-                  "coverage_history": learned.history, "chosen_round": learned.rounds}
+                  "coverage_history": learned.history, "chosen_round": learned.rounds,
+                  "llm_usage": client.accounting.summary()["stages"].get("pomdp_coder", {})}
         atomic_write_json(work / "coverage.json", report)
         return {"program": str(program), **report}
 
