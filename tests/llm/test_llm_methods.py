@@ -173,7 +173,8 @@ def test_pomdp_coder_plans_on_its_program(server, make_client, tabletop_run, tmp
     prepared = method.prepare(root / "demos", tmp_path / "work", learn_run=root / "learn")
     saved = json.loads((tmp_path / "work" / "coverage.json").read_text())
     assert saved["covered"] == prepared["covered"] <= saved["total"]
-    assert saved["llm_usage"]["calls"] == 1 and saved["llm_usage"]["input_tokens"] > 0
+    assert saved["llm_usage"]["calls"] == len(saved["coverage_history"]) == 2  # one rewrite
+    assert saved["llm_usage"]["input_tokens"] > 0
     assert (tmp_path / "work" / "program.py").read_text() == program
     result = method.run_trial(job("pomdp-coder"), prepared)
     assert result.outcome == "success", (result.explanation, result.actions)
