@@ -156,11 +156,49 @@ def test_extend_updates_known_operators_and_learns_new_ones(small_dataset, tmp_p
     ops = {o["name"]: o for o in res.report["operators"]}
     assert ops["pick_up_object_in_object_on_left"]["instances"] == 9
     assert ops["pick_up_object_in_object_on_left"]["success_probability"] == pytest.approx(6 / 9, abs=1e-6)
-    assert ops["close_object_on_left"]["instances"] == 0 or "close_object_on_left" in ops
+    assert ops["close_object_on_left"]["instances"] == 2  # unseen before: learned from the new data
+    assert ops["close_object_on_left"]["reward"] == pytest.approx(-18.0)
     assert "close_object_on_left" in res.domain_text
     assert sorted(res.report["renamed_episodes"]) == ["episode0 -> episode0_2", "episode1 -> episode1_2"]
     after = {p.name: p.read_bytes() for p in base.rglob("*") if p.is_file()}
     assert before == after  # the source run is never modified
+
+
+@pytest.mark.parametrize("text_first", [True, False])
+def test_extend_across_text_only_and_scene_data(small_dataset, tmp_path, text_first):
+    scene = learn(small_dataset, tmp_path / "scene")
+    text = learn(AUTHORS, tmp_path / "text")
+    if text_first:
+        mixed = learn(small_dataset, tmp_path / "mixed", extend=tmp_path / "text")
+    else:
+        mixed = learn(AUTHORS, tmp_path / "mixed", extend=tmp_path / "scene")
+    # the text-only steps have no perceived states: they must not empty the preconditions or
+    # add effect-less modes, but they do count for the rewards
+    by_name = {o.name: o for o in mixed.artifacts["review"].operators}
+    for op in scene.artifacts["review"].operators:
+        got = by_name[op.name]
+        assert got.precondition == op.precondition and got.constraints == op.constraints
+        assert [(m.effect, m.count) for m in got.modes] == [(m.effect, m.count) for m in op.modes]
+    pick = "pick_up_object_in_object_on_left"
+    def instances(result):
+        return next(o["instances"] for o in result.report["operators"] if o["name"] == pick)
+
+    ops = {o["name"]: o for o in mixed.report["operators"]}
+    assert ops[pick]["instances"] == instances(scene) + instances(text) == 7 + 11
+    durations = [s.duration for e in mixed.artifacts["grounding"].episodes for s in e.steps
+                 if s.operator == pick]
+    assert ops[pick]["reward"] == pytest.approx(-sum(durations) / len(durations), abs=1e-6)
+    assert "in" in mixed.report["observables"]
+
+
+def test_resuming_a_text_only_run_from_a_scene_stage(tmp_path):
+    run = tmp_path / "run"
+    first = learn(AUTHORS, run)
+    again = learn(AUTHORS, run, from_stage="review")
+    assert again.report["stages_reloaded"] == ["concepts", "grounding", "operators"]
+    assert set(again.report["stages_not_run"]) == {"reconstruction", "review", "observability",
+                                                  "observation"}
+    assert again.domain_text == first.domain_text
 
 
 def test_extend_refuses_to_write_into_the_source_run(small_dataset, tmp_path):
@@ -298,9 +336,11 @@ def test_a_new_run_removes_stale_stage_outputs(small_dataset, tmp_path):
     assert not (run / "stages" / "07_observation.json").exists()
     assert not (run / "stages" / "03_reconstruction.json").exists()
     assert not (run / "initial_state_prior.json").exists()
-    with pytest.raises(PopddlError):
-        learn(AUTHORS, run, from_stage="observation")
     assert res.report["stages_run"] == ["concepts", "grounding", "operators"]
+    # resuming the text-only run never picks up the older run's scene stages
+    again = learn(AUTHORS, run, from_stage="observation")
+    assert again.report["stages_reloaded"] == ["concepts", "grounding", "operators"]
+    assert again.domain_text == res.domain_text and "observation" in again.report["stages_not_run"]
 
 
 def test_a_backend_object_can_replace_stages(small_dataset, tmp_path):

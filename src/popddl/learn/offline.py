@@ -521,6 +521,13 @@ class OfflineBackend:
                     if val is None:
                         hidden_preds.add(key.split("(", 1)[0])
         for ep in grounding.episodes:
+            if ep.initial_visual is None and all(st.visual is None for st in ep.steps):
+                # a text-only episode in a run with scene data (--extend across the two
+                # kinds): nothing to reconstruct; later stages use its durations only
+                revisions.append(Revision(
+                    stage="reconstruction", episode=ep.name, kind="not reconstructed",
+                    detail="no scene data: the episode counts for operator rewards only"))
+                continue
             traj, revs = self._reconstruct(ep, hidden_preds)
             episodes.append(traj)
             revisions += revs
@@ -680,6 +687,12 @@ class OfflineBackend:
 
     def _operator(self, spec, inst, concepts, tree, options):
         revisions = []
+        every = inst
+        if concepts.has_scene_data and any(x[4] is not None for x in inst):
+            # a run extended with text-only episodes (or the other way round): their steps
+            # have no perceived states, so their effects and pre-states are unknown, not
+            # empty; they count for the reward (durations) only
+            inst = [x for x in inst if x[4] is not None]
         n = len(inst)
         # effect modes: cluster identical lifted effects, then merge rare near-duplicates
         keyed = []
@@ -751,7 +764,7 @@ class OfflineBackend:
         if concepts.has_scene_data and inst:
             precondition = self._precondition(spec, inst, concepts, tree, changed_atoms)
             constraints = self._constraints(spec, inst, concepts, tree)
-        durations = [s.duration for _, s, *_ in inst if s.duration is not None]
+        durations = [s.duration for _, s, *_ in every if s.duration is not None]
         mean = round(float(np.mean(durations)), 6) if durations else None
         model = OperatorModel(
             name=spec.name,
@@ -761,7 +774,7 @@ class OfflineBackend:
             constraints=constraints,
             modes=modes,
             reward=None if mean is None else -mean,
-            instances=n,
+            instances=len(every),
             mean_duration=mean,
         )
         return model, step_modes, revisions

@@ -158,13 +158,22 @@ def _domain_name(dataset_dir: Path, options: LearnOptions) -> str:
     return base if base[0].isalpha() else "d_" + base
 
 
+def _is_root(parent: str | None) -> bool:
+    return parent in (None, "object")
+
+
 def _merge_concepts(old: Concepts, new: Concepts) -> Concepts:
     """Union of two vocabularies; a parameter typed differently gets the common type."""
     from popddl.learn.offline import TypeTree
 
     types = {t.name: t for t in old.types}
     for t in new.types:
-        types.setdefault(t.name, t)
+        known = types.get(t.name)
+        # text-only data gives a flat list of categories; scene data places them under
+        # movable_item / fixed_item, and the predicates are typed by those parents, so the
+        # more specific parent wins whichever run brought it
+        if known is None or (_is_root(known.parent) and not _is_root(t.parent)):
+            types[t.name] = t
     type_list = list(types.values())
     tree = TypeTree(type_list)
 
@@ -325,6 +334,8 @@ def _learn(
         return episodes
 
     for name in STAGES[:start]:
+        if name in SCENE_STAGES and "concepts" in artifacts and not artifacts["concepts"].has_scene_data:
+            continue  # a text-only run never had this stage; the loop below says why
         artifacts[name] = load_stage(run_dir, name)
         reloaded.append(name)
     # outputs of the stages about to run are stale: never leave one from an earlier run
@@ -334,7 +345,7 @@ def _learn(
 
     scene = None
     for idx, name in enumerate(STAGES):
-        if idx < start:
+        if idx < start and not (name in SCENE_STAGES and scene is False):
             if name == "concepts":
                 scene = artifacts[name].has_scene_data
             continue
