@@ -389,3 +389,23 @@ def test_cost_measurement_prints_a_table_per_stage(capsys):
     assert {"concepts", "effects", "initial_state", "review", "total"} <= set(rows)
     calls = [int(line.split(" | ")[1]) for name, line in rows.items() if name != "total"]
     assert int(rows["total"].split(" | ")[1]) == sum(calls)
+
+
+def test_popddl_learn_backend_llm_uses_the_configured_endpoint(server, demos, tmp_path,
+                                                                 monkeypatch):
+    """``popddl learn --backend llm`` (the main command) runs every stage on the endpoint
+    named by the environment and records the cost in report.json."""
+    from .conftest import TEST_KEY
+
+    root, _offline = demos
+    record_correct_answers(server, root / "data", OPTIONS, tmp_path / "rec")
+    monkeypatch.setenv("POPDDL_LLM_BASE_URL", server.base_url)
+    monkeypatch.setenv("POPDDL_LLM_API_KEY", TEST_KEY)
+    monkeypatch.setenv("POPDDL_LLM_CACHE_DIR", str(tmp_path / "cache"))
+    run = tmp_path / "run"
+    rc = popddl_main(["learn", str(root / "text"), "--out", str(run), "--backend", "llm"])
+    assert rc == 0
+    report = json.loads((run / "report.json").read_text())
+    assert report["backend"] == "llm"
+    assert report["llm_usage"]["total"]["calls"] >= server.request_count > 0
+    assert "has_dark_liquid" in (run / "domain.pddl").read_text()

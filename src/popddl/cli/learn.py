@@ -27,7 +27,7 @@ def _fraction(ctx, param, value):
 @click.option("--out", "out", required=True, type=click.Path(file_okay=False),
               help="Run directory to write.")
 @click.option("--backend", default="offline", show_default=True,
-              help="Learning backend (offline: deterministic, no LLM).")
+              help="Learning backend: offline (deterministic, no LLM) or llm (an OpenAI-compatible endpoint, see docs/llm.md).")
 @click.option("--from-stage", "from_stage", type=click.Choice(STAGES), default=None,
               help="Resume: reload the saved outputs of the earlier stages from --out.")
 @click.option("--extend", "extend", type=click.Path(file_okay=False), default=None,

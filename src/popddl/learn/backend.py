@@ -91,6 +91,13 @@ def get_backend(name: str) -> LearningBackend:
         from popddl.learn.offline import OfflineBackend
 
         return OfflineBackend()
+    if name == "llm":
+        # Every stage the paper gives a model; the endpoint comes from the LLM configuration
+        # (environment or config file, see docs/llm.md).
+        from popddl.llm.client import LLMClient
+        from popddl.llm.stages import ALL_STAGES, LLMBackend
+
+        return LLMBackend(LLMClient(), stages=ALL_STAGES)
     raise learn_error(
-        "L002", "unknown learning backend", expected="offline", found=repr(name)
+        "L002", "unknown learning backend", expected="offline or llm", found=repr(name)
     )

@@ -427,6 +427,9 @@ def _learn(
         artifacts, options, timings, ran, reloaded, not_run, diagnostics, source_run, renamed
     )
     report["backend"] = getattr(backend, "name", options.backend)
+    usage = getattr(backend, "usage", None)
+    if callable(usage):
+        report["llm_usage"] = usage()
     if "review" in artifacts:
         atomic_write_json(run_dir / "initial_state_prior.json", initial_state_prior(artifacts))
         report["outputs"].append("initial_state_prior.json")
