@@ -432,3 +432,12 @@ def test_cli_analyze_refuses_a_domain_that_fails_check(small_dataset, tmp_path, 
     assert f"{bad}:2:" in captured.err and "C001" in captured.err and captured.out == ""
     assert main(["analyze", str(tmp_path / "missing.pddl"), "--reference", str(bad)]) == 1
     assert "P002" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("inside", [".", "run", "episode0/run"])
+def test_run_directory_inside_the_dataset_is_refused(small_dataset, capsys, inside):
+    before = sorted(p.relative_to(small_dataset) for p in small_dataset.rglob("*"))
+    assert main(["learn", str(small_dataset), "--out", str(small_dataset / inside)]) == 1
+    err = capsys.readouterr().err
+    assert "L004" in err and "must be outside the dataset folder" in err
+    assert sorted(p.relative_to(small_dataset) for p in small_dataset.rglob("*")) == before

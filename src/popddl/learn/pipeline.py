@@ -271,6 +271,16 @@ def _learn(
         raise learn_error(
             "L002", "unknown stage", expected=", ".join(STAGES), found=repr(from_stage)
         )
+    data_root = dataset_dir.resolve()
+    if run_dir.resolve() == data_root or data_root in run_dir.resolve().parents:
+        # the run's stages/ folder would read as a broken episode from then on
+        raise learn_error(
+            "L004",
+            "the run directory must be outside the dataset folder",
+            file=str(run_dir),
+            expected=f"an --out that is not {dataset_dir} or inside it",
+            found=str(run_dir),
+        )
     source_run = Path(extend) if extend is not None else None
     if source_run is not None:
         if not source_run.is_dir():
