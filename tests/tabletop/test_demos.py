@@ -168,3 +168,17 @@ def test_replay_refuses_a_dataset_it_did_not_generate(capsys):
     assert main(["demos", "replay", authors]) == 1
     err = capsys.readouterr().err
     assert "29 of 29 episodes are not from popddl demos generate" in err and "B406" not in err
+
+
+def test_scale_and_seed_out_of_range(tmp_path, capsys):
+    out = tmp_path / "data"
+    for scale in ("inf", "nan", "-2"):
+        assert main(["demos", "generate", "--out", str(out), "--scale", scale]) == 1
+        assert "B404" in capsys.readouterr().err
+    assert main(["demos", "generate", "--out", str(out), "--seed", "-1"]) == 2
+    assert main(["demos", "replay", str(out), "--seed", "-1"]) == 2
+    assert "--seed" in capsys.readouterr().err
+    with pytest.raises(PopddlError) as err:
+        generate_dataset(out, seed=-1)
+    assert err.value.diagnostics[0].code == "B407"
+    assert not out.exists()  # refused before anything was written

@@ -16,7 +16,7 @@ def demos() -> None:
 @demos.command("generate")
 @click.option("--out", "out", required=True, type=click.Path(file_okay=False),
               help="Dataset folder to write (new, empty, or an earlier dataset).")
-@click.option("--seed", default=0, show_default=True, type=int, help="Seed of the simulation.")
+@click.option("--seed", default=0, show_default=True, type=click.IntRange(min=0), help="Seed of the simulation.")
 @click.option("--scale", default=1.0, show_default=True, type=float,
               help="Multiply the 29-episode dataset (10, 100, 1000 for scaling runs).")
 def generate(out: str, seed: int, scale: float) -> None:
@@ -51,7 +51,7 @@ def validate(directory: str) -> None:
 
 @demos.command("replay")
 @click.argument("directory", type=click.Path())
-@click.option("--seed", default=0, show_default=True, type=int,
+@click.option("--seed", default=0, show_default=True, type=click.IntRange(min=0),
               help="The seed the dataset was generated with.")
 def replay(directory: str, seed: int) -> None:
     """Re-run every episode's actions in the world and compare with the recorded outcomes."""

@@ -355,10 +355,17 @@ def record_episode(seed: int, index: int) -> RecordedEpisode:
 
 
 def episode_count(scale: float) -> int:
-    if not scale > 0:
-        raise PopddlError(Diagnostic("error", "B404", "--scale must be positive",
+    if not 0 < scale < float("inf"):
+        raise PopddlError(Diagnostic("error", "B404", "--scale must be a positive finite number",
                                      expected="a number > 0, e.g. 1, 10, 100", found=str(scale)))
     return max(1, round(BASE_EPISODES * scale))
+
+
+def check_seed(seed: int) -> None:
+    # numpy's SeedSequence takes non-negative integers only
+    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
+        raise PopddlError(Diagnostic("error", "B407", "the seed must be a non-negative integer",
+                                     expected="0, 1, 2, ...", found=repr(seed)))
 
 
 def generate_dataset(out: str | Path, seed: int = 0, scale: float = 1.0, workers: int = 4) -> int:
@@ -368,6 +375,7 @@ def generate_dataset(out: str | Path, seed: int = 0, scale: float = 1.0, workers
     dataset does not have are removed so the folder holds exactly the new dataset."""
     out = Path(out)
     count = episode_count(scale)
+    check_seed(seed)
     try:
         return _generate(out, count, seed, workers)
     except OSError as exc:
@@ -429,6 +437,7 @@ def replay_episode(record: EpisodeRecord, seed: int, index: int) -> list[str]:
     """Re-run the file's action texts in the world the episode started from (same seed, same
     Generator stream) and list every difference with the recorded outcomes, durations and
     visual states. An empty list means the demonstration replays exactly."""
+    check_seed(seed)
     recorded = record_episode(seed, index)  # finds the accepted attempt and initial scene
     rng = _rng(seed, index, recorded.attempt)
     initial, _ = setup(spec_for(index, seed), rng)
