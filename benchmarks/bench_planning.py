@@ -9,7 +9,7 @@ Sections: ``tiger`` (the paper's Tiger: exact optimum, DESPOT over 2,000 episode
 ``classic`` (classic Tiger, 90 steps, 0.01 s/move), ``rocksample`` (RockSample(7,8) and
 (11,11) at 0.1 s/move), ``throughput`` (DESPOT node expansions and trials per CPU-second
 at K = 500), ``pomcp`` (POMCP simulations per CPU-second, with pomdp_py's POUCT side by
-side when ``pomdp_py`` imports). Reference figures are those quoted in issue 3 (C++ DESPOT,
+side when ``pomdp_py`` imports), ``pomcp-returns`` (POMCP's returns on RockSample(7,8)). Reference figures are those quoted in issue 3 (C++ DESPOT,
 Release build, K = 500, depth 90, discount 0.95; pomdp_py 1.3.5). CPU-seconds are this
 process's ``time.process_time``; on a shared, loaded machine wall time can be much longer.
 """
@@ -200,12 +200,24 @@ def bench_pomcp(seconds: float):
         line(f"    C++ DESPOT's POMCP reference: about {ref_cpp:,}/s")
 
 
+def bench_pomcp_returns(episodes: int, per_move: float):
+    line(f"== POMCP returns, RockSample(7,8) at {per_move:g} s/move (kernel, depth 90) ==")
+    m = RockSample(7, 8)
+    tab = TabularModel.build(m)
+    for name, policy in (("random rollouts", RandomPolicy()), ("east rollouts", BlindPolicy(m.EAST))):
+        cfg = PomcpConfig(c=20.0, depth=90, gamma=GAMMA, time_per_move=per_move, particles=500)
+        t0 = time.perf_counter()
+        s, _ = run_episodes(m, lambda p=policy, c=cfg: TabularPomcp(m, c, tab, p), episodes=episodes,
+                            seed=4, gamma=GAMMA, max_steps=150)
+        report_returns(f"POMCP c=20, {name}", s, wall=time.perf_counter() - t0)
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     mode = ap.add_mutually_exclusive_group()
     mode.add_argument("--quick", action="store_true")
     mode.add_argument("--full", action="store_true")
-    ap.add_argument("--only", default="tiger,classic,rocksample,throughput,pomcp")
+    ap.add_argument("--only", default="tiger,classic,rocksample,throughput,pomcp,pomcp-returns")
     args = ap.parse_args(argv)
     only = set(args.only.split(","))
     line(f"numba kernels: {'compiled' if kernels.COMPILED else 'interpreted twin (no numba)'}; "
@@ -227,6 +239,8 @@ def main(argv=None) -> int:
         bench_throughput(0.5 if args.quick else 2.0)
     if "pomcp" in only:
         bench_pomcp(0.5 if args.quick else 2.0)
+    if "pomcp-returns" in only:
+        bench_pomcp_returns(3 if args.quick else 30 if args.full else 10, 0.1)
     line(f"total wall time {time.perf_counter() - start:.0f} s")
     return 0
 
