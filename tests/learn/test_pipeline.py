@@ -390,8 +390,9 @@ def test_options_out_of_range_are_refused_by_the_library():
 
 @pytest.mark.parametrize("flags", [["--open-pass", "--deterministic"],
                                    ["--no-active-obs", "--open-pass"],
-                                   ["--from-stage", "review", "--extend", "elsewhere"]])
+                                   ["--from-stage", "review", "--extend", "{source}"]])
 def test_cli_conflicting_options_are_usage_errors(small_dataset, tmp_path, capsys, flags):
+    flags = [f.format(source=small_dataset) for f in flags]  # --extend needs a real folder
     assert main(["learn", str(small_dataset), "--out", str(tmp_path / "run"), *flags]) == 2
     assert "give at most one" in capsys.readouterr().err
     assert not (tmp_path / "run").exists()
@@ -430,8 +431,23 @@ def test_cli_analyze_refuses_a_domain_that_fails_check(small_dataset, tmp_path, 
     assert main(["analyze", str(run / "domain.pddl"), "--reference", str(bad)]) == 1
     captured = capsys.readouterr()
     assert f"{bad}:2:" in captured.err and "C001" in captured.err and captured.out == ""
-    assert main(["analyze", str(tmp_path / "missing.pddl"), "--reference", str(bad)]) == 1
-    assert "P002" in capsys.readouterr().err
+    # a path that does not exist is a usage error, as for popddl check
+    assert main(["analyze", str(tmp_path / "missing.pddl"), "--reference", str(bad)]) == 2
+    assert "does not exist" in capsys.readouterr().err
+
+
+def test_cli_paths_that_do_not_exist_or_are_the_wrong_kind_are_usage_errors(small_dataset, tmp_path,
+                                                                           capsys):
+    missing, a_file = tmp_path / "missing", tmp_path / "f.txt"
+    a_file.write_text("x")
+    for args in (["learn", str(missing), "--out", str(tmp_path / "r")],
+                 ["learn", str(a_file), "--out", str(tmp_path / "r")],
+                 ["learn", str(small_dataset), "--out", str(tmp_path / "r"), "--extend", str(missing)],
+                 ["demos", "validate", str(missing)], ["demos", "replay", str(a_file)],
+                 ["analyze", str(tmp_path), "--reference", str(a_file)]):
+        assert main(args) == 2, args
+        assert "Invalid value" in capsys.readouterr().err
+    assert not (tmp_path / "r").exists()
 
 
 @pytest.mark.parametrize("inside", [".", "run", "episode0/run"])

@@ -36,7 +36,7 @@ def generate(out: str, seed: int, scale: float) -> None:
 
 
 @demos.command("validate")
-@click.argument("directory", type=click.Path())
+@click.argument("directory", type=click.Path(exists=True, file_okay=False))
 def validate(directory: str) -> None:
     """Load DIRECTORY strictly and print its counts."""
     from popddl.dataset import load_dataset
@@ -50,7 +50,7 @@ def validate(directory: str) -> None:
 
 
 @demos.command("replay")
-@click.argument("directory", type=click.Path())
+@click.argument("directory", type=click.Path(exists=True, file_okay=False))
 @click.option("--seed", default=0, show_default=True, type=click.IntRange(min=0),
               help="The seed the dataset was generated with.")
 def replay(directory: str, seed: int) -> None:

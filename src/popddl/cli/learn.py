@@ -23,14 +23,14 @@ def _fraction(ctx, param, value):
 
 
 @click.command("learn")
-@click.argument("dataset_dir", type=click.Path(file_okay=False))
+@click.argument("dataset_dir", type=click.Path(exists=True, file_okay=False))
 @click.option("--out", "out", required=True, type=click.Path(file_okay=False),
               help="Run directory to write.")
 @click.option("--backend", default="offline", show_default=True,
               help="Learning backend: offline (deterministic, no LLM) or llm (an OpenAI-compatible endpoint, see docs/llm.md).")
 @click.option("--from-stage", "from_stage", type=click.Choice(STAGES), default=None,
               help="Resume: reload the saved outputs of the earlier stages from --out.")
-@click.option("--extend", "extend", type=click.Path(file_okay=False), default=None,
+@click.option("--extend", "extend", type=click.Path(exists=True, file_okay=False), default=None,
               help="An earlier run to extend with DATASET_DIR (it is only read).")
 @click.option("--observation-encoding", "encoding", type=click.Choice(["last-action", "marker"]),
               default="last-action", show_default=True,
@@ -95,8 +95,8 @@ def learn(dataset_dir, out, backend, from_stage, extend, encoding, open_pass, no
 
 
 @click.command("analyze")
-@click.argument("learned", type=click.Path(dir_okay=False))
-@click.option("--reference", required=True, type=click.Path(dir_okay=False),
+@click.argument("learned", type=click.Path(exists=True, dir_okay=False))
+@click.option("--reference", required=True, type=click.Path(exists=True, dir_okay=False),
               help="The reference domain (e.g. the simulated world's true model).")
 @click.option("--json", "as_json", is_flag=True, help="Print the comparison as JSON.")
 def analyze(learned, reference, as_json) -> None:
