@@ -356,3 +356,44 @@ def test_one_grounding_reporting_both_values_in_one_outcome():
     assert not find(ds, "C040")
     [d] = find(ds, "C050")
     assert "'r'" in d.message
+
+
+MARKERS = """(define (domain m)
+  (:types marker box - object)
+  (:constants did-open did-shake - marker)
+  (:predicates (open ?b - box) (full ?b - box) (last-action-1 ?m - marker ?x - object))
+  (:observables (seen-full ?b - box))
+  (:action open :parameters (?b - box)
+    :effect (and (open ?b)
+                 (forall (?m - marker ?x - object) (not (last-action-1 ?m ?x)))
+                 (last-action-1 did-open ?b)))
+  (:action shake :parameters (?b - box)
+    :effect (probabilistic
+      0.5 (and (forall (?m - marker ?x - object)
+                 (when (not (and (= ?m did-shake) (= ?x ?b))) (not (last-action-1 ?m ?x))))
+               (last-action-1 did-shake ?b))
+      0.5 (and (forall (?m - marker ?x - object) (not (last-action-1 ?m ?x)))
+               (last-action-1 did-shake ?b){extra})))
+  (:observation after-open :parameters (?b - box)
+    :condition (and (last-action-1 did-open ?b) (full ?b)) :distribution (seen-full ?b))
+  (:observation after-shake :parameters (?b - box)
+    :condition (or (last-action-1 did-shake ?b)) :distribution (not (seen-full ?b)))
+)"""
+
+
+def test_marker_encoding_rules_for_different_actions_are_exclusive():
+    # every outcome clears the markers and sets one, so after-open and after-shake never
+    # hold in the same step although their conditions alone do not say so
+    domain = parse_text(MARKERS.format(extra="")).domains[0]
+    assert find(check(domain), "C050") == []
+
+
+def test_marker_exclusivity_needs_the_invariant_in_every_outcome():
+    # one outcome sets a second marker: two marker tuples can hold, the rules can meet
+    broken = parse_text(MARKERS.format(extra=" (last-action-1 did-open ?b)")).domains[0]
+    [d] = find(check(broken), "C050")
+    assert "after-open" in d.message and "after-shake" in d.message
+    # an action that leaves the markers alone breaks it too
+    text = MARKERS.format(extra="").replace(
+        "  (:observation after-open", "  (:action wait :parameters () :effect (and))\n  (:observation after-open")
+    assert len(find(check(parse_text(text).domains[0]), "C050")) == 1

@@ -991,6 +991,7 @@ class _ObservationConflicts:
 
     def run(self) -> None:
         rules = list(self.c.domain.observations)
+        self.markers = _exclusive_markers(self.c.domain)
         emitted = [self.emits(r) for r in rules]
         conds = []
         for r in rules:
@@ -1031,7 +1032,40 @@ class _ObservationConflicts:
             # (b) one grounding: different branches of one probabilistic are exclusive,
             # but two literals of one outcome (`(and (o ?x) (not (o ?y)))`, x = y) meet
             return not exclusive
+        if self.markers and self.marker_exclusive(u, r1, r2):
+            return False
         return not self.disjoint(u, c1, c2)
+
+    def marker_alternatives(self, condition, suffix: str) -> list[list[tuple]]:
+        """Per top-level conjunct that needs a marker atom (or one of several, ``or``), the
+        (predicate, args) it accepts."""
+        parts = condition.args if isinstance(condition, ast.And) else (condition,)
+        out = []
+        for c in parts:
+            options = c.args if isinstance(c, ast.Or) else (c,)
+            if options and all(isinstance(x, ast.Atom) and x.predicate in self.markers
+                               for x in options):
+                out.append([(x.predicate, tuple(_rename(t, suffix) for t in x.args))
+                            for x in options])
+        return out
+
+    def marker_exclusive(self, u: _Union, r1, r2) -> bool:
+        """The marker encoding keeps exactly one last-action tuple true, so two rules
+        whose conditions need different marker atoms never hold in the same step."""
+        if r1.condition is None or r2.condition is None:
+            return False
+
+        def differ(x, y) -> bool:
+            if x[0] != y[0]:
+                return True
+            return any(va[0] == vb[0] == "c" and va != vb
+                       for va, vb in ((u.value(a), u.value(b)) for a, b in zip(x[1], y[1], strict=False)))
+
+        for xs in self.marker_alternatives(r1.condition, ""):
+            for ys in self.marker_alternatives(r2.condition, "'"):
+                if all(differ(x, y) for x in xs for y in ys):
+                    return True
+        return False
 
     def disjoint(self, u: _Union, c1, c2) -> bool:
         for lits in (c1, c2):
@@ -1102,6 +1136,69 @@ class _ObservationConflicts:
             a2.span or r2.span or r1.span,
             (self.c.dcrumb, f"observation '{r2.name}'", "distribution"),
         )
+
+
+def _exclusive_markers(domain: ast.Domain) -> frozenset[str]:
+    """The paper's last-action marker predicates, when every outcome of every action
+    clears each of them (a ``forall`` deleting every tuple, or every tuple but the one it
+    sets) and sets exactly one marker atom; then one marker tuple holds after any action.
+    Empty when the domain does not keep that invariant (or has no markers)."""
+    markers = frozenset(
+        p.name for p in domain.predicates if p.name.replace("_", "-").startswith("last-action")
+    )
+    if not markers or not domain.actions:
+        return frozenset()
+    ppddl = domain.dialect == "ppddl"
+
+    def except_guard(c) -> bool:  # (not (= ..)) or (not (and (= ..) ...)): all but one tuple
+        if not isinstance(c, ast.Not):
+            return False
+        inner = c.arg.args if isinstance(c.arg, ast.And) else (c.arg,)
+        return all(isinstance(x, ast.Equals) for x in inner)
+
+    def outcomes(e):
+        """Each outcome as (marker atoms set, marker predicates cleared); None: unknown."""
+        if e is None or isinstance(e, ast.RewardEffect):
+            return [(0, frozenset())]
+        if isinstance(e, ast.Atom):
+            return [(int(e.predicate in markers), frozenset())]
+        if isinstance(e, ast.Not):
+            return [(0, frozenset())]
+        if isinstance(e, ast.AndEffect):
+            acc = [(0, frozenset())]
+            for x in e.effects:
+                sub = outcomes(x)
+                if sub is None or len(acc) * len(sub) > 256:
+                    return None
+                acc = [(n + m, c | d) for n, c in acc for m, d in sub]
+            return acc
+        if isinstance(e, ast.Probabilistic):
+            out = [(0, frozenset())] if ppddl and sum(b.weight for b in e.branches) < 1 - 1e-9 else []
+            for b in e.branches:
+                if b.weight > 0:
+                    sub = outcomes(b.effect)
+                    if sub is None:
+                        return None
+                    out += sub
+            return out
+        if isinstance(e, ast.ForallEffect):
+            body = e.effect
+            if isinstance(body, ast.When) and except_guard(body.condition):
+                body = body.effect
+            names = tuple(ast.Var(p.name) for p in e.params)
+            if (isinstance(body, ast.Not) and isinstance(body.arg, ast.Atom)
+                    and body.arg.predicate in markers and tuple(body.arg.args) == names):
+                return [(0, frozenset({body.arg.predicate}))]
+        if isinstance(e, ast.When | ast.ForallEffect):
+            sub = outcomes(e.effect)
+            return None if sub is None or any(n for n, _ in sub) else [(0, frozenset())]
+        return None
+
+    for a in domain.actions:
+        outs = outcomes(a.effect)
+        if not outs or any(n != 1 or cleared != markers for n, cleared in outs):
+            return frozenset()
+    return markers
 
 
 def _contexts_meet(x: str | None, y: str | None) -> bool:
