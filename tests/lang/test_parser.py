@@ -267,3 +267,22 @@ def test_parse_domain_accepts_a_path(tmp_path):
     assert parse_domain(f).name == "from-file"
     with pytest.raises(PopddlError):
         parse_domain("")
+
+
+@pytest.mark.parametrize(
+    ("text", "word"),
+    [
+        ("(define (domain d) (:predicates (oneof ?x)))", "oneof"),
+        ("(define (domain d) (:observables (when)))", "when"),
+        ("(define (domain d) (:action a :precondition (and (p) (probabilistic))))", "probabilistic"),
+        # a lost parenthesis turns the next word into a bare atom
+        ("(define (problem p) (:domain d) (:init (on b1) and (on b2)))", "and"),
+    ],
+)
+def test_keywords_cannot_name_predicates(text, word):
+    # the writer could not write such a tree back, so the parser refuses it, located at
+    # the word (1-based column)
+    d = only_error(text)
+    column = text.index(f" {word}") + 2 if f"({word}" not in text else text.index(f"({word}") + 2
+    assert (d.code, d.line, d.column) == ("P024", 1, column)
+    assert d.found == f"'{word}'"

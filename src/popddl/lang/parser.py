@@ -35,6 +35,7 @@ from lark.exceptions import (
 
 from popddl.diagnostics import Diagnostic, PopddlError
 from popddl.lang import ast
+from popddl.lang.writer import RESERVED
 
 DIALECTS = ("auto", "po-pddl", "ppddl")
 
@@ -369,8 +370,21 @@ class _Builder:
 
     # -- domain
 
+    def _not_a_keyword(self, name: str, pos: int) -> None:
+        # `(on b1) and (on b2)` would otherwise read `and` as a bare atom, and
+        # `(:predicates (when))` declare a predicate no writer could write back
+        if name in RESERVED:
+            raise _BuildError(
+                "P024",
+                f"keyword '{name}' cannot name a predicate or observable",
+                pos,
+                expected="a predicate name (or a parenthesis missing before the keyword?)",
+                found=f"'{name}'",
+            )
+
     def predicate_decl(self, meta, children):
-        (name, _, _), params = children
+        (name, _, pos), params = children
+        self._not_a_keyword(name, pos)
         return ast.PredicateDecl(name, params, self.span(meta))
 
     def function_type(self, meta, children):
@@ -497,7 +511,8 @@ class _Builder:
     # -- conditions
 
     def atom(self, meta, children):
-        (name, _, _), *terms = children
+        (name, _, pos), *terms = children
+        self._not_a_keyword(name, pos)
         return ast.Atom(name, tuple(terms), self.span(meta))
 
     def and_(self, meta, children):
@@ -557,6 +572,7 @@ class _Builder:
 
     def bare_atom(self, meta, children):
         name, span, pos = children[0]
+        self._not_a_keyword(name, pos)
         # rectangle-tireworld writes `(when (unsafe ?x ?y) dead)`: accept, but say so.
         self.warn(
             "P101",
