@@ -14,7 +14,11 @@ from .conftest import EXAMPLES, ref
 
 def run(*args):
     result = CliRunner().invoke(app, ["check", *map(str, args)])
-    assert "Traceback" not in result.output
+    # CliRunner turns a crash into exit code 1 with the exception kept aside (no traceback
+    # in the output), so an expected exit 1 would not tell a crash from a diagnostic
+    assert result.exception is None or isinstance(result.exception, SystemExit), repr(
+        result.exception
+    )
     return result
 
 
