@@ -352,7 +352,9 @@ TASKS: dict[str, Task] = {
         Task("block_in_drawer", 2,
              "put one block on top of one drawer, and close all the drawers", 10,
              ((OPEN,), (PICK_BLOCK,), (PLACE_BLOCK_TOP,), (CLOSE,), (REPORT_GOAL,)),
-             _spec("yellow_drawer", "top"), _goal_block_on_top, _pddl_block_on_top),
+             # The box and both cups share the green top, leaving the yellow top free: the
+             # demonstrations place blocks only on the yellow top (as the paper's do).
+             _spec("green_drawer", "top"), _goal_block_on_top, _pddl_block_on_top),
         Task("cup_with_water", 3,
              "place all cups with dark liquid on the top of the green drawer, and keep all "
              "cups without dark liquid on the table", 10,
