@@ -234,3 +234,9 @@ def test_every_bad_episode_is_reported(tmp_path):
     *bad, summary = err.value.diagnostics
     assert [d.breadcrumb for d in bad] == [("episode1", "step 2"), ("episode3", "step 2")]
     assert summary.code == "D007" and summary.found == "2 invalid" and "2 of 4" in summary.message
+
+
+def test_deeply_nested_json_is_a_located_error(tmp_path):
+    # json.loads recurses once per level and would raise RecursionError
+    [d] = error_of(write(tmp_path, None, raw="[" * 100_000 + "]" * 100_000))
+    assert d.code == "D001" and "nested too deeply" in d.message and d.breadcrumb == ("episode30",)

@@ -457,3 +457,13 @@ def test_run_directory_inside_the_dataset_is_refused(small_dataset, capsys, insi
     err = capsys.readouterr().err
     assert "L004" in err and "must be outside the dataset folder" in err
     assert sorted(p.relative_to(small_dataset) for p in small_dataset.rglob("*")) == before
+
+
+def test_deeply_nested_stage_file_is_a_located_error(small_dataset, tmp_path):
+    run = tmp_path / "run"
+    learn(small_dataset, run)
+    (run / "stages" / "01_concepts.json").write_text("[" * 100_000 + "]" * 100_000)
+    with pytest.raises(PopddlError) as exc:
+        learn(small_dataset, run, from_stage="grounding")
+    d = exc.value.diagnostics[0]
+    assert d.code == "L001" and d.file.endswith("01_concepts.json") and "too deeply" in d.message

@@ -136,6 +136,11 @@ def load_episode(path: str | Path) -> EpisodeRecord:
                                      found=f"byte 0x{raw[exc.start]:02X}")) from None
     try:
         data = json.loads(text)
+    except RecursionError:  # the json module recurses per nesting level
+        raise PopddlError(Diagnostic("error", "D001", "JSON nested too deeply to read",
+                                     file=str(file), breadcrumb=(folder.name,),
+                                     expected="an episode object (a few levels deep)",
+                                     found="nesting beyond the reader's limit")) from None
     except json.JSONDecodeError as exc:
         raise PopddlError(Diagnostic("error", "D001", f"not valid JSON: {exc.msg}", file=str(file),
                                      line=exc.lineno, column=exc.colno,

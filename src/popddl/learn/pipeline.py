@@ -78,6 +78,10 @@ def load_stage(run_dir: Path, name: str) -> BaseModel:
         ) from None
     try:
         doc = json.loads(text)
+    except RecursionError:  # the json module recurses per nesting level
+        raise learn_error(
+            "L001", "saved stage output is nested too deeply to read", file=str(path)
+        ) from None
     except json.JSONDecodeError as exc:
         raise PopddlError(
             Diagnostic(
