@@ -374,3 +374,18 @@ def test_an_unknown_reading_is_the_rules_unreported_branch(tmp_path):
     )
     assert not [d for d in check(domain) if d.is_error]
     assert "0.5 (and)" in write(domain)
+
+
+@pytest.mark.parametrize("category", ["object", "movable_item", "last_action_marker"])
+def test_a_category_that_is_one_of_our_own_type_names_is_refused(tmp_path, category):
+    # it would clash with the root or the learner's own types: the domain would fail check
+    objects = {"yellow_drawer": "drawer", "pink_cup": category, "red_block": "block",
+               "black_box": "box"}
+    sc = Scene("episode0", "x", BASE, objects=objects)
+    sc.step("open the yellow drawer on the left", {"open(yellow_drawer)": 1})
+    sc.write(tmp_path)
+    with pytest.raises(PopddlError) as exc:
+        run_stages(tmp_path, until="concepts")
+    d = exc.value.diagnostics[0]
+    assert d.code == "L104" and d.found == f"pink_cup - {category}"
+    assert d.breadcrumb == ("episode episode0",)

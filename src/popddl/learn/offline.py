@@ -16,6 +16,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from popddl.lang.writer import RESERVED
 from popddl.learn.artifacts import (
     Concepts,
     EpisodeGrounding,
@@ -42,16 +43,17 @@ from popddl.learn.artifacts import (
 )
 from popddl.learn.backend import Episodes
 from popddl.learn.data import Fact, fact_key, learn_error, parse_fact
+from popddl.learn.emit import MARKER_TYPE
 from popddl.learn.lifting import is_perception, lift_action, tokens
 from popddl.learn.options import LearnOptions
 
 MOVABLE = "movable_item"
 FIXED = "fixed_item"
 _PDDL_NAME = re.compile(r"[a-z][a-z0-9_\-]*\Z")
-# condition and effect keywords, which cannot name a predicate
-_RESERVED = frozenset(
-    ["and", "or", "not", "imply", "exists", "forall", "all", "when", "probabilistic", "increase", "decrease", "assign", "prob", "joint", "oneof"]
-)
+# condition and effect keywords, which cannot name a predicate (the writer's list)
+_RESERVED = RESERVED
+# type names the learned domain uses itself: a category may not take one of them
+_RESERVED_TYPES = frozenset(["object", MOVABLE, FIXED, MARKER_TYPE])
 
 
 # ---------------------------------------------------------------------------------------
@@ -318,6 +320,16 @@ class OfflineBackend:
                     found="no objects",
                 )
             for name, cat in (objs or {}).items():
+                if cat in _RESERVED_TYPES:
+                    raise learn_error(
+                        "L104",
+                        f"category {cat!r} is a type name the learned domain uses itself",
+                        episode=rec.episode_name,
+                        file=path,
+                        expected="a category such as cup, drawer, block (not "
+                        + ", ".join(sorted(_RESERVED_TYPES)) + ")",
+                        found=f"{name} - {cat}",
+                    )
                 for word, what in ((name, "object name"), (cat, "category")):
                     if not _PDDL_NAME.match(word):
                         raise learn_error(
