@@ -467,3 +467,19 @@ def test_deeply_nested_stage_file_is_a_located_error(small_dataset, tmp_path):
         learn(small_dataset, run, from_stage="grounding")
     d = exc.value.diagnostics[0]
     assert d.code == "L001" and d.file.endswith("01_concepts.json") and "too deeply" in d.message
+
+
+def test_a_foreign_non_empty_folder_is_not_overwritten(small_dataset, tmp_path):
+    mine = tmp_path / "project"
+    mine.mkdir()
+    (mine / "domain.pddl").write_text("my own domain")
+    with pytest.raises(PopddlError) as exc:
+        learn(small_dataset, mine)
+    d = exc.value.diagnostics[0]
+    assert d.code == "L004" and "domain.pddl" in d.found
+    assert (mine / "domain.pddl").read_text() == "my own domain"
+    assert sorted(p.name for p in mine.iterdir()) == ["domain.pddl"]
+    # an empty folder, or an earlier run, is fine
+    (tmp_path / "empty").mkdir()
+    learn(small_dataset, tmp_path / "empty")
+    learn(small_dataset, tmp_path / "empty")

@@ -285,6 +285,17 @@ def _learn(
             expected=f"an --out that is not {dataset_dir} or inside it",
             found=str(run_dir),
         )
+    if run_dir.is_dir() and not (run_dir / "stages").is_dir() and not (run_dir / "report.json").is_file():
+        strangers = sorted(e.name for e in run_dir.iterdir() if not e.name.startswith("."))
+        if strangers:
+            # a run writes domain.pddl and report.json: never over someone's own files
+            raise learn_error(
+                "L004",
+                "refusing to write a run into a non-empty folder that is not a run directory",
+                file=str(run_dir),
+                expected="a new or empty folder, or an earlier run (with stages/)",
+                found=f"{len(strangers)} other entries: " + ", ".join(strangers[:5]),
+            )
     source_run = Path(extend) if extend is not None else None
     if source_run is not None:
         if not source_run.is_dir():
