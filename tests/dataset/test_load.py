@@ -240,3 +240,11 @@ def test_deeply_nested_json_is_a_located_error(tmp_path):
     # json.loads recurses once per level and would raise RecursionError
     [d] = error_of(write(tmp_path, None, raw="[" * 100_000 + "]" * 100_000))
     assert d.code == "D001" and "nested too deeply" in d.message and d.breadcrumb == ("episode30",)
+
+
+def test_byte_order_mark_and_crlf_are_accepted(tmp_path):
+    text = json.dumps(good(), indent=2).replace("\n", "\r\n")
+    folder = tmp_path / "episode30"
+    folder.mkdir()
+    (folder / "annotations.json").write_bytes(b"\xef\xbb\xbf" + text.encode())
+    assert load_episode(folder) == load_episode(write(tmp_path / "plain", good()))

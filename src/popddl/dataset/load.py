@@ -125,7 +125,8 @@ def load_episode(path: str | Path) -> EpisodeRecord:
         raise PopddlError(Diagnostic("error", "D001", f"cannot read the file: {exc.strerror or exc}",
                                      file=str(file), breadcrumb=(folder.name,))) from None
     try:
-        text = raw.decode("utf-8")
+        # utf-8-sig: a byte-order mark (Windows editors write one) is not an error
+        text = raw.decode("utf-8-sig")
     except UnicodeDecodeError as exc:
         before = raw[: exc.start]
         line = before.count(b"\n") + 1
