@@ -40,3 +40,20 @@ def test_exit_code_of_a_command_is_returned(monkeypatch):
     monkeypatch.setitem(cli.COMMANDS, "failing", ("popddl.cli", "_failing", "test"))
     monkeypatch.setattr(cli, "_failing", failing, raising=False)
     assert cli.main(["failing"]) == 1
+
+
+def test_os_errors_are_reported_without_a_traceback(monkeypatch, capsys):
+    import click
+
+    import popddl.cli as cli
+
+    @click.command()
+    def unreadable():
+        open("/nonexistent-dir/x.pddl")  # noqa: SIM115
+
+    monkeypatch.setitem(cli.COMMANDS, "unreadable", ("popddl.cli", "_unreadable", "test"))
+    monkeypatch.setattr(cli, "_unreadable", unreadable, raising=False)
+    assert cli.main(["unreadable"]) == 1
+    err = capsys.readouterr().err
+    assert "/nonexistent-dir/x.pddl: error: No such file or directory" in err
+    assert "Traceback" not in err

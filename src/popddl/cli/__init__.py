@@ -75,6 +75,11 @@ def main(argv: list[str] | None = None) -> int:
         for diagnostic in exc.diagnostics:
             click.echo(diagnostic.format(), err=True)
         return 1
+    except OSError as exc:
+        # A file the user named cannot be read or written: say which, without a traceback.
+        where = f"{exc.filename}: " if exc.filename else ""
+        click.echo(f"{where}error: {exc.strerror or exc}", err=True)
+        return 1
     except KeyboardInterrupt:
         click.echo("Interrupted.", err=True)
         return 130
