@@ -139,3 +139,12 @@ def test_results_do_not_depend_on_the_number_of_workers():
     two = run_jobs(jobs, toy_trials.tiger_trial, {}, workers=2)
     strip = [(r.task, r.trial, r.seed, r.actions, r.cumulative_reward) for r in one]
     assert strip == [(r.task, r.trial, r.seed, r.actions, r.cumulative_reward) for r in two]
+
+
+def test_bench_task_table_agrees_with_the_world():
+    from popddl.bench.tasks import TASKS
+    from popddl.tabletop.tasks import get_task
+
+    for tid, t in TASKS.items():
+        world_task = get_task(tid)
+        assert (t.number, t.max_steps) == (world_task.number, world_task.step_limit)

@@ -252,7 +252,7 @@ def run_trial(job, artifacts: dict) -> EpisodeResult:
         )
     particles = s.get("particles", max(s["K"], 1000))
     agent = Agent(model, ParticleBelief.initial(model, particles, rng), planner, rng)
-    trace = run_episode(agent, env, job.task.max_steps)
+    trace = run_episode(agent, env, task.step_limit)  # the world's own limit
     goal = task.goal_holds(world.state)
     if env.reported and goal:
         outcome, why = "success", "reported completion with the goal achieved"
@@ -261,7 +261,7 @@ def run_trial(job, artifacts: dict) -> EpisodeResult:
     elif env.reported:
         outcome, why = "false_report", "reported completion but the goal did not hold"
     else:
-        outcome, why = "step_limit", f"no report within {job.task.max_steps} steps"
+        outcome, why = "step_limit", f"no report within {task.step_limit} steps"
     return EpisodeResult(
         job.method.id,
         job.task.id,
