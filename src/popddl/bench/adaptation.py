@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from popddl.bench.figure import matplotlib_available, write_adaptation_plot
-from popddl.util.io import atomic_write_json
+from popddl.util.io import atomic_write_json, atomic_write_text
 
 GRASP = "pick_up_object_in_object_on_"
 
@@ -30,6 +30,7 @@ def run_adaptation(
     time_per_move: float = 0.2,
     max_steps: int = 25,
     episodes: int = 3,
+    gamma: float = 0.99,
 ) -> dict:
     from popddl.belief import ParticleBelief
     from popddl.bench.episode import TabletopEnvironment, _need
@@ -64,11 +65,10 @@ def run_adaptation(
         )
         gen = generate_problem(domain, scene, task.goal_pddl(world.state), prior)
         path = out / "artifacts" / f"adaptation-problem-{len(runs)}.pddl"
-        path.parent.mkdir(parents=True, exist_ok=True)
-        path.write_text(gen.text(), encoding="utf-8")
+        atomic_write_text(path, gen.text())
         model = AdaptedModel(load_model(str(path), str(path)))
         prng = np.random.default_rng(np.random.SeedSequence([seed, 78, trial]))
-        planner = make_despot(model, time_per_move=time_per_move)
+        planner = make_despot(model, time_per_move=time_per_move, gamma=gamma)
         agent = Agent(model, ParticleBelief.initial(model, 1000, prng), planner, prng)
         env = TabletopEnvironment(world, task, RewardScheme(), HIDDEN_PREDICATES, scene_obs)
         series: dict[str, list[float]] = {}

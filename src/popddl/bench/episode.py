@@ -22,6 +22,7 @@ from popddl.diagnostics import Diagnostic, PopddlError
 from popddl.execution import Agent, StepFeedback, run_episode
 from popddl.problems import REPORT_ACTION, Scene, generate_problem, load_prior
 from popddl.problems.scene import fact_key, parse_fact
+from popddl.util.io import atomic_write_text
 
 
 def _need(module: str, attr: str):
@@ -167,7 +168,7 @@ def s_adapt(settings: dict) -> bool:
 
 def prepare(config, out: Path, methods) -> dict:
     """Demonstrations and learned domains, once per variant: ``{variant: {domain, prior}}``."""
-    variants = sorted({m.domain_variant for m in methods} - {"reference"})
+    variants = sorted({m.domain_variant for m in methods} - {"reference", "llm"})
     work = Path(out) / "artifacts"  # demonstrations and learned domains, kept for inspection
     work.mkdir(parents=True, exist_ok=True)
     artifacts: dict = {"work": str(work)}
@@ -191,18 +192,33 @@ def prepare(config, out: Path, methods) -> dict:
                 "domain": str(run_dir / "domain.pddl"),
                 "prior": str(prior) if prior.exists() else None,
             }
+    llm_methods = [m for m in methods if m.planner == "llm"]
+    if llm_methods:
+        from popddl.llm.methods import prepare_llm_method
+
+        dataset = work / "demos"
+        if not dataset.is_dir():
+            _need("popddl.tabletop.demos", "generate_dataset")(dataset, seed=config.seed, workers=1)
+        full = work / "learn-full"  # pomdp_coder* reads its records from a learned run
+        reuse = {"learn_run": full} if (full / "stages").is_dir() else {}
+        for m in llm_methods:
+            artifacts[m.id] = prepare_llm_method(m.id, dataset, work / m.id, **reuse)
     if any(m.domain_variant == "reference" for m in methods):
         reference_domain = _need("popddl.tabletop.domain", "reference_domain")
         from popddl.lang.writer import write
 
         path = work / "reference-domain.pddl"
         text = reference_domain()
-        path.write_text(text if isinstance(text, str) else write(text), encoding="utf-8")
+        atomic_write_text(path, text if isinstance(text, str) else write(text))
         artifacts["reference"] = {"domain": str(path), "prior": None}
     return artifacts
 
 
 def run_trial(job, artifacts: dict) -> EpisodeResult:
+    if job.method.planner == "llm":
+        from popddl.llm.methods import run_llm_trial
+
+        return run_llm_trial(job, artifacts)
     from popddl.bench.planners import make_despot
     from popddl.lang import parse_file
     from popddl.tabletop.perception import HIDDEN_PREDICATES
@@ -247,6 +263,7 @@ def run_trial(job, artifacts: dict) -> EpisodeResult:
             rollout_depth=s["rollout_depth"],
             time_per_move=s["time_per_move"],
             trials=s.get("trials"),
+            gamma=s.get("gamma", 0.99),
             exploit=s.get("exploit", 0.9),
             useful_only=s.get("useful_only", True),
         )

@@ -88,16 +88,10 @@ OFFLINE_METHODS = tuple(m for m, spec in METHODS.items() if not spec.needs_llm)
 
 def _llm_configured() -> bool:
     try:
-        import os
-
-        from popddl.llm.config import (
-            ENV_VARS,
-            LLMConfig,  # noqa: F401
-        )
-
-        return any(os.environ.get(var) for var, field in ENV_VARS if field == "base_url")
+        from popddl.llm.config import endpoint_configured
     except ImportError:
         return False
+    return endpoint_configured()
 
 
 def resolve_methods(ids: list[str] | None) -> list[Method]:
@@ -117,25 +111,15 @@ def resolve_methods(ids: list[str] | None) -> list[Method]:
         )
     out = [METHODS[i] for i in dict.fromkeys(ids)]
     for m in out:
-        if m.needs_llm:
-            if not _llm_configured():
-                raise PopddlError(
-                    Diagnostic(
-                        "error",
-                        "B002",
-                        f"method '{m.id}' needs an LLM endpoint and none is configured",
-                        expected="POPDDL_LLM_BASE_URL (or OPENAI_BASE_URL) set, or use the offline methods "
-                        + ", ".join(OFFLINE_METHODS),
-                        found="no endpoint",
-                    )
-                )
+        if m.needs_llm and not _llm_configured():
             raise PopddlError(
                 Diagnostic(
                     "error",
-                    "B003",
-                    f"method '{m.id}' is registered but its LLM implementation is not part of this build",
-                    expected="one of " + ", ".join(OFFLINE_METHODS),
-                    found=m.id,
+                    "B002",
+                    f"method '{m.id}' needs an LLM endpoint and none is configured",
+                    expected="an endpoint (OPENAI_API_KEY, or POPDDL_LLM_BASE_URL for a local server; see docs/llm.md), or one of the offline methods "
+                    + ", ".join(OFFLINE_METHODS),
+                    found="no endpoint",
                 )
             )
     return out

@@ -42,6 +42,10 @@ class BenchConfig:
     K: int = 500
     D: int = 50
     rollout_depth: int = 20
+    # The planner's discount. The bench scores undiscounted reward, so the planner discounts
+    # only lightly: at 0.95 a +500 report a few steps away is worth so much less that
+    # reporting on a 90%-sure belief beats looking first (see docs/bench.md).
+    gamma: float = 0.99
     workers: int = field(default_factory=lambda: min(2, os.cpu_count() or 1))
     extra: dict = field(default_factory=dict)
 
@@ -155,6 +159,7 @@ def plan_jobs(config: BenchConfig) -> tuple[list[Method], list[BenchTask], list[
         "K": config.K,
         "D": config.D,
         "rollout_depth": config.rollout_depth,
+        "gamma": config.gamma,
         **config.extra,
     }
     all_ids = list(resolve_methods(None)) + [m for m in methods if m.needs_llm]

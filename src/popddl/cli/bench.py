@@ -30,6 +30,14 @@ def _split(values: tuple[str, ...]) -> list[str] | None:
     "decision takes a little longer)",
 )
 @click.option("-K", "K", default=500, show_default=True, help="DESPOT scenarios")
+@click.option(
+    "--discount",
+    "gamma",
+    default=0.99,
+    show_default=True,
+    type=click.FloatRange(0.0, 1.0, min_open=True),
+    help="the planner's discount (results are scored undiscounted)",
+)
 @click.option("--workers", default=None, type=int, help="processes (default: min(2, cores))")
 @click.option("--no-figure", is_flag=True, help="skip the figure")
 @click.option(
@@ -50,6 +58,7 @@ def bench(
     as_json,
     time_per_move,
     K,
+    gamma,
     workers,
     no_figure,
     no_adapt,
@@ -72,6 +81,7 @@ def bench(
         out=out_dir,
         time_per_move=time_per_move,
         K=K,
+        gamma=gamma,
         extra={"adapt": not no_adapt},
     )
     if workers is not None:
@@ -117,7 +127,7 @@ def bench(
     if adaptation_run:
         from popddl.bench.adaptation import run_adaptation
 
-        result = run_adaptation(artifacts, out, seed=seed, time_per_move=time_per_move)
+        result = run_adaptation(artifacts, out, seed=seed, time_per_move=time_per_move, gamma=gamma)
         written.append(out / "adaptation.json")
         if (out / "adaptation.png").exists():
             written.append(out / "adaptation.png")
