@@ -44,3 +44,12 @@ def test_atomic_write_leaves_no_partial_file(tmp_path):
     assert os.listdir(target.parent) == ["r.json"]
     atomic_write_text(target, "x")
     assert target.read_text() == "x"
+
+
+def test_atomic_write_gives_ordinary_permissions(tmp_path):
+    old = os.umask(0o022)
+    try:
+        path = atomic_write_text(tmp_path / "r.txt", "x")
+    finally:
+        os.umask(old)
+    assert (path.stat().st_mode & 0o777) == 0o644
