@@ -226,6 +226,7 @@ class TabularDespot:
             todo = chunk
             if cfg.trials is not None:
                 todo = min(todo, cfg.trials - int(cnt[K_.C_TRIALS]))
+            c0, n0 = time.perf_counter(), int(cnt[K_.C_TRIALS])
             status = run(todo, vi, vf, qi, qf, pool_id, pool_s, cnt, seeds, *args_tab, cfg.K,
                          cfg.D, cfg.rollout_depth, cfg.gamma, cfg.lambda_, cfg.xi, cfg.epsilon,
                          discounts, cfg.debug)
@@ -233,8 +234,15 @@ class TabularDespot:
                 raise AssertionError("DESPOT bound violation (is the upper bound sound per "
                                      "scenario?)")
             if status == 2:
-                vi, vf, qi, qf = (_grow(x) for x in (vi, vf, qi, qf))
-                pool_id, pool_s = _grow(pool_id), _grow(pool_s)
+                if deadline is not None and time.perf_counter() >= deadline:
+                    break  # out of time: do not pay for a copy of the tree
+                # grow only the tables that are at least half full (the one that overflowed)
+                if cnt[K_.C_NV] * 2 >= len(vi):
+                    vi, vf = _grow(vi), _grow(vf)
+                if cnt[K_.C_NQ] * 2 >= len(qi):
+                    qi, qf = _grow(qi), _grow(qf)
+                if cnt[K_.C_NPOOL] * 2 >= len(pool_id):
+                    pool_id, pool_s = _grow(pool_id), _grow(pool_s)
                 continue
             if status == 1:
                 break
@@ -246,9 +254,10 @@ class TabularDespot:
                 now = time.perf_counter()
                 if now >= deadline:
                     break
-                # size the next chunk to half the remaining time at the rate seen so far
-                done = max(int(cnt[K_.C_TRIALS]), 1)
-                chunk = int(min(max(1, 0.5 * (deadline - now) * done / (now - t0)), 1 << 16))
+                # size the next chunk to half the remaining time at the last chunk's rate
+                # (trials slow down as the tree deepens), at most doubling each time
+                rate = max(int(cnt[K_.C_TRIALS]) - n0, 1) / max(now - c0, 1e-6)
+                chunk = int(min(max(1, 0.5 * (deadline - now) * rate), 2 * chunk, 1 << 16))
         self.vi, self.vf, self.qi, self.qf, self.cnt = vi, vf, qi, qf, cnt
         self.stats = SearchStats(
             trials=int(cnt[K_.C_TRIALS]),
@@ -362,7 +371,8 @@ class TabularPomcp:
             if now >= deadline:
                 break
             done = max(int(cnt[K_.P_SIMS]), 1)
-            chunk = int(min(max(16, 0.5 * (deadline - now) * done / (now - t0)), 1 << 20))
+            chunk = int(min(max(16, 0.5 * (deadline - now) * done / (now - t0)), 2 * chunk,
+                            1 << 20))
         self.vN, self.vfirst, self.qN, self.qV = vN, vfirst, qN, qV
         self.stats = PomcpStats(int(cnt[K_.P_SIMS]), int(cnt[K_.P_NV]), time.perf_counter() - t0)
         return self.best_action()
