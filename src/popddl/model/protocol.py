@@ -19,6 +19,8 @@ Conventions
   leaves the state unchanged, pays ``inapplicable_reward``, reports outcome ``-1`` and
   samples the observation in the unchanged state. Solvers should prefer actions that
   ``applicable`` allows; this rule only keeps a batch well defined.
+* **Optional batch of actions.** A model may also offer ``step_many(states, actions,
+  seeds)`` (one action per state); rollouts use it when present.
 * **Termination.** ``step`` reports ``terminal`` when the successor satisfies the goal
   (the goal reward, if any, is already in ``rewards``). Terminal states are absorbing;
   solvers do not step them.
@@ -103,8 +105,10 @@ class EnumerableModel(POMDPModel, Protocol):
         """All outcomes of ``action`` in each state.
 
         Returns ``next_states uint64 (n, k, state_words)``, ``probs float64 (n, k)`` and
-        ``rewards float64 (n, k)``; rows are padded with probability-0 entries. The reward
-        includes the goal reward when the successor satisfies the goal.
+        ``rewards float64 (n, k)``; rows are padded with probability-0 entries. Column ``j``
+        is outcome ``j`` of ``step`` (what ``StepBatch.outcomes`` reports), so a belief can
+        condition on the realized outcome. The reward includes the goal reward when the
+        successor satisfies the goal.
         """
         ...
 
