@@ -82,12 +82,12 @@ def run_adaptation(
             for a, values in series.items():
                 i = model.inner.action_index(a)
                 p = model.success_probability(i)
-                values.append(float(p) if p == p else float("nan"))
+                values.append(float(p) if p == p else None)  # None: no estimate yet (JSON null)
 
         trace = run_episode(agent, env, max_steps, on_step=on_step)
         # pad series that started late so every curve has one value per step
         for a, values in series.items():
-            series[a] = [float("nan")] * (len(actions) - len(values)) + values
+            series[a] = [None] * (len(actions) - len(values)) + values
         first_left = next(
             (i + 1 for i, a in enumerate(actions) if "on_left" in a and GRASP in a), None
         )
