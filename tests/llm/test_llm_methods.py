@@ -193,3 +193,28 @@ def test_a_program_failing_while_planning_is_m071(make_client, tabletop_run, tmp
         method.run_trial(job("pomdp-coder"), {"program": str(program)})
     assert exc.value.diagnostics[0].code == "M071"
     assert "KeyError" in exc.value.diagnostics[0].found
+
+
+def test_popddl_bench_runs_the_vlm_planner_on_a_configured_endpoint(server, tmp_path,
+                                                                    monkeypatch):
+    """``popddl bench --methods vlm-planner`` over loopback: the method is registered, the
+    endpoint comes from the environment, and the trial is scored like any other."""
+    from popddl.cli import main as popddl_main
+
+    from .conftest import TEST_KEY
+
+    server.on("What happened so far:\n\n(nothing yet)", Reply.json(
+        {"action": "push the black box on the green drawer on the right to the yellow drawer "
+                   "on the left", "reason": "the goal"}))
+    server.on("What happened so far:", Reply.json({"action": "done"}))
+    monkeypatch.setenv("POPDDL_LLM_BASE_URL", server.base_url)
+    monkeypatch.setenv("POPDDL_LLM_API_KEY", TEST_KEY)
+    monkeypatch.setenv("POPDDL_LLM_CACHE_DIR", str(tmp_path / "cache"))
+    out = tmp_path / "bench"
+    rc = popddl_main(["bench", "--methods", "vlm-planner", "--tasks", "push_box", "--trials",
+                      "1", "--workers", "1", "--no-figure", "--out", str(out), "--json"])
+    assert rc == 0
+    rows = json.loads((out / "results.json").read_text())["results"]
+    assert [(r["method"], r["task"], r["success_rate"]) for r in rows] == [
+        ("vlm-planner", "push_box", 1.0)]
+    assert server.request_count == 2
