@@ -24,7 +24,7 @@ from popddl.model.protocol import INIT
 from popddl.model.random import draw_seeds
 
 ROOT = Path(__file__).resolve().parents[1]
-REF = Path("/work/shared/reference")
+REF = Path(__file__).resolve().parents[2] / "shared" / "reference"  # shared/ beside the checkout
 
 
 def tabletop_domain() -> str:

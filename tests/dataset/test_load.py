@@ -7,7 +7,7 @@ import pytest
 from popddl.dataset import load_dataset, load_episode, natural_key
 from popddl.diagnostics import PopddlError
 
-AUTHORS = Path("/work/shared/reference/po_pddl_official/example_data")
+AUTHORS = Path(__file__).resolve().parents[3] / "shared" / "reference" / "po_pddl_official" / "example_data"
 
 
 def good() -> dict:

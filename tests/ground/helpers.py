@@ -12,7 +12,7 @@ from popddl.lang import parse_text
 from popddl.model.random import draw_seeds
 
 ROOT = Path(__file__).resolve().parents[2]
-REF = Path("/work/shared/reference")
+REF = Path(__file__).resolve().parents[3] / "shared" / "reference"  # shared/ beside the checkout
 OFFICIAL = REF / "po_pddl_official" / "example_problem"
 
 # (domain, problem or None) pairs of the reference files that ground

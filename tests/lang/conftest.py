@@ -5,7 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[2]
-REFERENCE = Path("/work/shared/reference")
+REFERENCE = ROOT.parent / "shared" / "reference"  # shared/ beside the checkout
 EXAMPLES = ROOT / "examples"
 
 REFERENCE_PDDL = sorted(REFERENCE.rglob("*.pddl"))

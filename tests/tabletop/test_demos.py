@@ -1,4 +1,5 @@
 import json
+from pathlib import Path
 
 import pytest
 
@@ -164,7 +165,7 @@ def test_replay_says_what_differs_and_why(tmp_path, capsys):
 
 
 def test_replay_refuses_a_dataset_it_did_not_generate(capsys):
-    authors = "/work/shared/reference/po_pddl_official/example_data"
+    authors = str(Path(__file__).resolve().parents[3] / "shared" / "reference" / "po_pddl_official" / "example_data")
     assert main(["demos", "replay", authors]) == 1
     err = capsys.readouterr().err
     assert "29 of 29 episodes are not from popddl demos generate" in err and "B406" not in err

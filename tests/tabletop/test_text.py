@@ -8,7 +8,7 @@ from popddl.diagnostics import PopddlError
 from popddl.tabletop.skills import SKILLS, action_text, parse_action_text, trained_skills
 from popddl.tabletop.state import WorldState
 
-AUTHORS = Path("/work/shared/reference/po_pddl_official/example_data")
+AUTHORS = Path(__file__).resolve().parents[3] / "shared" / "reference" / "po_pddl_official" / "example_data"
 OBJECT_WORDS = re.compile(r"\bthe (pink|green|yellow|blue|red|black) (cup|drawer|block|box)\b")
 
 
