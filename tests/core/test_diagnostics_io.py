@@ -53,3 +53,24 @@ def test_atomic_write_gives_ordinary_permissions(tmp_path):
     finally:
         os.umask(old)
     assert (path.stat().st_mode & 0o777) == 0o644
+
+
+def test_read_json_locates_every_failure(tmp_path):
+    from popddl.util.io import read_json
+
+    good = tmp_path / "s.json"
+    good.write_text('{"a": [1, 2]}')
+    assert read_json(good, "R010", "scene") == {"a": [1, 2]}
+    bad = tmp_path / "bad.json"
+    bad.write_text('{\n  "a": [1,\n}')
+    with pytest.raises(PopddlError) as exc:
+        read_json(bad, "R010", "scene")
+    d = exc.value.diagnostics[0]
+    assert (d.code, d.line, d.file) == ("R010", 3, str(bad)) and "not valid JSON" in d.message
+    latin = tmp_path / "latin.json"
+    latin.write_bytes(b'{"name": "H\xe5kan"}')
+    for path, words in ((tmp_path / "none.json", "not found"), (tmp_path, "a directory"),
+                        (latin, "not UTF-8")):
+        with pytest.raises(PopddlError) as exc:
+            read_json(path, "R011", "prior")
+        assert words in exc.value.diagnostics[0].message

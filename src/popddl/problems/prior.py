@@ -18,12 +18,12 @@ found partially observable; problem generation then hides exactly those. Keys ma
 
 from __future__ import annotations
 
-import json
 from dataclasses import dataclass, field
 from pathlib import Path
 
 from popddl.diagnostics import Diagnostic, PopddlError
 from popddl.problems.scene import parse_fact
+from popddl.util.io import read_json
 
 Fact = tuple[str, tuple[str, ...]]
 
@@ -134,22 +134,5 @@ class EmpiricalPrior:
 
 
 def load_prior(path: str | Path) -> EmpiricalPrior:
-    path = Path(path)
-    try:
-        data = json.loads(path.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise PopddlError(
-            Diagnostic("error", "R011", "prior file not found", file=str(path))
-        ) from None
-    except json.JSONDecodeError as exc:
-        raise PopddlError(
-            Diagnostic(
-                "error",
-                "R011",
-                f"prior is not valid JSON: {exc.msg}",
-                file=str(path),
-                line=exc.lineno,
-                column=exc.colno,
-            )
-        ) from None
+    data = read_json(path, "R011", "prior")
     return EmpiricalPrior.from_dict(data, str(path))

@@ -18,12 +18,12 @@ JSON form (``--scene SCENE.json``)::
 
 from __future__ import annotations
 
-import json
 import re
 from dataclasses import dataclass, field
 from pathlib import Path
 
 from popddl.diagnostics import Diagnostic, PopddlError
+from popddl.util.io import read_json
 
 _FACT = re.compile(r"^\s*([A-Za-z][\w\-]*)\s*\(\s*([^()]*)\)\s*$")
 
@@ -186,22 +186,5 @@ class Scene:
 
 
 def load_scene(path: str | Path) -> Scene:
-    path = Path(path)
-    try:
-        data = json.loads(path.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise PopddlError(
-            Diagnostic("error", "R010", "scene file not found", file=str(path))
-        ) from None
-    except json.JSONDecodeError as exc:
-        raise PopddlError(
-            Diagnostic(
-                "error",
-                "R010",
-                f"scene is not valid JSON: {exc.msg}",
-                file=str(path),
-                line=exc.lineno,
-                column=exc.colno,
-            )
-        ) from None
+    data = read_json(path, "R010", "scene")
     return Scene.from_dict(data, str(path))

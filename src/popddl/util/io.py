@@ -41,3 +41,26 @@ def atomic_write_text(path: str | os.PathLike, text: str) -> Path:
 
 def atomic_write_json(path: str | os.PathLike, data, *, indent: int = 2) -> Path:
     return atomic_write_text(path, json.dumps(data, indent=indent, sort_keys=False) + "\n")
+
+
+def read_json(path: str | os.PathLike, code: str, what: str):
+    """Parse a JSON file the user named; any problem is a located ``PopddlError``.
+
+    ``code`` is the caller's diagnostic code and ``what`` names the file's role
+    ("scene", "prior") in the message.
+    """
+    from popddl.diagnostics import Diagnostic, PopddlError
+
+    path = Path(path)
+    try:
+        return json.loads(path.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        message = f"{what} file not found"
+    except IsADirectoryError:
+        message = f"{what} path is a directory, not a file"
+    except UnicodeDecodeError as exc:
+        message = f"{what} file is not UTF-8 text (byte {exc.start})"
+    except json.JSONDecodeError as exc:
+        raise PopddlError(Diagnostic("error", code, f"{what} is not valid JSON: {exc.msg}",
+                                     file=str(path), line=exc.lineno, column=exc.colno)) from None
+    raise PopddlError(Diagnostic("error", code, message, file=str(path)))
