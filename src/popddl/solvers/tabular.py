@@ -141,7 +141,41 @@ def _observation_table(model, states, action):
     return ids_out, p_out
 
 
-class TabularDespot:
+def _policy_code(policy, who: str) -> int:
+    """The kernels' rollout code: a blind policy's action, or -1 for uniform random."""
+    policy = policy if policy is not None else RandomPolicy()
+    if isinstance(policy, BlindPolicy):
+        return policy.action
+    if isinstance(policy, RandomPolicy):
+        return -1
+    raise TypeError(f"{who} supports BlindPolicy and RandomPolicy rollouts")
+
+
+def _resolve_compiled(compiled: bool | None) -> bool:
+    compiled = K_.COMPILED if compiled is None else compiled
+    if compiled and not K_.COMPILED:
+        raise RuntimeError("compiled=True needs numba (the 'fast' extra)")
+    return compiled
+
+
+class _KernelUser:
+    """Picks a kernel from the numba module or from its interpreted twin."""
+
+    compiled: bool
+
+    def _fn(self, name):
+        fn = getattr(K_ if self.compiled else K_.twin(), name)
+        if self.compiled:
+            return fn
+
+        def quiet(*args):  # uint64 scalars wrap on purpose in the interpreted twin
+            with np.errstate(over="ignore"):
+                return fn(*args)
+
+        return quiet
+
+
+class TabularDespot(_KernelUser):
     """DESPOT on a :class:`TabularModel` through :mod:`popddl.solvers.kernels`.
 
     ``upper``: per-state-id values (e.g. ``MDPUpperBound(model, ...).values`` looked up
@@ -165,33 +199,14 @@ class TabularDespot:
             rm = reward_bound(model) if r_max is None else r_max
             upper = TrivialUpperBound(rm, config.gamma).values(self.tab.index.states, config.D)
         self.ub = np.asarray(upper, dtype=np.float64)
-        policy = policy if policy is not None else RandomPolicy()
-        if isinstance(policy, BlindPolicy):
-            self.policy_code = policy.action
-        elif isinstance(policy, RandomPolicy):
-            self.policy_code = -1
-        else:
-            raise TypeError("TabularDespot supports BlindPolicy and RandomPolicy rollouts")
+        self.policy_code = _policy_code(policy, "TabularDespot")
         if lower not in ("rollout", "expected"):
             raise ValueError("lower must be 'rollout' or 'expected'")
         self.lower = lower
         self.lbt = (self.tab.policy_values(self.policy_code, config.gamma, config.rollout_depth)
                     if lower == "expected" else np.zeros((0, 0)))
-        self.compiled = K_.COMPILED if compiled is None else compiled
-        if self.compiled and not K_.COMPILED:
-            raise RuntimeError("compiled=True needs numba (the 'fast' extra)")
+        self.compiled = _resolve_compiled(compiled)
         self.stats = SearchStats()
-
-    def _fn(self, name):
-        fn = getattr(K_ if self.compiled else K_.twin(), name)
-        if self.compiled:
-            return fn
-
-        def quiet(*args):  # uint64 scalars wrap on purpose in the interpreted twin
-            with np.errstate(over="ignore"):
-                return fn(*args)
-
-        return quiet
 
     def plan(self, belief, rng: np.random.Generator) -> int:
         cfg, tab = self.config, self.tab
@@ -284,7 +299,7 @@ def _grow(arr: np.ndarray) -> np.ndarray:
     return out
 
 
-class TabularPomcp:
+class TabularPomcp(_KernelUser):
     """POMCP on a :class:`TabularModel` through :mod:`popddl.solvers.kernels`; the interface
     of :class:`popddl.solvers.pomcp.Pomcp` (``plan(belief, rng)``, ``stats``)."""
 
@@ -295,28 +310,9 @@ class TabularPomcp:
         self.model = model
         self.config = config
         self.tab = tab if tab is not None else TabularModel.build(model)
-        policy = policy if policy is not None else RandomPolicy()
-        if isinstance(policy, BlindPolicy):
-            self.policy_code = policy.action
-        elif isinstance(policy, RandomPolicy):
-            self.policy_code = -1
-        else:
-            raise TypeError("TabularPomcp supports BlindPolicy and RandomPolicy rollouts")
-        self.compiled = K_.COMPILED if compiled is None else compiled
-        if self.compiled and not K_.COMPILED:
-            raise RuntimeError("compiled=True needs numba (the 'fast' extra)")
+        self.policy_code = _policy_code(policy, "TabularPomcp")
+        self.compiled = _resolve_compiled(compiled)
         self.stats = PomcpStats()
-
-    def _fn(self, name):
-        fn = getattr(K_ if self.compiled else K_.twin(), name)
-        if self.compiled:
-            return fn
-
-        def quiet(*args):  # uint64 scalars wrap on purpose in the interpreted twin
-            with np.errstate(over="ignore"):
-                return fn(*args)
-
-        return quiet
 
     def plan(self, belief, rng: np.random.Generator) -> int:
         from popddl.solvers.pomcp import PomcpStats
