@@ -9,14 +9,22 @@ Sections: ``tiger`` (the paper's Tiger: exact optimum, DESPOT over 2,000 episode
 ``classic`` (classic Tiger, 90 steps, 0.01 s/move), ``rocksample`` (RockSample(7,8) and
 (11,11) at 0.1 s/move), ``throughput`` (DESPOT node expansions and trials per CPU-second
 at K = 500), ``pomcp`` (POMCP simulations per CPU-second, with pomdp_py's POUCT side by
-side when ``pomdp_py`` imports), ``pomcp-returns`` (POMCP's returns on RockSample(7,8)). Reference figures are those quoted in issue 3 (C++ DESPOT,
-Release build, K = 500, depth 90, discount 0.95; pomdp_py 1.3.5). CPU-seconds are this
-process's ``time.process_time``; on a shared, loaded machine wall time can be much longer.
+side when ``pomdp_py`` imports), ``pomcp-returns`` (POMCP's returns on RockSample(7,8)), ``pomcp-vs-pomdp-py`` (returns and
+simulation rates of our POMCP and pomdp_py's POUCT, episode by episode at equal settings;
+not in the default set, pomdp_py runs in the interpreter named by ``--pomdp-py-python``).
+Reference figures are those quoted in issue 3 (C++ DESPOT, Release build, K = 500, depth
+90, discount 0.95; pomdp_py 1.3.5). CPU-seconds are this process's ``time.process_time``;
+on a shared, loaded machine wall time can be much longer.
 """
 
 from __future__ import annotations
 
 import argparse
+import importlib.util
+import inspect
+import json
+import subprocess
+import sys
 import time
 
 import numpy as np
@@ -212,12 +220,170 @@ def bench_pomcp_returns(episodes: int, per_move: float):
         report_returns(f"POMCP c=20, {name}", s, wall=time.perf_counter() - t0)
 
 
+# ---------------------------------------------------------------------------------------
+# POMCP against pomdp_py's POUCT, returns at equal settings
+
+
+def _pomdp_py_worker(cfg: dict) -> dict:
+    """Episodes of pomdp_py's POUCT on its own Tiger or RockSample; runs in pomdp_py's venv.
+
+    Only the standard library and pomdp_py are used here, so the function's source is sent
+    to another interpreter. pomdp_py draws from Python's global ``random``, seeded once.
+    The belief between moves is exact (Bayes over the enumerated support with pomdp_py's own
+    transition and observation models), and POUCT searches from ``particles`` states drawn
+    from it: the same scheme as our runner's exact belief and POMCP's root particles.
+    """
+    import random
+    import time
+
+    import pomdp_py
+    from pomdp_py.problems.rocksample import rocksample_problem as rs
+    from pomdp_py.problems.tiger import tiger_problem as tg
+
+    random.seed(cfg["seed"])
+    gamma = cfg["gamma"]
+    out = {"returns": [], "discounted": [], "steps": [], "sims": 0, "cpu": 0.0, "wall": 0.0}
+    for _ in range(cfg["episodes"]):
+        if cfg["problem"] == "tiger":
+            p = tg.make_tiger(init_state=random.choice(["tiger-left", "tiger-right"]))
+            support = p.agent.transition_model.get_all_states()
+            belief = {s: 0.5 for s in support}
+            deterministic = False
+        else:
+            rock_locs = {tuple(xy): i for i, xy in enumerate(cfg["rocks"])}
+            k = len(rock_locs)
+            start = tuple(cfg["start"])
+            truth = rs.State(start, tuple(rs.RockType.random() for _ in range(k)), False)
+            support = [rs.State(start, tuple("good" if (m >> i) & 1 else "bad" for i in range(k)),
+                                False) for m in range(1 << k)]
+            belief = {s: 1.0 / len(support) for s in support}
+            p = rs.RockSampleProblem(cfg["n"], k, truth, rock_locs, pomdp_py.Particles(support))
+            deterministic = True
+        agent, env = p.agent, p.env
+        planner = pomdp_py.POUCT(max_depth=cfg["depth"], discount_factor=gamma,
+                                 planning_time=cfg["per_move"], exploration_const=cfg["c"],
+                                 rollout_policy=agent.policy_model, show_progress=False)
+        total = disc = 0.0
+        discount = 1.0
+        steps = 0
+        for _ in range(cfg["max_steps"]):
+            states, weights = list(belief), list(belief.values())
+            agent.set_belief(pomdp_py.Particles(random.choices(states, weights,
+                                                               k=cfg["particles"])))
+            c0, w0 = time.process_time(), time.perf_counter()
+            action = planner.plan(agent)
+            out["cpu"] += time.process_time() - c0
+            out["wall"] += time.perf_counter() - w0
+            out["sims"] += planner.last_num_sims
+            reward = env.state_transition(action, execute=True)
+            obs = env.provide_observation(agent.observation_model, action)
+            total += reward
+            disc += discount * reward
+            discount *= gamma
+            steps += 1
+            if cfg["problem"] != "tiger" and env.state.terminal:
+                break
+            agent.update_history(action, obs)
+            planner.update(agent, action, obs)
+            post: dict = {}
+            for s, w in belief.items():
+                if deterministic:
+                    nxt = [(agent.transition_model.sample(s, action), 1.0)]
+                else:
+                    nxt = [(s2, agent.transition_model.probability(s2, s, action))
+                           for s2 in support]
+                for s2, t in nxt:
+                    z = agent.observation_model.probability(obs, s2, action)
+                    if w * t * z > 0:
+                        post[s2] = post.get(s2, 0.0) + w * t * z
+            norm = sum(post.values())
+            belief = {s: w / norm for s, w in post.items()}
+        out["returns"].append(total)
+        out["discounted"].append(disc)
+        out["steps"].append(steps)
+    return out
+
+
+def run_pomdp_py(python: str, cfg: dict) -> dict:
+    code = (inspect.getsource(_pomdp_py_worker)
+            + "\nimport json, sys\nprint(json.dumps(_pomdp_py_worker(json.loads(sys.argv[1]))))\n")
+    done = subprocess.run([python, "-c", code, json.dumps(cfg)], capture_output=True, text=True)
+    if done.returncode != 0:
+        raise SystemExit(f"pomdp_py worker ({python}) failed:\n{done.stderr}")
+    return json.loads(done.stdout.strip().splitlines()[-1])
+
+
+class _Counting:
+    """Wraps a planner to add up its simulations and CPU time over all moves."""
+
+    def __init__(self, planner):
+        self.planner, self.sims, self.cpu = planner, 0, 0.0
+
+    def warmup(self):
+        if hasattr(self.planner, "warmup"):
+            self.planner.warmup()
+
+    def plan(self, belief, rng):
+        c0 = time.process_time()
+        action = self.planner.plan(belief, rng)
+        self.cpu += time.process_time() - c0
+        self.sims += self.planner.stats.simulations
+        return action
+
+
+def _mean_se(x):
+    x = np.asarray(x, dtype=float)
+    return float(x.mean()), float(x.std(ddof=1) / np.sqrt(len(x))) if len(x) > 1 else 0.0
+
+
+def bench_pomcp_vs_pomdp_py(cases, python: str):
+    line("== POMCP (ours, kernel) against pomdp_py POUCT at equal settings ==")
+    line(f"  pomdp_py runs in {python}, Python's global random seeded with random.seed(5); "
+         "ours: SeedSequence(5)")
+    line("  both: random rollouts, exact belief between moves, 500 root particles drawn "
+         "from it per move, discount 0.95")
+    for name, m, depth, c, key, episodes, per_move, max_steps in cases:
+        line(f"  {name}: {episodes} episodes, {max_steps} steps max, {per_move:g} s/move, "
+             f"depth {depth}, c = {c:g}")
+        cfg = PomcpConfig(c=c, depth=depth, gamma=GAMMA, time_per_move=per_move, particles=500)
+        tab = TabularModel.build(m)
+        counter = _Counting(TabularPomcp(m, cfg, tab, RandomPolicy()))
+        t0 = time.perf_counter()
+        s, res = run_episodes(m, lambda p=counter: p, episodes=episodes, seed=5, gamma=GAMMA,
+                              max_steps=max_steps)
+        wall = time.perf_counter() - t0
+        ours = ([r.discounted_return for r in res], [r.total_return for r in res],
+                s.mean_steps, counter.sims / counter.cpu, wall)
+        wcfg = {"problem": key, "episodes": episodes, "max_steps": max_steps,
+                "per_move": per_move, "depth": depth, "c": c, "gamma": GAMMA, "seed": 5,
+                "particles": 500}
+        if key == "rocksample":
+            wcfg.update(n=m.n, rocks=m.rock_pos.tolist(), start=list(m.start))
+        t0 = time.perf_counter()
+        py = run_pomdp_py(python, wcfg)
+        theirs = (py["discounted"], py["returns"], float(np.mean(py["steps"])),
+                  py["sims"] / py["cpu"], time.perf_counter() - t0)
+        for who, (d, u, steps, rate, w) in (("ours (POMCP)", ours), ("pomdp_py POUCT", theirs)):
+            md, sd = _mean_se(d)
+            mu, su = _mean_se(u)
+            line(f"    {who:15s} discounted {md:7.2f} +- {sd:5.2f} (s.e.), undiscounted "
+                 f"{mu:7.2f} +- {su:5.2f}, {steps:5.1f} steps, {rate:10,.0f} sims/CPU-s, "
+                 f"wall {w:.0f} s")
+        (md0, sd0), (md1, sd1) = _mean_se(ours[0]), _mean_se(theirs[0])
+        z = (md0 - md1) / max(np.hypot(sd0, sd1), 1e-12)
+        line(f"    difference ours - pomdp_py: {md0 - md1:+.2f} ({z:+.2f} combined s.e.); "
+             f"rate ratio {ours[3] / theirs[3]:.0f}x")
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     mode = ap.add_mutually_exclusive_group()
     mode.add_argument("--quick", action="store_true")
     mode.add_argument("--full", action="store_true")
     ap.add_argument("--only", default="tiger,classic,rocksample,throughput,pomcp,pomcp-returns")
+    ap.add_argument("--pomdp-py-python", default=None,
+                    help="interpreter with pomdp_py for pomcp-vs-pomdp-py (default: this one "
+                    "if pomdp_py imports, else /tmp/pomdpenv/bin/python)")
     args = ap.parse_args(argv)
     only = set(args.only.split(","))
     line(f"numba kernels: {'compiled' if kernels.COMPILED else 'interpreted twin (no numba)'}; "
@@ -241,6 +407,15 @@ def main(argv=None) -> int:
         bench_pomcp(0.5 if args.quick else 2.0)
     if "pomcp-returns" in only:
         bench_pomcp_returns(3 if args.quick else 30 if args.full else 10, 0.1)
+    if "pomcp-vs-pomdp-py" in only:
+        python = args.pomdp_py_python or (sys.executable if importlib.util.find_spec("pomdp_py")
+                                          else "/tmp/pomdpenv/bin/python")
+        q = args.quick
+        bench_pomcp_vs_pomdp_py([
+            ("classic Tiger", classic_tiger(), 20, 110.0, "tiger", 5 if q else 20, 0.01, 90),
+            ("RockSample(7,8)", RockSample(7, 8), 90, 20.0, "rocksample", 3 if q else 10, 0.1,
+             100),
+        ], python)
     line(f"total wall time {time.perf_counter() - start:.0f} s")
     return 0
 
