@@ -331,6 +331,30 @@ class _Counting:
         return action
 
 
+class PomdpPyRulesRockSample(RockSample):
+    """RockSample with pomdp_py's action set and sample reward, to see what the rules cost.
+
+    pomdp_py offers no move into the north, south or west wall (its policy model leaves
+    them out, in the tree and in rollouts) and pays 0 for sampling where there is no rock;
+    our model (the DESPOT code's) offers them at -100. The optimal return is the same, but
+    random rollouts here never pay those -100s.
+    """
+
+    def applicable(self, states):
+        x, y, _, _ = self.unpack(states)
+        ok = np.ones((len(states), self.num_actions), dtype=bool)
+        ok[:, self.WEST] = x > 0
+        ok[:, self.SOUTH] = y > 0
+        ok[:, self.NORTH] = y + 1 < self.n
+        return ok
+
+    def _transition(self, states, action):
+        nxt, rewards = super()._transition(states, action)
+        if action == self.SAMPLE:
+            rewards[rewards == -100.0] = 0.0
+        return nxt, rewards
+
+
 def _mean_se(x):
     x = np.asarray(x, dtype=float)
     return float(x.mean()), float(x.std(ddof=1) / np.sqrt(len(x))) if len(x) > 1 else 0.0
@@ -363,16 +387,30 @@ def bench_pomcp_vs_pomdp_py(cases, python: str):
         py = run_pomdp_py(python, wcfg)
         theirs = (py["discounted"], py["returns"], float(np.mean(py["steps"])),
                   py["sims"] / py["cpu"], time.perf_counter() - t0)
-        for who, (d, u, steps, rate, w) in (("ours (POMCP)", ours), ("pomdp_py POUCT", theirs)):
+        rows = [("ours (POMCP)", ours), ("pomdp_py POUCT", theirs)]
+        if key == "rocksample":
+            # the same planner on our model with pomdp_py's rules (see the class docstring)
+            mv = PomdpPyRulesRockSample(m.n, m.k)
+            cv = _Counting(TabularPomcp(mv, cfg, TabularModel.build(mv), RandomPolicy()))
+            t0 = time.perf_counter()
+            _, rv = run_episodes(mv, lambda p=cv: p, episodes=episodes, seed=5, gamma=GAMMA,
+                                 max_steps=max_steps)
+            rows.append(("ours, pomdp_py rules", (
+                [r.discounted_return for r in rv], [r.total_return for r in rv],
+                float(np.mean([r.steps for r in rv])), cv.sims / cv.cpu,
+                time.perf_counter() - t0)))
+        for who, (d, u, steps, rate, w) in rows:
             md, sd = _mean_se(d)
             mu, su = _mean_se(u)
-            line(f"    {who:15s} discounted {md:7.2f} +- {sd:5.2f} (s.e.), undiscounted "
+            line(f"    {who:20s} discounted {md:7.2f} +- {sd:5.2f} (s.e.), undiscounted "
                  f"{mu:7.2f} +- {su:5.2f}, {steps:5.1f} steps, {rate:10,.0f} sims/CPU-s, "
                  f"wall {w:.0f} s")
-        (md0, sd0), (md1, sd1) = _mean_se(ours[0]), _mean_se(theirs[0])
-        z = (md0 - md1) / max(np.hypot(sd0, sd1), 1e-12)
-        line(f"    difference ours - pomdp_py: {md0 - md1:+.2f} ({z:+.2f} combined s.e.); "
-             f"rate ratio {ours[3] / theirs[3]:.0f}x")
+        md1, sd1 = _mean_se(theirs[0])
+        for who, row in rows[:1] + rows[2:]:
+            md0, sd0 = _mean_se(row[0])
+            z = (md0 - md1) / max(np.hypot(sd0, sd1), 1e-12)
+            line(f"    {who} - pomdp_py: discounted {md0 - md1:+.2f} ({z:+.2f} combined "
+                 f"s.e.); rate ratio {row[3] / theirs[3]:.0f}x")
 
 
 def main(argv=None) -> int:
