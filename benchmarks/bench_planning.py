@@ -450,7 +450,8 @@ def main(argv=None) -> int:
                                           else "/tmp/pomdpenv/bin/python")
         q = args.quick
         bench_pomcp_vs_pomdp_py([
-            ("classic Tiger", classic_tiger(), 20, 110.0, "tiger", 5 if q else 20, 0.01, 90),
+            ("classic Tiger", classic_tiger(), 20, 110.0, "tiger",
+             5 if q else 100 if args.full else 20, 0.01, 90),
             ("RockSample(7,8)", RockSample(7, 8), 90, 20.0, "rocksample", 3 if q else 10, 0.1,
              100),
         ], python)
