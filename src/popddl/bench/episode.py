@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
-from popddl.bench.metrics import EpisodeResult
+from popddl.bench.metrics import EpisodeResult, episode_outcome
 from popddl.diagnostics import Diagnostic, PopddlError
 from popddl.execution import Agent, StepFeedback, run_episode
 from popddl.problems import REPORT_ACTION, Scene, generate_problem, load_prior
@@ -271,14 +271,7 @@ def run_trial(job, artifacts: dict) -> EpisodeResult:
     agent = Agent(model, ParticleBelief.initial(model, particles, rng), planner, rng)
     trace = run_episode(agent, env, task.step_limit)  # the world's own limit
     goal = task.goal_holds(world.state)
-    if env.reported and goal:
-        outcome, why = "success", "reported completion with the goal achieved"
-    elif env.irreversible:
-        outcome, why = "irreversible_failure", "a cup holding liquid was knocked over"
-    elif env.reported:
-        outcome, why = "false_report", "reported completion but the goal did not hold"
-    else:
-        outcome, why = "step_limit", f"no report within {task.step_limit} steps"
+    outcome, why = episode_outcome(env.reported, goal, env.irreversible, task.step_limit)
     return EpisodeResult(
         job.method.id,
         job.task.id,

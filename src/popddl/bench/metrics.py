@@ -157,6 +157,18 @@ def median(values: Sequence[float]) -> float:
 OUTCOMES = ("success", "false_report", "irreversible_failure", "step_limit", "error")
 
 
+def episode_outcome(reported: bool, goal_holds: bool, irreversible: bool,
+                    step_limit: int) -> tuple[str, str]:
+    """How an episode ended, and why, in the words every results row uses."""
+    if reported and goal_holds:
+        return "success", "reported completion with the goal achieved"
+    if irreversible:
+        return "irreversible_failure", "a cup holding liquid was knocked over"
+    if reported:
+        return "false_report", "reported completion but the goal did not hold"
+    return "step_limit", f"no report within {step_limit} steps"
+
+
 @dataclass
 class EpisodeResult:
     """Everything one trial contributes to the results."""

@@ -101,16 +101,10 @@ class _LLMMethod:
             actions.append(action)
             if feedback.terminal:
                 break
+        from popddl.bench.metrics import EpisodeResult, episode_outcome
+
         goal = task.goal_holds(world.state)
-        if env.reported and goal:
-            outcome, why = "success", "reported completion with the goal achieved"
-        elif env.irreversible:
-            outcome, why = "irreversible_failure", "a cup holding liquid was knocked over"
-        elif env.reported:
-            outcome, why = "false_report", "reported completion but the goal did not hold"
-        else:
-            outcome, why = "step_limit", f"no report within {job.task.max_steps} steps"
-        from popddl.bench.metrics import EpisodeResult
+        outcome, why = episode_outcome(env.reported, goal, env.irreversible, job.task.max_steps)
 
         return EpisodeResult(job.method.id, job.task.id, job.trial, job.world_seed, outcome,
                              outcome == "success", len(actions), task.progress(env.steps),
