@@ -148,7 +148,9 @@ def bench_throughput(seconds: float):
 
 
 def pomcp_rate(model, depth, c, engine, seconds):
-    cfg = PomcpConfig(c=c, depth=depth, gamma=GAMMA, time_per_move=seconds, particles=500)
+    # N_init 1, V_init 0: pomdp_py's prior, so both count the same kind of simulation
+    cfg = PomcpConfig(c=c, depth=depth, gamma=GAMMA, time_per_move=seconds, particles=500,
+                      n_init=1, v_init=0.0)
     if engine == "kernel":
         planner = TabularPomcp(model, cfg, TabularModel.build(model), RandomPolicy())
         planner.warmup()
@@ -177,8 +179,8 @@ def pomdp_py_rate(problem: str, depth: int, c: float, seconds: float):
         belief = rs.init_particles_belief(8, 500, state, belief="uniform")
         p = rs.RockSampleProblem(7, 8, state, rock_locs, belief)
     planner = pomdp_py.POUCT(max_depth=depth, discount_factor=GAMMA, planning_time=seconds,
-                             exploration_const=c, rollout_policy=p.agent.policy_model,
-                             show_progress=False)
+                             exploration_const=c, num_visits_init=1, value_init=0,
+                             rollout_policy=p.agent.policy_model, show_progress=False)
     c0 = time.process_time()
     planner.plan(p.agent)
     cpu = time.process_time() - c0
@@ -259,9 +261,35 @@ def _pomdp_py_worker(cfg: dict) -> dict:
             belief = {s: 1.0 / len(support) for s in support}
             p = rs.RockSampleProblem(cfg["n"], k, truth, rock_locs, pomdp_py.Particles(support))
             deterministic = True
+            if cfg.get("rules") == "despot":
+                # the DESPOT code's rules, as our model has them: every move offered, -100
+                # for a move into the north, south or west wall or a sample with no rock
+                class AllActions(rs.RSPolicyModel):
+                    def get_all_actions(self, **kwargs):
+                        return list(self._all_actions)
+
+                    def rollout(self, state, history=None):
+                        return random.sample(self.get_all_actions(), 1)[0]
+
+                class WallPenalty(rs.RSRewardModel):
+                    def sample(self, state, action, next_state, normalized=False, **kwargs):
+                        if state.terminal:
+                            return 0
+                        if isinstance(action, rs.SampleAction) and \
+                                state.position not in self._rock_locs:
+                            return -100
+                        if isinstance(action, rs.MoveAction) and not next_state.terminal \
+                                and next_state.position == state.position:
+                            return -100
+                        return super().sample(state, action, next_state)
+
+                reward = WallPenalty(rock_locs, p.in_exit_area)
+                p.agent.set_models(policy_model=AllActions(cfg["n"], k), reward_model=reward)
+                p.env.set_models(reward_model=reward)
         agent, env = p.agent, p.env
         planner = pomdp_py.POUCT(max_depth=cfg["depth"], discount_factor=gamma,
                                  planning_time=cfg["per_move"], exploration_const=cfg["c"],
+                                 num_visits_init=1, value_init=0,
                                  rollout_policy=agent.policy_model, show_progress=False)
         total = disc = 0.0
         discount = 1.0
@@ -360,57 +388,64 @@ def _mean_se(x):
     return float(x.mean()), float(x.std(ddof=1) / np.sqrt(len(x))) if len(x) > 1 else 0.0
 
 
+def _play(model, cfg, episodes, max_steps):
+    """Our POMCP (kernel) on ``model``: discounted and undiscounted returns, mean steps,
+    simulations per CPU-second and wall seconds."""
+    counter = _Counting(TabularPomcp(model, cfg, TabularModel.build(model), RandomPolicy()))
+    t0 = time.perf_counter()
+    _, res = run_episodes(model, lambda p=counter: p, episodes=episodes, seed=5, gamma=GAMMA,
+                          max_steps=max_steps)
+    return ([r.discounted_return for r in res], [r.total_return for r in res],
+            float(np.mean([r.steps for r in res])), counter.sims / counter.cpu,
+            time.perf_counter() - t0)
+
+
 def bench_pomcp_vs_pomdp_py(cases, python: str):
     line("== POMCP (ours, kernel) against pomdp_py POUCT at equal settings ==")
     line(f"  pomdp_py runs in {python}, Python's global random seeded with random.seed(5); "
          "ours: SeedSequence(5)")
     line("  both: random rollouts, exact belief between moves, 500 root particles drawn "
-         "from it per move, discount 0.95")
+         "from it per move, discount 0.95; pomdp_py: num_visits_init 1, value_init 0 (its "
+         "defaults), its tree kept between moves")
     for name, m, depth, c, key, episodes, per_move, max_steps in cases:
         line(f"  {name}: {episodes} episodes, {max_steps} steps max, {per_move:g} s/move, "
              f"depth {depth}, c = {c:g}")
-        cfg = PomcpConfig(c=c, depth=depth, gamma=GAMMA, time_per_move=per_move, particles=500)
-        tab = TabularModel.build(m)
-        counter = _Counting(TabularPomcp(m, cfg, tab, RandomPolicy()))
-        t0 = time.perf_counter()
-        s, res = run_episodes(m, lambda p=counter: p, episodes=episodes, seed=5, gamma=GAMMA,
-                              max_steps=max_steps)
-        wall = time.perf_counter() - t0
-        ours = ([r.discounted_return for r in res], [r.total_return for r in res],
-                s.mean_steps, counter.sims / counter.cpu, wall)
-        wcfg = {"problem": key, "episodes": episodes, "max_steps": max_steps,
-                "per_move": per_move, "depth": depth, "c": c, "gamma": GAMMA, "seed": 5,
-                "particles": 500}
-        if key == "rocksample":
-            wcfg.update(n=m.n, rocks=m.rock_pos.tolist(), start=list(m.start))
-        t0 = time.perf_counter()
-        py = run_pomdp_py(python, wcfg)
-        theirs = (py["discounted"], py["returns"], float(np.mean(py["steps"])),
-                  py["sims"] / py["cpu"], time.perf_counter() - t0)
-        rows = [("ours (POMCP)", ours), ("pomdp_py POUCT", theirs)]
-        if key == "rocksample":
-            # the same planner on our model with pomdp_py's rules (see the class docstring)
-            mv = PomdpPyRulesRockSample(m.n, m.k)
-            cv = _Counting(TabularPomcp(mv, cfg, TabularModel.build(mv), RandomPolicy()))
+
+        def cfg(n_init, c=c, depth=depth, per_move=per_move):
+            return PomcpConfig(c=c, depth=depth, gamma=GAMMA, time_per_move=per_move,
+                               particles=500, n_init=n_init, v_init=0.0)
+
+        # N_init 1 at V_init 0 is pomdp_py's prior: the equal setting; N_init 0 (untried
+        # actions first) is our default, shown for what the prior is worth. RockSample is
+        # played under both rule sets, each side on the same rules.
+        settings = [("", m, None)] if key == "tiger" else [
+            ("our rules: ", m, "despot"),
+            ("pomdp_py's rules: ", PomdpPyRulesRockSample(m.n, m.k), "pomdp_py")]
+        for label, model, rules in settings:
+            rows = [(f"{label}ours, N_init 1 V_init 0", _play(model, cfg(1), episodes, max_steps)),
+                    (f"{label}ours, N_init 0", _play(model, cfg(0), episodes, max_steps))]
+            wcfg = {"problem": key, "episodes": episodes, "max_steps": max_steps,
+                    "per_move": per_move, "depth": depth, "c": c, "gamma": GAMMA, "seed": 5,
+                    "particles": 500, "rules": rules}
+            if key == "rocksample":
+                wcfg.update(n=m.n, rocks=m.rock_pos.tolist(), start=list(m.start))
             t0 = time.perf_counter()
-            _, rv = run_episodes(mv, lambda p=cv: p, episodes=episodes, seed=5, gamma=GAMMA,
-                                 max_steps=max_steps)
-            rows.append(("ours, pomdp_py rules", (
-                [r.discounted_return for r in rv], [r.total_return for r in rv],
-                float(np.mean([r.steps for r in rv])), cv.sims / cv.cpu,
-                time.perf_counter() - t0)))
-        for who, (d, u, steps, rate, w) in rows:
-            md, sd = _mean_se(d)
-            mu, su = _mean_se(u)
-            line(f"    {who:20s} discounted {md:7.2f} +- {sd:5.2f} (s.e.), undiscounted "
-                 f"{mu:7.2f} +- {su:5.2f}, {steps:5.1f} steps, {rate:10,.0f} sims/CPU-s, "
-                 f"wall {w:.0f} s")
-        md1, sd1 = _mean_se(theirs[0])
-        for who, row in rows[:1] + rows[2:]:
-            md0, sd0 = _mean_se(row[0])
-            z = (md0 - md1) / max(np.hypot(sd0, sd1), 1e-12)
-            line(f"    {who} - pomdp_py: discounted {md0 - md1:+.2f} ({z:+.2f} combined "
-                 f"s.e.); rate ratio {row[3] / theirs[3]:.0f}x")
+            py = run_pomdp_py(python, wcfg)
+            theirs = (py["discounted"], py["returns"], float(np.mean(py["steps"])),
+                      py["sims"] / py["cpu"], time.perf_counter() - t0)
+            rows.append((f"{label}pomdp_py POUCT", theirs))
+            for who, (d, u, steps, rate, w) in rows:
+                md, sd = _mean_se(d)
+                mu, su = _mean_se(u)
+                line(f"    {who:44s} discounted {md:7.2f} +- {sd:5.2f} (s.e.), undiscounted "
+                     f"{mu:7.2f} +- {su:5.2f}, {steps:5.1f} steps, {rate:10,.0f} sims/CPU-s, "
+                     f"wall {w:.0f} s")
+            md1, sd1 = _mean_se(theirs[0])
+            for who, row in rows[:-1]:
+                md0, sd0 = _mean_se(row[0])
+                z = (md0 - md1) / max(np.hypot(sd0, sd1), 1e-12)
+                line(f"    {who} - pomdp_py: discounted {md0 - md1:+.2f} ({z:+.2f} combined "
+                     f"s.e.); rate ratio {row[3] / theirs[3]:.0f}x")
 
 
 def main(argv=None) -> int:

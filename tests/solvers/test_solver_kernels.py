@@ -44,14 +44,16 @@ def test_despot_kernel_equals_twin(model, policy, lower):
 
 
 @needs_numba
+@pytest.mark.parametrize("n_init", [0, 1])
 @pytest.mark.parametrize("model", [Tiger(), classic_tiger(), TableModel(seed=1)],
                          ids=["tiger", "classic", "table"])
-def test_pomcp_kernel_equals_twin(model):
+def test_pomcp_kernel_equals_twin(model, n_init):
     tab = TabularModel.build(model)
     out = []
     for compiled in (True, False):
         p = TabularPomcp(model, PomcpConfig(trials=150, time_per_move=None, depth=15, c=50,
-                                            particles=100), tab, RandomPolicy(), compiled=compiled)
+                                            particles=100, n_init=n_init, v_init=-3.0), tab,
+                         RandomPolicy(), compiled=compiled)
         a = p.plan(ExactBelief.initial(model), np.random.default_rng(2))
         out.append((a, p.stats.simulations, p.stats.nodes, p.qN[:p.vfirst.max() + model.num_actions].tolist(),
                     np.round(p.qV[:model.num_actions * 4], 9).tolist()))

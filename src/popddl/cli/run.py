@@ -40,7 +40,8 @@ def _tabular(model, engine: str):
 def make_planner(model, solver: str, *, gamma: float, time_per_move, trials, depth: int,
                  scenarios: int, rollout_depth: int, lambda_: float, xi: float,
                  upper: str, rollout: str, r_max, c: float, horizon: int, seed: int,
-                 debug: bool = False, engine: str = "auto", lower: str = "rollout"):
+                 debug: bool = False, engine: str = "auto", lower: str = "rollout",
+                 n_init: int = 0, v_init: float = 0.0):
     """A planner factory for :func:`popddl.solvers.simulate.run_episodes`.
 
     ``engine``: ``kernel`` runs DESPOT / POMCP in :mod:`popddl.solvers.kernels` on the
@@ -71,7 +72,7 @@ def make_planner(model, solver: str, *, gamma: float, time_per_move, trials, dep
         from popddl.solvers.pomcp import Pomcp, PomcpConfig
 
         cfg = PomcpConfig(c=c, depth=depth, gamma=gamma, time_per_move=time_per_move,
-                          trials=trials)
+                          trials=trials, n_init=n_init, v_init=v_init)
         if tab is not None:
             from popddl.solvers.tabular import TabularPomcp
 
@@ -132,6 +133,10 @@ def make_planner(model, solver: str, *, gamma: float, time_per_move, trials, dep
 @click.option("--r-max", type=float, default=None, help="Reward bound for --upper trivial.")
 @click.option("--c", "c", type=float, default=10.0, show_default=True,
               help="POMCP exploration constant.")
+@click.option("--n-init", type=click.IntRange(min=0), default=0, show_default=True,
+              help="POMCP: pseudo-visits of a new action node (0: untried actions first).")
+@click.option("--v-init", type=float, default=0.0, show_default=True,
+              help="POMCP: value of those pseudo-visits.")
 @click.option("--horizon", type=click.IntRange(min=1), default=90, show_default=True,
               help="Horizon of --solver exact.")
 @click.option("--belief", type=click.Choice(["auto", "exact", "particle"]), default="auto",
@@ -142,8 +147,8 @@ def make_planner(model, solver: str, *, gamma: float, time_per_move, trials, dep
 @click.option("--json", "as_json", is_flag=True, help="Print the summary as one JSON object.")
 @click.option("--verbose", is_flag=True, help="Print every step.")
 def run(domain, problem, solver, episodes, seed, time_per_move, trials, gamma, max_steps, D,
-        K, rollout_depth, lambda_, xi, upper, rollout, lower, engine, debug, r_max, c, horizon,
-        belief, particles, dialect, as_json, verbose):
+        K, rollout_depth, lambda_, xi, upper, rollout, lower, engine, debug, r_max, c, n_init,
+        v_init, horizon, belief, particles, dialect, as_json, verbose):
     from popddl.solvers.simulate import run_episodes
 
     if time_per_move is not None and trials is not None:
@@ -155,7 +160,7 @@ def run(domain, problem, solver, episodes, seed, time_per_move, trials, gamma, m
                            trials=trials, depth=D, scenarios=K, rollout_depth=rollout_depth,
                            lambda_=lambda_, xi=xi, upper=upper, rollout=rollout, r_max=r_max,
                            c=c, horizon=horizon, seed=seed, debug=debug, engine=engine,
-                           lower=lower)
+                           lower=lower, n_init=n_init, v_init=v_init)
 
     def on_step(tr):
         click.echo(f"episode {tr.episode} step {tr.step}: {tr.action_name} -> "

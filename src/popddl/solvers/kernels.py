@@ -421,8 +421,11 @@ def pomcp_rehash(hq, ho, hv, nq2, no2, nv2):
 
 @_jit
 def pomcp_simulations(n_sims, base, particles, vN, vfirst, qN, qV, hq, ho, hv, cnt, nxt, cum,
-                      rew, oid, ocum, term, app, policy, depth_max, gamma, c):
-    """Run ``n_sims`` simulations; the caller guarantees room for ``n_sims`` new nodes."""
+                      rew, oid, ocum, term, app, policy, depth_max, gamma, c, n_init, v_init):
+    """Run ``n_sims`` simulations; the caller guarantees room for ``n_sims`` new nodes.
+
+    ``n_init`` prior visits at value ``v_init`` seed every new action node (and ``n_init``
+    every new history node); with ``n_init == 0`` untried actions go first instead."""
     A = nxt.shape[1]
     path_q = np.empty(depth_max + 1, dtype=np.int64)
     path_v = np.empty(depth_max + 1, dtype=np.int64)
@@ -440,8 +443,8 @@ def pomcp_simulations(n_sims, base, particles, vN, vfirst, qN, qV, hq, ho, hv, c
             if first < 0:
                 vfirst[v] = cnt[P_NQ]
                 for a in range(A):
-                    qN[cnt[P_NQ] + a] = 0
-                    qV[cnt[P_NQ] + a] = 0.0
+                    qN[cnt[P_NQ] + a] = n_init
+                    qV[cnt[P_NQ] + a] = v_init
                 cnt[P_NQ] += A
                 # rollout from the new leaf on this simulation's streams
                 disc = 1.0
@@ -457,10 +460,11 @@ def pomcp_simulations(n_sims, base, particles, vN, vfirst, qN, qV, hq, ho, hv, c
                     ss = s2
                 break
             best = -1
-            for a in range(A):
-                if app[s, a] and qN[first + a] == 0:
-                    best = a
-                    break
+            if n_init == 0:
+                for a in range(A):
+                    if app[s, a] and qN[first + a] == 0:
+                        best = a
+                        break
             if best < 0:
                 logn = np.log(max(vN[v], 1))
                 best_u = -np.inf
@@ -490,7 +494,7 @@ def pomcp_simulations(n_sims, base, particles, vN, vfirst, qN, qV, hq, ho, hv, c
                 ho[i] = o
                 hv[i] = cnt[P_NV]
                 vfirst[cnt[P_NV]] = -1
-                vN[cnt[P_NV]] = 0
+                vN[cnt[P_NV]] = n_init
                 cnt[P_NV] += 1
                 cnt[P_HASH_USED] += 1
             v = hv[i]

@@ -1,7 +1,8 @@
 """POMCP: Monte-Carlo tree search over histories (Silver and Veness, NeurIPS 2010).
 
 Each simulation samples a start state from the root belief, descends the history tree
-choosing actions by UCB1 (Q(h,a) + c sqrt(log N(h) / N(h,a)), untried actions first),
+choosing actions by UCB1 (Q(h,a) + c sqrt(log N(h) / N(h,a)); untried actions first, or
+N_init pseudo-visits at V_init on every new node),
 adds one node per simulation and estimates its value by a rollout of the default policy.
 The tree is parallel numpy arrays (visit counts and values per action node); the map from
 (action node, observation) to child is a dict, since observations arrive one at a time.
@@ -29,6 +30,16 @@ class PomcpConfig:
     time_per_move: float | None = 1.0
     trials: int | None = None  # simulations per decision
     particles: int = 1000  # root particles sampled from the belief
+    # Silver and Veness's N_init(h, a) and V_init(h, a): a new action node starts with
+    # n_init pseudo-visits at value v_init (pomdp_py's POUCT defaults are 1 and 0). With
+    # n_init = 0, untried actions are taken first instead. A prior above the returns the
+    # rollouts see keeps UCB exploring when c is small against their spread.
+    n_init: int = 0
+    v_init: float = 0.0
+
+    def __post_init__(self):
+        if self.n_init < 0:
+            raise ValueError(f"PomcpConfig.n_init must be >= 0, not {self.n_init}")
 
 
 @dataclass
@@ -58,6 +69,7 @@ class Pomcp:
         self.children: dict[tuple[int, int], int] = {}
         self.nv = 1
         self.nq = 0
+        self.vN[0] = cfg.n_init
         self._expand(0)
         budget_sims = cfg.trials
         deadline = None if cfg.time_per_move is None else t0 + cfg.time_per_move
@@ -87,7 +99,7 @@ class Pomcp:
         A = self.model.num_actions
         first = self.vfirst[0]
         n = self.qN[first:first + A]
-        v = np.where(n > 0, self.qV[first:first + A], -np.inf)
+        v = np.where(n > self.config.n_init, self.qV[first:first + A], -np.inf)
         return int(np.argmax(v))
 
     # ---------------------------------------------------------------------------------
@@ -97,6 +109,8 @@ class Pomcp:
             self.qN = np.concatenate([self.qN, np.zeros_like(self.qN)])
             self.qV = np.concatenate([self.qV, np.zeros_like(self.qV)])
         self.vfirst[v] = self.nq
+        self.qN[self.nq:self.nq + A] = self.config.n_init
+        self.qV[self.nq:self.nq + A] = self.config.v_init
         self.nq += A
 
     def _new_vnode(self) -> int:
@@ -104,6 +118,7 @@ class Pomcp:
             self.vN = np.concatenate([self.vN, np.zeros_like(self.vN)])
             self.vfirst = np.concatenate([self.vfirst, np.full_like(self.vfirst, -1)])
         v = self.nv
+        self.vN[v] = self.config.n_init
         self.nv += 1
         return v
 
@@ -126,7 +141,7 @@ class Pomcp:
                 break
             ok = model.applicable(s)[0]
             n = self.qN[first:first + A]
-            untried = np.flatnonzero(ok & (n == 0))
+            untried = np.flatnonzero(ok & (n == 0)) if cfg.n_init == 0 else ()
             if len(untried):
                 a = int(untried[0])
             else:

@@ -332,6 +332,12 @@ class TabularPomcp(_KernelUser):
         hv = np.zeros(2 * cap, dtype=np.int64)
         cnt = np.zeros(4, dtype=np.int64)
         cnt[K_.P_NV] = 1
+        # the root is expanded up front, so every simulation passes through it
+        vN[0] = cfg.n_init
+        vfirst[0] = 0
+        qN[:A] = cfg.n_init
+        qV[:A] = cfg.v_init
+        cnt[K_.P_NQ] = A
         sims = self._fn("pomcp_simulations")
         rehash = self._fn("pomcp_rehash")
         deadline = None if cfg.time_per_move is None else t0 + cfg.time_per_move
@@ -356,7 +362,7 @@ class TabularPomcp(_KernelUser):
                 hq, ho, hv = hq2, ho2, hv2
             sims(todo, base, particles, vN, vfirst, qN, qV, hq, ho, hv, cnt, tab.nxt, tab.cum,
                  tab.rew, tab.oid, tab.ocum, tab.term, tab.app, self.policy_code, cfg.depth,
-                 cfg.gamma, cfg.c)
+                 cfg.gamma, cfg.c, cfg.n_init, cfg.v_init)
             if cfg.trials is not None and cnt[K_.P_SIMS] >= cfg.trials:
                 break
             if deadline is None:
@@ -383,7 +389,7 @@ class TabularPomcp(_KernelUser):
         if first < 0:
             return 0
         n = self.qN[first:first + A]
-        return int(np.argmax(np.where(n > 0, self.qV[first:first + A], -np.inf)))
+        return int(np.argmax(np.where(n > self.config.n_init, self.qV[first:first + A], -np.inf)))
 
 
 def _resize(arr: np.ndarray, n: int, fill) -> np.ndarray:
