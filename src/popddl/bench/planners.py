@@ -3,13 +3,22 @@
 DESPOT's upper bound is the fully observable MDP value when the model can enumerate its
 reachable states (sound and tight: knowing the state never hurts), else the trivial bound
 ``r_max`` per remaining step with ``r_max`` the success reward.
+
+The default (rollout) policy is :class:`BeliefQMDPRollout`: it acts on what the agent could
+know at each rollout step (the scenarios that share its history, and the facts it sees for
+certain), never on a scenario's hidden facts. An earlier policy read the scenario's state
+(the MDP action with probability 0.9); such rollouts play omnisciently, so every action
+but ``report_completion`` was valued as if the hidden facts were known afterwards, looking
+was worth nothing, and the agent reported on 80%-sure beliefs or dithered with cheap
+reversible moves (``docs/bench.md``, "The default policy").
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from popddl.diagnostics import PopddlError
+from popddl.diagnostics import PopddlError, error
+from popddl.solvers.despot import Despot
 
 
 def make_despot(
@@ -25,10 +34,17 @@ def make_despot(
     state_limit: int = 200_000,
     exploit: float | None = 0.9,
     useful_only: bool = True,
+    rollout: str = "belief",
 ):
+    """DESPOT for ``model``. ``rollout`` picks the default policy: ``"belief"``
+    (:class:`BeliefQMDPRollout`, the default), ``"mdp-exploit"`` (the MDP action for the
+    scenario's true state with probability ``exploit``, the earlier default; kept to
+    reproduce old figures) or ``"random"``."""
     from popddl.solvers.bounds import MDPUpperBound, TrivialUpperBound
-    from popddl.solvers.despot import Despot, DespotConfig
+    from popddl.solvers.despot import DespotConfig
 
+    if rollout not in ROLLOUTS:
+        raise ValueError(f"rollout must be one of {', '.join(ROLLOUTS)}, not {rollout!r}")
     config = DespotConfig(
         K=K,
         D=D,
@@ -45,11 +61,182 @@ def make_despot(
             upper = None
     if upper is None:
         upper = TrivialUpperBound(r_max, gamma)
-    policy = (
-        MDPExploitPolicy(upper, exploit) if exploit and isinstance(upper, MDPUpperBound) else None
-    )
-    despot = Despot(model, config, upper, policy)
+    mdp = isinstance(upper, MDPUpperBound)
+    if rollout == "belief" and mdp:
+        despot = GroupRolloutDespot(model, config, upper, BeliefQMDPRollout(model, upper, gamma))
+    else:
+        policy = (
+            MDPExploitPolicy(upper, exploit)
+            if rollout == "mdp-exploit" and exploit and mdp
+            else None
+        )
+        despot = Despot(model, config, upper, policy)
     return UsefulActionPlanner(despot, model) if useful_only else despot
+
+
+ROLLOUTS = ("belief", "mdp-exploit", "random")
+
+
+def hidden_atom_mask(model) -> np.ndarray:
+    """``uint64 (state_words,)``: the atoms the agent does not see for certain.
+
+    A predicate is partially observable when the model declares an observable
+    ``obs_<predicate>`` (the learner's naming, also the reference domain's); its atoms are
+    hidden, every other atom is seen after each step (the closed loop conditions the belief
+    on it). A model without atom or observable names hides everything (nothing is assumed
+    visible).
+    """
+    words = model.state_words
+    atoms = getattr(model, "atom_names", None)
+    observables = getattr(model, "observable_names", None)
+    if atoms is None or observables is None:
+        return np.full(words, np.uint64(0xFFFFFFFFFFFFFFFF), dtype=np.uint64)
+    hidden = set()
+    for name in observables:
+        head = name.strip("()").split()[0] if name.strip("()") else ""
+        if head.startswith("obs_"):
+            hidden.add(head[4:])
+    mask = np.zeros(words, dtype=np.uint64)
+    for i, name in enumerate(atoms):
+        parts = name.strip("()").split()
+        if parts and parts[0] in hidden:
+            mask[i // 64] |= np.uint64(1) << np.uint64(i % 64)
+    return mask
+
+
+class BeliefQMDPRollout:
+    """Default policy that acts only on what the agent could know (a QMDP policy tracked
+    on DESPOT's scenarios).
+
+    At each rollout step the scenarios of one new belief node are grouped by their history
+    in the rollout: the observations the model gave so far and the facts the robot sees
+    for certain (every atom not of a partially observable predicate). All scenarios of a
+    group take the same action, ``argmax_a sum_{s in group} Q_MDP(s, a)``: the fully
+    observable action values averaged over the group's belief. So a group reports
+    completion only when the goal holds in enough of its scenarios to pay (+500 against
+    -100), and a block hidden in one scenario is not fetched in that scenario alone. The
+    action is a function of the history, so the rollout value is the value of a real policy
+    (a lower bound up to sampling), unlike rollouts that read each scenario's hidden facts.
+
+    QMDP never chooses an action for its information alone (knowing the state never
+    hurts, so ``Q_MDP`` prices a look at its cost only); the search tree above the rollouts,
+    which branches on observations, is what values looking.
+    """
+
+    name = "belief-qmdp"
+
+    def __init__(self, model, bound, gamma: float):
+        from popddl.solvers.tabular import TabularModel
+
+        # Rollouts step on tables of the unadapted model (fast gathers instead of one
+        # model.step per distinct action); online adaptation's extra no-effect
+        # probability is applied on top in the rollout, so they follow the adapted model.
+        inner = getattr(model, "inner", model)
+        self.tab = tab = TabularModel.build(inner)
+        ids = bound.index.lookup(tab.index.states)
+        v = np.where(ids >= 0, bound.v[np.maximum(ids, 0)], 0.0)
+        live_next = np.where(tab.term[tab.nxt], 0.0, v[tab.nxt])
+        q = np.sum(tab.prob * (tab.rew + gamma * live_next), axis=2)
+        q[tab.term] = 0.0
+        self.q = q
+        # An adapted no-op pays the action's cost: its least rewarding outcome's reward.
+        self.cost = np.where(tab.prob > 0, tab.rew, np.inf).min(axis=2)
+        self.hidden = hidden_atom_mask(model)
+        # What the robot sees of each state, as a small class id.
+        seen = tab.index.states & ~self.hidden[None, :]
+        _, vis = np.unique(seen, axis=0, return_inverse=True)
+        self.visible = vis.reshape(-1).astype(np.uint64)
+
+    def _noop(self, model) -> np.ndarray:
+        """Per action, the adapted extra probability of no effect (0 without adaptation)."""
+        out = np.zeros(self.q.shape[1])
+        for a, p in getattr(model, "noop", {}).items():
+            out[a] = p
+        return out
+
+    def rollout(self, model, states, seeds, owner, start: int, steps: int, gamma: float):
+        """Discounted return from each scenario (``seeds[i, start + t]`` its streams);
+        ``owner[i]`` is the belief node scenario ``i`` belongs to."""
+        from popddl.model.random import mix64, uniforms
+        from popddl.solvers.policies import POLICY_DRAW
+
+        n = len(states)
+        values = np.zeros(n)
+        if steps <= 0 or n == 0:
+            return values
+        tab = self.tab
+        ids_all = tab.index.lookup(np.ascontiguousarray(states, dtype=np.uint64))
+        if np.any(ids_all < 0):
+            # The MDP bound cannot value such a state either (it raises the same error).
+            raise error("R014", "state outside the reachable set in the default policy")
+        alive = np.flatnonzero(~tab.term[ids_all])
+        ids = ids_all[alive]
+        noop = self._noop(model)
+        k_out = tab.cum.shape[2] - 1
+        k_obs = tab.ocum.shape[2] - 1
+        # A history is a 64-bit hash of (node, facts seen and observations so far);
+        # collisions are as unlikely as the state index's.
+        history = mix64(np.asarray(owner, dtype=np.uint64)[alive] + np.uint64(1))
+        discount = 1.0
+        with np.errstate(over="ignore"):
+            for t in range(steps):
+                if len(alive) == 0:
+                    break
+                key = mix64(history ^ mix64(self.visible[ids] + np.uint64(7)))
+                order = np.argsort(key, kind="stable")
+                sk = key[order]
+                first = np.r_[True, sk[1:] != sk[:-1]]
+                group = np.empty(len(key), dtype=np.int64)
+                group[order] = np.cumsum(first) - 1
+                totals = np.add.reduceat(self.q[ids[order]], np.flatnonzero(first), axis=0)
+                acts = np.argmax(totals, axis=1)[group]
+                u = uniforms(seeds[alive, start + t], 3, offset=POLICY_DRAW + 1)
+                j = np.minimum((u[:, :1] >= tab.cum[ids, acts]).sum(axis=1), k_out)
+                nxt = tab.nxt[ids, acts, j]
+                rew = tab.rew[ids, acts, j]
+                stay = (u[:, 2] < noop[acts]) & tab.app[ids, acts]
+                if stay.any():
+                    nxt = np.where(stay, ids, nxt)
+                    rew = np.where(stay, self.cost[ids, acts], rew)
+                o = np.minimum((u[:, 1:2] >= tab.ocum[nxt, acts]).sum(axis=1), k_obs)
+                obs = tab.oid[nxt, acts, o]
+                values[alive] += discount * rew
+                discount *= gamma
+                history = mix64(key ^ mix64(obs.astype(np.uint64) + np.uint64(13)))
+                keep = ~tab.term[nxt]
+                alive, ids, history = alive[keep], nxt[keep], history[keep]
+        return values
+
+
+class GroupRolloutDespot(Despot):
+    """DESPOT whose default-policy rollouts know which belief node each scenario belongs
+    to, so :class:`BeliefQMDPRollout` can group scenarios by history. Only ℓ0's rollout
+    differs from :class:`popddl.solvers.despot.Despot`; μ0 and the search are unchanged."""
+
+    def _init_bounds(self, nodes: np.ndarray) -> None:
+        t, cfg = self.tree, self.config
+        v = t.v
+        depth = int(v["depth"][nodes[0]])  # nodes created together share a depth
+        starts, counts = v["start"][nodes], v["count"][nodes]
+        rows = np.concatenate([np.arange(s, s + c) for s, c in zip(starts, counts, strict=True)])
+        states, ids = t.states[rows], t.ids[rows]
+        steps = min(cfg.rollout_depth, cfg.D - depth)
+        owner = np.repeat(np.arange(len(nodes)), counts)
+        lower_each = self.policy.rollout(
+            self.model, states, self.seeds[ids], owner, depth, steps, cfg.gamma
+        )
+        upper_each = self.upper.values(states, cfg.D - depth)
+        scale = self._discount[depth] / cfg.K
+        lower = scale * np.bincount(owner, weights=lower_each, minlength=len(nodes))
+        upper = scale * np.bincount(owner, weights=upper_each, minlength=len(nodes))
+        v["default"][nodes] = lower
+        v["lower"][nodes] = lower
+        v["uupper"][nodes] = np.maximum(upper, lower)
+        if depth >= cfg.D:  # truncated: nothing more to learn below the search depth
+            v["upper"][nodes] = lower
+            v["uupper"][nodes] = lower
+        else:
+            v["upper"][nodes] = np.maximum(lower, upper - cfg.lambda_)
 
 
 class MDPExploitPolicy:
