@@ -266,6 +266,7 @@ def run_trial(job, artifacts: dict) -> EpisodeResult:
             gamma=s.get("gamma", 0.99),
             exploit=s.get("exploit", 0.9),
             useful_only=s.get("useful_only", True),
+            rollout=s.get("rollout", "belief"),
         )
     particles = s.get("particles", max(s["K"], 1000))
     agent = Agent(model, ParticleBelief.initial(model, particles, rng), planner, rng)

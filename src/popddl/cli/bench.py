@@ -38,6 +38,14 @@ def _split(values: tuple[str, ...]) -> list[str] | None:
     type=click.FloatRange(0.0, 1.0, min_open=True),
     help="the planner's discount (results are scored undiscounted)",
 )
+@click.option(
+    "--rollout",
+    default="belief",
+    show_default=True,
+    type=click.Choice(["belief", "mdp-exploit", "random"]),
+    help="DESPOT's default policy: belief (acts on what the agent knows), mdp-exploit "
+    "(the earlier policy that reads the scenario's hidden state), random",
+)
 @click.option("--workers", default=None, type=int, help="processes (default: min(2, cores))")
 @click.option("--no-figure", is_flag=True, help="skip the figure")
 @click.option(
@@ -59,6 +67,7 @@ def bench(
     time_per_move,
     K,
     gamma,
+    rollout,
     workers,
     no_figure,
     no_adapt,
@@ -82,7 +91,7 @@ def bench(
         time_per_move=time_per_move,
         K=K,
         gamma=gamma,
-        extra={"adapt": not no_adapt},
+        extra={"adapt": not no_adapt, "rollout": rollout},
     )
     if workers is not None:
         config.workers = max(1, workers)
