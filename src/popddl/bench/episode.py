@@ -267,6 +267,8 @@ def run_trial(job, artifacts: dict) -> EpisodeResult:
             exploit=s.get("exploit", 0.9),
             useful_only=s.get("useful_only", True),
             rollout=s.get("rollout", "belief"),
+            step_limit=task.step_limit,
+            defer_report=s.get("defer_report", True),
         )
     particles = s.get("particles", max(s["K"], 1000))
     agent = Agent(model, ParticleBelief.initial(model, particles, rng), planner, rng)

@@ -35,11 +35,15 @@ def make_despot(
     exploit: float | None = 0.9,
     useful_only: bool = True,
     rollout: str = "belief",
+    step_limit: int | None = None,
+    defer_report: bool = True,
 ):
     """DESPOT for ``model``. ``rollout`` picks the default policy: ``"belief"``
     (:class:`BeliefQMDPRollout`, the default), ``"mdp-exploit"`` (the MDP action for the
     scenario's true state with probability ``exploit``, the earlier default; kept to
-    reproduce old figures) or ``"random"``."""
+    reproduce old figures) or ``"random"``. ``step_limit`` (the episode's, when known)
+    lets the root rules of :class:`UsefulActionPlanner` report on the last step;
+    ``defer_report=False`` drops its second rule (the earlier behaviour)."""
     from popddl.solvers.bounds import MDPUpperBound, TrivialUpperBound
     from popddl.solvers.despot import DespotConfig
 
@@ -71,7 +75,9 @@ def make_despot(
             else None
         )
         despot = Despot(model, config, upper, policy)
-    return UsefulActionPlanner(despot, model) if useful_only else despot
+    if not useful_only:
+        return despot
+    return UsefulActionPlanner(despot, model, step_limit=step_limit, defer_report=defer_report)
 
 
 ROLLOUTS = ("belief", "mdp-exploit", "random")
@@ -299,29 +305,82 @@ def action_is_useful(model, states, action: int, rng, samples: int = 128) -> boo
     return False
 
 
-class UsefulActionPlanner:
-    """DESPOT, never choosing an action that can neither change the state nor inform.
+def action_ends_episode(model, states, action: int, rng, samples: int = 128) -> bool:
+    """Does ``action`` end the episode in every sampled state (``report_completion``)?"""
+    from popddl.model.random import draw_seeds
 
-    With rollouts that read the scenario state, looking again at a cup whose content the
-    belief already knows is valued like any step followed by omniscient play, which can beat
-    reporting; the agent would then look forever. Such an action's true value is just its
-    cost, so it is skipped in favour of the best-valued useful root action.
+    s = states[:samples]
+    if len(s) == 0:
+        return False
+    return bool(np.all(model.step(s, action, draw_seeds(rng, len(s))).terminal))
+
+
+class UsefulActionPlanner:
+    """DESPOT with two rules on the root decision.
+
+    **Useful actions only.** An action that can neither change the state nor inform (looking
+    again at a cup whose content the belief already knows) is worth just its cost; it is
+    skipped in favour of the best-valued useful root action.
+
+    **End the episode only when the search proves it best.** DESPOT picks the root action
+    with the largest lower bound. An action that ends the episode (``report_completion``)
+    has an exact value, every other action only a default-policy lower bound, which is
+    loose after the few trials a 0.15 s budget allows; so the comparison is biased toward
+    stopping, and the agent reported on 58%-sure beliefs when acting on was worth more.
+    Reporting is irreversible while any other action keeps it available one step later, so
+    the agent reports only when no other useful action's *upper* bound (the value with the
+    hidden state revealed after it, tightened by the search) exceeds the report's value;
+    otherwise it takes the best other useful action by lower bound. With ``step_limit``
+    known, the rule is lifted on the last step, where reporting is the only chance left.
     """
 
-    def __init__(self, despot, model, samples: int = 128):
+    def __init__(
+        self,
+        despot,
+        model,
+        samples: int = 128,
+        step_limit: int | None = None,
+        defer_report: bool = True,
+    ):
         self.despot = despot
         self.model = model
         self.samples = samples
+        self.step_limit = step_limit
+        self.defer_report = defer_report
+        self.steps = 0
         self.skipped = 0
+        self.deferred = 0  # reports put off because another action might still be better
 
     def plan(self, belief, rng):
         action = self.despot.plan(belief, rng)
+        self.steps += 1
         states = belief.sample(self.samples, rng)
-        if action_is_useful(self.model, states, action, rng, self.samples):
-            return action
         values = self.despot.root_action_values()
+
+        def useful(a):
+            return action_is_useful(self.model, states, a, rng, self.samples)
+
+        last_step = self.step_limit is not None and self.steps >= self.step_limit
+        if (
+            self.defer_report
+            and not last_step
+            and action in values
+            and action_ends_episode(self.model, states, action, rng, self.samples)
+        ):
+            exact = values[action][0]
+            rivals = [
+                (lo, a)
+                for a, (lo, up) in values.items()
+                if a != action and up > exact + 1e-9 and useful(a)
+            ]
+            if rivals:
+                self.deferred += 1
+                return max(rivals)[1]
+            return action
+        if useful(action):
+            return action
         for a, _ in sorted(values.items(), key=lambda kv: -kv[1][0]):
-            if a != action and action_is_useful(self.model, states, a, rng, self.samples):
+            if a != action and useful(a):
                 self.skipped += 1
                 return a
         return action
