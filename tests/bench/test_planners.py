@@ -138,3 +138,54 @@ def test_an_83_percent_belief_is_checked_not_reported_or_dithered_over():
             seed,
             model.action_name(action),
         )
+
+
+class _FixedRoot:
+    """A stand-in search whose root values are given, to test the root rules alone."""
+
+    def __init__(self, choice, values):
+        self.choice, self.values = choice, values
+
+    def plan(self, belief, rng):
+        return self.choice
+
+    def root_action_values(self):
+        return self.values
+
+
+def _tiger_decision(values, step_limit=None, steps_before=0):
+    from popddl.bench.planners import UsefulActionPlanner
+
+    model = Tiger()
+    rng = np.random.default_rng(0)
+    planner = UsefulActionPlanner(_FixedRoot(OPEN_LEFT, values), model, step_limit=step_limit)
+    planner.steps = steps_before
+    return planner.plan(ParticleBelief.initial(model, 100, rng), rng), planner
+
+
+def test_an_episode_ending_action_waits_until_no_rival_could_beat_it():
+    # Opening a door ends Tiger's episode; its value (3) is exact, listening's is not yet
+    # known (lower -5, upper 9): the agent listens rather than commit.
+    action, planner = _tiger_decision({LISTEN: (-5.0, 9.0), OPEN_LEFT: (3.0, 3.0)})
+    assert action == LISTEN and planner.deferred == 1
+    # Once the search has brought listening's upper bound below the door's value, it opens.
+    action, planner = _tiger_decision({LISTEN: (-5.0, 2.0), OPEN_LEFT: (3.0, 3.0)})
+    assert action == OPEN_LEFT and planner.deferred == 0
+
+
+def test_the_last_step_may_end_the_episode_whatever_the_bounds():
+    values = {LISTEN: (-5.0, 9.0), OPEN_LEFT: (3.0, 3.0)}
+    action, _ = _tiger_decision(values, step_limit=5, steps_before=4)
+    assert action == OPEN_LEFT
+    action, _ = _tiger_decision(values, step_limit=5, steps_before=3)
+    assert action == LISTEN
+
+
+def test_a_certain_goal_is_reported_at_once():
+    prior = [("green_drawer", "green_drawer", 1)]  # both blocks known to be together
+    model = _tabletop_model(prior)
+    rng = np.random.default_rng(0)
+    planner = make_despot(model, K=100, time_per_move=None, trials=10, gamma=0.99, step_limit=15)
+    agent = Agent(model, ParticleBelief.initial(model, 300, rng), planner, rng)
+    action, _ = agent.plan()
+    assert model.action_name(action) == "(report_completion)"
