@@ -56,7 +56,7 @@ def execute(
     model = load_model(domain, problem or domain)
     rng = np.random.default_rng(seed)
     belief = ParticleBelief.initial(model, particles, rng)
-    planner = make_despot(model, K=K, D=D, time_per_move=time_per_move)
+    planner = make_despot(model, K=K, D=D, time_per_move=time_per_move, step_limit=max_steps)
     log = run(
         model, belief, planner, source, rng, max_steps=max_steps, log_path=log_path, say=click.echo
     )

@@ -7,9 +7,16 @@ atomically after every step, so an interrupted run leaves a complete log of the 
 
 How feedback enters the belief (documented in docs/execution.md): the observed literals
 become the model's observation (``encode_observation``) when the model has observation
-rules for the action; ``success`` selects the realized effect mode when the model labels
-its modes (``success_outcomes(a)``: the modes that count as success; a failure is any
-other mode); without labels the success flag is logged but carries no evidence.
+rules for the action. ``success`` is read as *the skill changed the world* and selects the
+realized effect mode through :func:`outcome_labels`: each mode of the ground action is
+labelled ``"effect"`` if it changes some state the belief holds (where the action
+applies) and ``"no effect"`` otherwise. A reported failure selects a no-effect mode (they
+all leave every believed state unchanged, so which one does not matter); a reported
+success selects the effect mode when there is exactly one. Otherwise (several effect
+modes, such as a grasp that may succeed or spill, or no mode of the reported kind) the flag
+is logged with ``"success_evidence": false`` and the belief is not conditioned on it. A
+model may override the labels with ``success_outcomes(a)`` (the modes that count as
+success).
 """
 
 from __future__ import annotations
@@ -52,17 +59,49 @@ class ExecuteLog:
             atomic_write_text(self.path, "".join(json.dumps(r) + "\n" for r in self.records))
 
 
-def _outcome_for(model, action: int, success: bool, belief, rng) -> int | None:
-    hook = getattr(model, "success_outcomes", None)
-    if hook is None:
+def outcome_labels(model, action: int, states: np.ndarray) -> list[str] | None:
+    """``"effect"`` / ``"no effect"`` per mode of ``action``, judged on ``states`` (the
+    belief's, where the action applies): a mode has an effect if it changes one of them;
+    a mode of probability 0 in all of them is ``"impossible"``. None when the model cannot enumerate its modes or the action applies in none of them."""
+    successors = getattr(model, "successors", None)
+    if successors is None or len(states) == 0:
         return None
-    modes = list(hook(action))
-    if success:
-        return modes[0] if len(modes) == 1 else None
-    others = [
-        k for k in range(getattr(model, "num_outcomes", lambda a: 0)(action)) if k not in modes
+    ok = model.applicable(states)[:, action]
+    if not ok.any():
+        return None
+    s = states[ok]
+    nxt, probs, _ = successors(s, action)
+    changed = np.any(nxt != s[:, None, :], axis=2) & (probs > 0)
+    possible = (probs > 0).any(axis=0)
+    return [
+        ("effect" if changed[:, k].any() else "no effect") if possible[k] else "impossible"
+        for k in range(nxt.shape[1])
     ]
-    return others[0] if len(others) == 1 else None
+
+
+def _outcome_for(model, action: int, success: bool, belief, rng) -> tuple[int | None, str | None]:
+    """The realized mode a success flag implies, and its label (None: no evidence)."""
+    hook = getattr(model, "success_outcomes", None)
+    if hook is not None:
+        modes = list(hook(action))
+        if success:
+            return (modes[0], "success") if len(modes) == 1 else (None, None)
+        count = getattr(model, "num_outcomes", lambda a: 0)(action)
+        others = [k for k in range(count) if k not in modes]
+        return (others[0], "failure") if others else (None, None)
+    states = belief.sample(256, rng) if hasattr(belief, "sample") else belief.states
+    labels = outcome_labels(model, action, np.asarray(states))
+    if labels is None:
+        return None, None
+    if "effect" not in labels:
+        return None, "no effect"  # a sensing action: nothing for the flag to select
+    wanted = "effect" if success else "no effect"
+    modes = [k for k, label in enumerate(labels) if label == wanted]
+    if success and len(modes) == 1:
+        return modes[0], wanted
+    if not success and modes:
+        return modes[0], wanted
+    return None, None
 
 
 def execute(
@@ -94,7 +133,7 @@ def execute(
             say("no more feedback: stopping")
             break
         literals = [k if pos else f"not {k}" for pos, k in answer.observations]
-        outcome = _outcome_for(model, action, answer.success, agent.belief, rng)
+        outcome, label = _outcome_for(model, action, answer.success, agent.belief, rng)
         warned = len(agent.warnings)
         consulted, observation = agent.act_update(
             action,
@@ -102,6 +141,11 @@ def execute(
             lambda lits=literals: lits,
             f"step {t}",
         )
+        if outcome is None and label is None:
+            say(
+                f"  the model has no single {'effect' if answer.success else 'no-effect'} mode "
+                "for this action here: the success flag is logged, not used"
+            )
         if literals and not consulted:
             say(
                 "  the model has no observation rule for this action: the literals are logged, not used"
@@ -124,6 +168,8 @@ def execute(
                 },
                 "observation": None if observation is None else model.observation_name(observation),
                 "outcome": outcome,
+                "outcome_label": label,
+                "success_evidence": outcome is not None,
                 "belief": summary,
             }
         )
