@@ -30,8 +30,8 @@ def _tiger_policy(model=None):
 
 
 def _live_tiger_states(policy):
-    states = policy.tab.index.states
-    return states[~policy.tab.term[policy.tab.index.lookup(states)]]
+    states = policy.index.states
+    return states[~policy.term[policy.index.lookup(states)]]
 
 
 def test_one_belief_node_takes_one_action_whatever_the_hidden_state():

@@ -132,24 +132,45 @@ class BeliefQMDPRollout:
     name = "belief-qmdp"
 
     def __init__(self, model, bound, gamma: float):
-        from popddl.solvers.tabular import TabularModel
-
-        # Rollouts step on tables of the unadapted model (fast gathers instead of one
-        # model.step per distinct action); online adaptation's extra no-effect
-        # probability is applied on top in the rollout, so they follow the adapted model.
+        # Rollouts step on transition tables of the unadapted model (fast gathers instead
+        # of one model.step per distinct action); online adaptation's extra no-effect
+        # probability is applied on top, so they follow the adapted model. Observations
+        # are drawn from the model itself (tabulating them costs seconds on the oracle's
+        # model, which has observation rules after every action).
         inner = getattr(model, "inner", model)
-        self.tab = tab = TabularModel.build(inner)
-        ids = bound.index.lookup(tab.index.states)
-        v = np.where(ids >= 0, bound.v[np.maximum(ids, 0)], 0.0)
-        live_next = np.where(tab.term[tab.nxt], 0.0, v[tab.nxt])
-        q = np.sum(tab.prob * (tab.rew + gamma * live_next), axis=2)
-        q[tab.term] = 0.0
+        self.index = index = bound.index
+        states = index.states
+        S, A = len(states), model.num_actions
+        self.term = term = model.is_terminal(states)
+        self.app = model.applicable(states)
+        succ = [inner.successors(states, a) for a in range(A)]
+        k = max(p.shape[1] for _, p, _ in succ)
+        self.nxt = np.repeat(np.arange(S)[:, None, None], A * k, axis=1).reshape(S, A, k)
+        self.rew = np.zeros((S, A, k))
+        self.prob = np.zeros((S, A, k))
+        for a, (ns, p, r) in enumerate(succ):
+            ids = index.lookup(ns.reshape(-1, ns.shape[-1])).reshape(p.shape)
+            if np.any((ids < 0) & (p > 0) & ~term[:, None]):
+                raise error("R014", "successor outside the reachable set in the default policy")
+            kk = p.shape[1]
+            self.nxt[:, a, :kk] = np.where(ids < 0, np.arange(S)[:, None], ids)
+            self.rew[:, a, :kk] = r
+            self.prob[:, a, :kk] = p
+        # Cumulative outcome probabilities; padding and rounding never pick a p = 0 column.
+        cum = np.cumsum(self.prob, axis=2)
+        last = k - 1 - np.argmax((self.prob > 0)[:, :, ::-1], axis=2)
+        cum[np.arange(k)[None, None, :] >= last[:, :, None]] = 1.0
+        self.cum = cum
+        v = np.where(term, 0.0, bound.v)
+        live_next = np.where(term[self.nxt], 0.0, v[self.nxt])
+        q = np.sum(self.prob * (self.rew + gamma * live_next), axis=2)
+        q[term] = 0.0
         self.q = q
         # An adapted no-op pays the action's cost: its least rewarding outcome's reward.
-        self.cost = np.where(tab.prob > 0, tab.rew, np.inf).min(axis=2)
+        self.cost = np.where(self.prob > 0, self.rew, np.inf).min(axis=2)
         self.hidden = hidden_atom_mask(model)
         # What the robot sees of each state, as a small class id.
-        seen = tab.index.states & ~self.hidden[None, :]
+        seen = states & ~self.hidden[None, :]
         _, vis = np.unique(seen, axis=0, return_inverse=True)
         self.visible = vis.reshape(-1).astype(np.uint64)
 
@@ -170,16 +191,14 @@ class BeliefQMDPRollout:
         values = np.zeros(n)
         if steps <= 0 or n == 0:
             return values
-        tab = self.tab
-        ids_all = tab.index.lookup(np.ascontiguousarray(states, dtype=np.uint64))
+        ids_all = self.index.lookup(np.ascontiguousarray(states, dtype=np.uint64))
         if np.any(ids_all < 0):
             # The MDP bound cannot value such a state either (it raises the same error).
             raise error("R014", "state outside the reachable set in the default policy")
-        alive = np.flatnonzero(~tab.term[ids_all])
+        alive = np.flatnonzero(~self.term[ids_all])
         ids = ids_all[alive]
         noop = self._noop(model)
-        k_out = tab.cum.shape[2] - 1
-        k_obs = tab.ocum.shape[2] - 1
+        k_out = self.cum.shape[2] - 1
         # A history is a 64-bit hash of (node, facts seen and observations so far);
         # collisions are as unlikely as the state index's.
         history = mix64(np.asarray(owner, dtype=np.uint64)[alive] + np.uint64(1))
@@ -196,20 +215,24 @@ class BeliefQMDPRollout:
                 group[order] = np.cumsum(first) - 1
                 totals = np.add.reduceat(self.q[ids[order]], np.flatnonzero(first), axis=0)
                 acts = np.argmax(totals, axis=1)[group]
-                u = uniforms(seeds[alive, start + t], 3, offset=POLICY_DRAW + 1)
-                j = np.minimum((u[:, :1] >= tab.cum[ids, acts]).sum(axis=1), k_out)
-                nxt = tab.nxt[ids, acts, j]
-                rew = tab.rew[ids, acts, j]
-                stay = (u[:, 2] < noop[acts]) & tab.app[ids, acts]
+                stream = seeds[alive, start + t]
+                u = uniforms(stream, 2, offset=POLICY_DRAW + 1)
+                j = np.minimum((u[:, :1] >= self.cum[ids, acts]).sum(axis=1), k_out)
+                nxt = self.nxt[ids, acts, j]
+                rew = self.rew[ids, acts, j]
+                stay = (u[:, 1] < noop[acts]) & self.app[ids, acts]
                 if stay.any():
                     nxt = np.where(stay, ids, nxt)
                     rew = np.where(stay, self.cost[ids, acts], rew)
-                o = np.minimum((u[:, 1:2] >= tab.ocum[nxt, acts]).sum(axis=1), k_obs)
-                obs = tab.oid[nxt, acts, o]
+                obs = np.empty(len(ids), dtype=np.uint64)
+                for a in np.unique(acts):
+                    sel = np.flatnonzero(acts == a)
+                    o = model.observe(self.index.states[nxt[sel]], int(a), stream[sel])
+                    obs[sel] = np.asarray(o).astype(np.uint64)
                 values[alive] += discount * rew
                 discount *= gamma
-                history = mix64(key ^ mix64(obs.astype(np.uint64) + np.uint64(13)))
-                keep = ~tab.term[nxt]
+                history = mix64(key ^ mix64(obs + np.uint64(13)))
+                keep = ~self.term[nxt]
                 alive, ids, history = alive[keep], nxt[keep], history[keep]
         return values
 
