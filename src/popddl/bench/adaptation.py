@@ -68,7 +68,9 @@ def run_adaptation(
         atomic_write_text(path, gen.text())
         model = AdaptedModel(load_model(str(path), str(path)))
         prng = np.random.default_rng(np.random.SeedSequence([seed, 78, trial]))
-        planner = make_despot(model, time_per_move=time_per_move, gamma=gamma)
+        planner = make_despot(
+            model, time_per_move=time_per_move, gamma=gamma, step_limit=max_steps
+        )
         agent = Agent(model, ParticleBelief.initial(model, 1000, prng), planner, prng)
         env = TabletopEnvironment(world, task, RewardScheme(), HIDDEN_PREDICATES, scene_obs)
         series: dict[str, list[float]] = {}
