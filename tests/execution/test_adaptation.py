@@ -57,3 +57,17 @@ def test_agent_records_outcome_labels_into_the_adapted_model():
     agent.update(Tiger.OPEN_LEFT, StepFeedback(reward=-1.0, success=False), None)
     assert agent.adapted and agent.adapted[-1][0] == "open-left"
     assert agent.adapted[-1][1] == pytest.approx(model.success_probability(Tiger.OPEN_LEFT))
+
+
+def test_mixed_action_steps_keep_the_adapted_no_ops():
+    from popddl.solvers.policies import step_mixed
+
+    class WithStepMany(Tiger):
+        def step_many(self, states, actions, seeds):  # would bypass the adaptation
+            raise AssertionError("the wrapped model's step_many was used")
+
+    model = AdaptedModel(WithStepMany())
+    model.noop = {1: 1.0, 2: 1.0}  # opening a door never takes effect
+    states = np.array([[0], [1]], dtype=np.uint64)
+    nxt, _, _, term = step_mixed(model, states, np.array([1, 2]), np.array([5, 6], np.uint64))
+    assert np.array_equal(nxt, states) and not term.any()

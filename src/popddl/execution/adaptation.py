@@ -95,6 +95,10 @@ class AdaptedModel:
         self.noop: dict[int, float] = {}
         self.samples = samples
 
+    # A batched step over mixed actions would go to the wrapped model and skip the
+    # adapted no-ops; callers then fall back to one adapted ``step`` per action.
+    step_many = None
+
     def __getattr__(self, name):
         return getattr(self.inner, name)
 
