@@ -67,7 +67,7 @@ def make_despot(
         upper = TrivialUpperBound(r_max, gamma)
     mdp = isinstance(upper, MDPUpperBound)
     if rollout == "belief" and mdp:
-        despot = GroupRolloutDespot(model, config, upper, BeliefQMDPRollout(model, upper, gamma))
+        despot = Despot(model, config, upper, BeliefQMDPRollout(model, upper, gamma))
     else:
         policy = (
             MDPExploitPolicy(upper, exploit)
@@ -235,37 +235,6 @@ class BeliefQMDPRollout:
                 keep = ~self.term[nxt]
                 alive, ids, history = alive[keep], nxt[keep], history[keep]
         return values
-
-
-class GroupRolloutDespot(Despot):
-    """DESPOT whose default-policy rollouts know which belief node each scenario belongs
-    to, so :class:`BeliefQMDPRollout` can group scenarios by history. Only ℓ0's rollout
-    differs from :class:`popddl.solvers.despot.Despot`; μ0 and the search are unchanged."""
-
-    def _init_bounds(self, nodes: np.ndarray) -> None:
-        t, cfg = self.tree, self.config
-        v = t.v
-        depth = int(v["depth"][nodes[0]])  # nodes created together share a depth
-        starts, counts = v["start"][nodes], v["count"][nodes]
-        rows = np.concatenate([np.arange(s, s + c) for s, c in zip(starts, counts, strict=True)])
-        states, ids = t.states[rows], t.ids[rows]
-        steps = min(cfg.rollout_depth, cfg.D - depth)
-        owner = np.repeat(np.arange(len(nodes)), counts)
-        lower_each = self.policy.rollout(
-            self.model, states, self.seeds[ids], owner, depth, steps, cfg.gamma
-        )
-        upper_each = self.upper.values(states, cfg.D - depth)
-        scale = self._discount[depth] / cfg.K
-        lower = scale * np.bincount(owner, weights=lower_each, minlength=len(nodes))
-        upper = scale * np.bincount(owner, weights=upper_each, minlength=len(nodes))
-        v["default"][nodes] = lower
-        v["lower"][nodes] = lower
-        v["uupper"][nodes] = np.maximum(upper, lower)
-        if depth >= cfg.D:  # truncated: nothing more to learn below the search depth
-            v["upper"][nodes] = lower
-            v["uupper"][nodes] = lower
-        else:
-            v["upper"][nodes] = np.maximum(lower, upper - cfg.lambda_)
 
 
 class MDPExploitPolicy:

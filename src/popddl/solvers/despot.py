@@ -296,10 +296,17 @@ class Despot:
         rows = np.concatenate([np.arange(s, s + c) for s, c in zip(starts, counts, strict=True)])
         states, ids = t.states[rows], t.ids[rows]
         steps = min(cfg.rollout_depth, cfg.D - depth)
-        lower_each = rollout(self.model, self.policy, states, self.seeds[ids], depth, steps,
-                             cfg.gamma)
-        upper_each = self.upper.values(states, cfg.D - depth)
         owner = np.repeat(np.arange(len(nodes)), counts)
+        grouped = getattr(self.policy, "rollout", None)
+        if grouped is not None:
+            # a policy that acts on a node's shared history needs to know which node each
+            # scenario belongs to (owner), so it does its own rollout
+            lower_each = grouped(self.model, states, self.seeds[ids], owner, depth, steps,
+                                 cfg.gamma)
+        else:
+            lower_each = rollout(self.model, self.policy, states, self.seeds[ids], depth, steps,
+                                 cfg.gamma)
+        upper_each = self.upper.values(states, cfg.D - depth)
         scale = self._discount[depth] / cfg.K
         lower = scale * np.bincount(owner, weights=lower_each, minlength=len(nodes))
         upper = scale * np.bincount(owner, weights=upper_each, minlength=len(nodes))

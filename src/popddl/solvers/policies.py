@@ -4,6 +4,12 @@ A policy maps a batch of states and one uniform per state to actions. It must no
 more of the state than the agent could know for the rollout value to be a sound lower
 bound; the random and blind policies below use the state only to know which actions are
 applicable (the agent knows that through the precondition).
+
+A policy that acts on what a belief node's scenarios share (their history) may instead
+define ``rollout(model, states, seeds, owner, start, steps, gamma)``, returning one
+discounted value per scenario; ``owner[i]`` numbers the belief node of scenario ``i``.
+DESPOT then calls it in place of :func:`rollout` (see
+``popddl.bench.planners.BeliefQMDPRollout``).
 """
 
 from __future__ import annotations
