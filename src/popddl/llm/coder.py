@@ -274,6 +274,27 @@ def _diff(expected: dict, got: dict) -> dict:
     return {f: got.get(f) for f, v in expected.items() if got.get(f) != v}
 
 
+def _best_of(draws: int, want: dict, produce) -> tuple[bool, object]:
+    """Does one of ``draws`` calls of ``produce()`` match ``want``? Else the closest miss
+    (fewest differing fields), or the program's error."""
+    produced = None
+    for _ in range(draws):
+        try:
+            got = produce()
+        except ProgramError as exc:
+            return False, f"error: {exc}"
+        diff = _diff(want, got)
+        if not diff:
+            return True, None
+        if produced is None or len(diff) < len(produced):
+            produced = diff
+    return False, produced
+
+
+def _literals(obs: dict) -> dict:
+    return {**{f: True for f in obs["positive"]}, **{f: False for f in obs["negative"]}}
+
+
 def coverage(program: Program, records: Records, rng: np.random.Generator,
              samples: int = 20) -> Coverage:
     """How many records the program reproduces within ``samples`` draws each."""
@@ -289,36 +310,13 @@ def coverage(program: Program, records: Records, rng: np.random.Generator,
             mismatches.append({"component": kind, "record": record, "produced": produced})
 
     for rec in records.initial:
-        want = rec["state"]
-        best, produced = False, None
-        for _ in range(samples * 2):  # an initial state has the most to get right
-            try:
-                got = program.initial(sandbox)
-            except ProgramError as exc:
-                produced = f"error: {exc}"
-                break
-            diff = _diff(want, got)
-            if not diff:
-                best = True
-                break
-            if produced is None or len(diff) < len(produced):
-                produced = diff
-        tally("initial", best, {"episode": rec["episode"], "expected": want}, produced)
+        # an initial state has the most to get right: twice the draws
+        best, produced = _best_of(samples * 2, rec["state"], lambda: program.initial(sandbox))
+        tally("initial", best, {"episode": rec["episode"], "expected": rec["state"]}, produced)
     for rec in records.transitions:
-        want = rec["next_state"]
-        best, produced = False, None
-        for _ in range(samples):
-            try:
-                got = program.next_state(rec["state"], rec["action"], sandbox)
-            except ProgramError as exc:
-                produced = f"error: {exc}"
-                break
-            diff = _diff(want, got)
-            if not diff:
-                best = True
-                break
-            if produced is None or len(diff) < len(produced):
-                produced = diff
+        best, produced = _best_of(
+            samples, rec["next_state"],
+            lambda rec=rec: program.next_state(rec["state"], rec["action"], sandbox))
         tally("transition", best, rec, produced)
         try:
             value = program.reward(rec["state"], rec["action"], rec["next_state"])
@@ -328,22 +326,10 @@ def coverage(program: Program, records: Records, rng: np.random.Generator,
         tally("reward", ok, {"episode": rec["episode"], "step": rec["step"],
                              "action": rec["action"], "expected": rec["reward"]}, value)
     for rec in records.observations:
-        want = {**{f: True for f in rec["observation"]["positive"]},
-                **{f: False for f in rec["observation"]["negative"]}}
-        best, produced = False, None
-        for _ in range(samples):
-            try:
-                obs = program.observation(rec["next_state"], rec["action"], sandbox)
-            except ProgramError as exc:
-                produced = f"error: {exc}"
-                break
-            got = {**{f: True for f in obs["positive"]}, **{f: False for f in obs["negative"]}}
-            diff = _diff(want, got)
-            if not diff:
-                best = True
-                break
-            if produced is None or len(diff) < len(produced):
-                produced = diff
+        best, produced = _best_of(
+            samples, _literals(rec["observation"]),
+            lambda rec=rec: _literals(program.observation(rec["next_state"], rec["action"],
+                                                          sandbox)))
         tally("observation", best, rec, produced)
     covered = sum(v[0] for v in by.values())
     total = sum(v[1] for v in by.values())
