@@ -137,30 +137,14 @@ class BeliefQMDPRollout:
         # probability is applied on top, so they follow the adapted model. Observations
         # are drawn from the model itself (tabulating them costs seconds on the oracle's
         # model, which has observation rules after every action).
+        from popddl.solvers.tabular import transition_tables
+
         inner = getattr(model, "inner", model)
         self.index = index = bound.index
         states = index.states
-        S, A = len(states), model.num_actions
         self.term = term = model.is_terminal(states)
         self.app = model.applicable(states)
-        succ = [inner.successors(states, a) for a in range(A)]
-        k = max(p.shape[1] for _, p, _ in succ)
-        self.nxt = np.repeat(np.arange(S)[:, None, None], A * k, axis=1).reshape(S, A, k)
-        self.rew = np.zeros((S, A, k))
-        self.prob = np.zeros((S, A, k))
-        for a, (ns, p, r) in enumerate(succ):
-            ids = index.lookup(ns.reshape(-1, ns.shape[-1])).reshape(p.shape)
-            if np.any((ids < 0) & (p > 0) & ~term[:, None]):
-                raise error("R014", "successor outside the reachable set in the default policy")
-            kk = p.shape[1]
-            self.nxt[:, a, :kk] = np.where(ids < 0, np.arange(S)[:, None], ids)
-            self.rew[:, a, :kk] = r
-            self.prob[:, a, :kk] = p
-        # Cumulative outcome probabilities; padding and rounding never pick a p = 0 column.
-        cum = np.cumsum(self.prob, axis=2)
-        last = k - 1 - np.argmax((self.prob > 0)[:, :, ::-1], axis=2)
-        cum[np.arange(k)[None, None, :] >= last[:, :, None]] = 1.0
-        self.cum = cum
+        self.nxt, self.cum, self.rew, self.prob = transition_tables(inner, index, term)
         v = np.where(term, 0.0, bound.v)
         live_next = np.where(term[self.nxt], 0.0, v[self.nxt])
         q = np.sum(self.prob * (self.rew + gamma * live_next), axis=2)

@@ -42,24 +42,7 @@ class TabularModel:
         S, A = len(states), model.num_actions
         term = model.is_terminal(states)
         app = model.applicable(states)
-        succ = [model.successors(states, a) for a in range(A)]
-        k = max(p.shape[1] for _, p, _ in succ)
-        nxt = np.zeros((S, A, k), dtype=np.int64)
-        cum = np.ones((S, A, k))
-        rew = np.zeros((S, A, k))
-        prob = np.zeros((S, A, k))
-        for a, (ns, p, r) in enumerate(succ):
-            ids = index.lookup(ns.reshape(-1, ns.shape[-1])).reshape(p.shape)
-            bad = (ids < 0) & (p > 0) & ~term[:, None]
-            if bad.any():
-                raise error("R014", "successor outside the reachable set")
-            ids = np.where(ids < 0, np.arange(S)[:, None], ids)  # only terminal rows
-            kk = p.shape[1]
-            nxt[:, a, :kk] = ids
-            nxt[:, a, kk:] = ids[:, -1:]
-            rew[:, a, :kk] = r
-            prob[:, a, :kk] = p
-            cum[:, a, :kk] = _closed_cdf(p)
+        nxt, cum, rew, prob = transition_tables(model, index, term)
         oid_rows, ocum_rows = [], []
         for a in [*range(A), INIT]:
             ids, probs = _observation_table(model, states, a)
@@ -100,6 +83,34 @@ class TabularModel:
         if np.any(ids < 0):
             raise error("R015", "belief state outside the states reachable from b0")
         return ids
+
+
+def transition_tables(model, index, term: np.ndarray):
+    """``nxt, cum, rew, prob``, each ``(S, A, k)``: successor ids, closed cumulative
+    probabilities, rewards and probabilities of every outcome of every action, for the
+    states of ``index`` (``term`` their terminal flags). Rows shorter than ``k`` are padded
+    with probability 0, which sampling on ``cum`` never selects."""
+    states = index.states
+    S, A = len(states), model.num_actions
+    succ = [model.successors(states, a) for a in range(A)]
+    k = max(p.shape[1] for _, p, _ in succ)
+    nxt = np.zeros((S, A, k), dtype=np.int64)
+    cum = np.ones((S, A, k))
+    rew = np.zeros((S, A, k))
+    prob = np.zeros((S, A, k))
+    for a, (ns, p, r) in enumerate(succ):
+        ids = index.lookup(ns.reshape(-1, ns.shape[-1])).reshape(p.shape)
+        bad = (ids < 0) & (p > 0) & ~term[:, None]
+        if bad.any():
+            raise error("R014", "successor outside the reachable set")
+        ids = np.where(ids < 0, np.arange(S)[:, None], ids)  # only terminal rows
+        kk = p.shape[1]
+        nxt[:, a, :kk] = ids
+        nxt[:, a, kk:] = ids[:, -1:]
+        rew[:, a, :kk] = r
+        prob[:, a, :kk] = p
+        cum[:, a, :kk] = _closed_cdf(p)
+    return nxt, cum, rew, prob
 
 
 def _closed_cdf(p: np.ndarray) -> np.ndarray:
