@@ -1,0 +1,439 @@
+"""The sandbox's child side: the bootstrap a fresh interpreter runs before a program.
+
+This file is run as a script by ``python -I -S -B child.py`` (isolated mode, no ``site``,
+so nothing outside the standard library is importable) and is also imported by the parent
+for the frame format. It must therefore depend on the standard library only, and it never
+imports numpy: numpy's C internals (``__array_interface__`` pointers, ``ctypeslib``) would
+hand a program that escapes the restricted namespace raw memory access.
+
+Order of events in the child (see ``docs/llm.md``, "Sandbox"):
+
+1. read the setup message (limits, the throwaway directory);
+2. leave the network: ``unshare(CLONE_NEWNET)`` as root, else
+   ``unshare(CLONE_NEWUSER | CLONE_NEWNET)`` where unprivileged user namespaces exist;
+3. ``chroot`` into the empty throwaway directory (when step 2 gave the privilege), drop to
+   uid/gid 65534 when root, drop all capabilities, set no-new-privileges and non-dumpable;
+4. resource limits: CPU seconds, address space, file size 0, no new files or descriptors
+   beyond stdin/stdout/stderr, no new processes or threads, no core files;
+5. install the PEP 578 audit hook: from then on every audited operation is refused except
+   running the program's own code object and the bootstrap's per-request CPU limit;
+6. only then read the program text, run it in a namespace with a small set of builtins,
+   and answer batched calls over stdin/stdout.
+
+Frames are a 4-byte big-endian length and a UTF-8 JSON document. Numeric arrays travel as
+``{"$nd": [dtype, shape, base64 bytes]}`` (float64, int64, uint8, bool only): never pickle.
+"""
+
+from __future__ import annotations
+
+import base64
+import json
+import os
+import struct
+import sys
+
+MAX_FRAME = 1 << 30  # the parent enforces its own, smaller, cap on what it reads
+FILENAME = "<pomdp-program>"
+NOBODY = 65534
+CLONE_NEWUSER = 0x10000000
+CLONE_NEWNET = 0x40000000
+
+_TYPECODES = {"<f8": "d", "<i8": "q", "|u1": "B", "|b1": "?"}
+
+
+# ---------------------------------------------------------------------------- frames
+
+
+def encode_array(dtype: str, shape: list[int], data: bytes) -> dict:
+    return {"$nd": [dtype, list(shape), base64.b64encode(data).decode("ascii")]}
+
+
+def decode_array(value):
+    """``{"$nd": ...}`` to a flat read-only memoryview (``array.array`` creation is an
+    audited event, which the child refuses once it is locked)."""
+    dtype, shape, data = value["$nd"]
+    out = memoryview(base64.b64decode(data)).cast(_TYPECODES[dtype])
+    n = 1
+    for d in shape:
+        n *= int(d)
+    if len(out) != n:
+        raise ValueError("array data does not match its shape")
+    return out
+
+
+def pack(message) -> bytes:
+    body = json.dumps(message, separators=(",", ":"), ensure_ascii=False).encode("utf-8")
+    return struct.pack(">I", len(body)) + body
+
+
+def _read_exact(fd: int, n: int) -> bytes:
+    chunks = []
+    while n:
+        chunk = os.read(fd, min(n, 1 << 20))
+        if not chunk:
+            raise EOFError("the parent closed the pipe")
+        chunks.append(chunk)
+        n -= len(chunk)
+    return b"".join(chunks)
+
+
+def read_frame(fd: int = 0):
+    (n,) = struct.unpack(">I", _read_exact(fd, 4))
+    if n > MAX_FRAME:
+        raise ValueError("frame too large")
+    return json.loads(_read_exact(fd, n).decode("utf-8"))
+
+
+def write_frame(message, fd: int = 1) -> None:
+    data = memoryview(pack(message))
+    while data:
+        data = data[os.write(fd, data):]
+
+
+# ---------------------------------------------------------------------------- setup
+
+
+def _libc():
+    import ctypes
+
+    return ctypes, ctypes.CDLL(None, use_errno=True)
+
+
+def _leave_network(layers: dict) -> None:
+    """A new network namespace (only a loopback device, down): no route anywhere."""
+    try:
+        ctypes, libc = _libc()
+    except (ImportError, OSError) as exc:
+        layers["netns"] = f"unavailable (no ctypes: {exc})"
+        return
+    if os.geteuid() == 0 and libc.unshare(CLONE_NEWNET) == 0:
+        layers["netns"] = "yes"
+        return
+    if libc.unshare(CLONE_NEWUSER | CLONE_NEWNET) == 0:
+        layers["netns"] = "yes (in a user namespace)"
+        layers["userns"] = True
+        return
+    layers["netns"] = f"unavailable ({os.strerror(ctypes.get_errno())})"
+
+
+def _jail_and_drop(jail: str, layers: dict) -> None:
+    """chroot into the empty directory, lose root and every capability."""
+    root = os.geteuid() == 0 and not layers.get("userns")
+    try:
+        os.chroot(jail)
+        os.chdir("/")
+        layers["chroot"] = "yes"
+    except OSError as exc:
+        os.chdir(jail)
+        layers["chroot"] = f"no ({exc.strerror}); cwd is the throwaway directory"
+    if root:
+        os.setgroups([])
+        os.setgid(NOBODY)
+        os.setuid(NOBODY)
+    layers["uid"] = os.getuid()
+    try:
+        ctypes, libc = _libc()
+
+        class Header(ctypes.Structure):
+            _fields_ = [("version", ctypes.c_uint32), ("pid", ctypes.c_int)]
+
+        class Data(ctypes.Structure):
+            _fields_ = [("effective", ctypes.c_uint32), ("permitted", ctypes.c_uint32),
+                        ("inheritable", ctypes.c_uint32)]
+
+        header, data = Header(0x20080522, 0), (Data * 2)()
+        layers["capabilities"] = "none" if libc.capset(ctypes.byref(header), data) == 0 \
+            else "unchanged"
+        libc.prctl(38, 1, 0, 0, 0)  # PR_SET_NO_NEW_PRIVS
+        libc.prctl(4, 0, 0, 0, 0)  # PR_SET_DUMPABLE 0: no ptrace, no /proc/<pid> peeking
+    except (ImportError, OSError):
+        layers["capabilities"] = "unchanged (no ctypes)"
+    for name in [m for m in sys.modules if m == "_ctypes" or m.split(".")[0] == "ctypes"]:
+        del sys.modules[name]  # ctypes cannot be reached by name after this
+
+
+def _limits(limits: dict, layers: dict, keep: int) -> None:
+    import resource
+
+    os.closerange(3, keep)
+    os.closerange(keep + 1, 1 << 16)
+    set_ = resource.setrlimit
+    set_(resource.RLIMIT_CORE, (0, 0))
+    set_(resource.RLIMIT_FSIZE, (0, 0))
+    set_(resource.RLIMIT_NOFILE, (3, 3))  # stdin, stdout, stderr: nothing new
+    set_(resource.RLIMIT_AS, (limits["memory"], limits["memory"]))
+    set_(resource.RLIMIT_CPU, (limits["cpu"], limits["cpu_total"]))
+    try:
+        set_(resource.RLIMIT_NPROC, (0, 0))
+        layers["nproc"] = "0" if os.getuid() != 0 else "0 (not enforced for root)"
+    except (ValueError, OSError) as exc:
+        layers["nproc"] = f"unset ({exc})"
+
+
+def _describe(value) -> str:
+    """An audit argument in words, without running any of its methods."""
+    if isinstance(value, (str, bytes, int, float)) and not isinstance(value, bool):
+        text = repr(value)
+        return text if len(text) <= 80 else text[:77] + "..."
+    return type(value).__name__
+
+
+class Refused(Exception):
+    """Raised by the audit hook; recorded too, so catching it does not help."""
+
+
+class CallBudget(BaseException):
+    """More CPU than the budget in one call (``except Exception`` does not catch it)."""
+
+
+def _make_hook(cpu_hard: int, rlimit_cpu: int, refused: list):
+    ok_exec = FILENAME
+    compile_once = [True]  # the program text's own compile; nothing compiles after it
+
+    def hook(event, args):
+        if event == "compile" and compile_once and len(args) > 1 and args[1] == ok_exec:
+            compile_once.pop()
+            return
+        if event == "exec":
+            code = args[0] if args else None
+            if getattr(code, "co_filename", None) == ok_exec:
+                return
+        elif event == "resource.setrlimit":
+            if (len(args) == 2 and args[0] == rlimit_cpu and isinstance(args[1], tuple)
+                    and len(args[1]) == 2 and args[1][1] == cpu_hard and args[1][0] <= cpu_hard):
+                return
+        what = event if not args else f"{event}({_describe(args[0])})"
+        if len(refused) < 8:
+            refused.append(what)
+        raise Refused(f"refused by the sandbox: {what}")
+
+    return hook
+
+
+# ---------------------------------------------------------------------------- the program
+
+
+class Rng:
+    """The program's randomness: uniforms drawn by the parent from its seeded numpy
+    Generator, consumed in order (``random``, ``integers``, ``choice``)."""
+
+    __slots__ = ("_pool", "_pos", "_refill")
+
+    def __init__(self, pool, refill):
+        self._pool = pool
+        self._pos = 0
+        self._refill = refill
+
+    def random(self) -> float:
+        if self._pos >= len(self._pool):
+            self._pool = self._refill()
+            self._pos = 0
+        u = self._pool[self._pos]
+        self._pos += 1
+        return u
+
+    def integers(self, low, high=None) -> int:
+        low = int(low)
+        if high is None:
+            low, high = 0, low
+        high = int(high)
+        if high <= low:
+            raise ValueError("high <= low")
+        return min(high - 1, low + int(self.random() * (high - low)))
+
+    def choice(self, items):
+        items = list(items)
+        if not items:
+            raise ValueError("choice from an empty sequence")
+        return items[self.integers(len(items))]
+
+
+def _short(exc: BaseException) -> str:
+    try:
+        text = f"{type(exc).__name__}: {exc}"
+    except Exception:
+        text = type(exc).__name__
+    return text if len(text) <= 400 else text[:397] + "..."
+
+
+def _state(value, where):
+    if not isinstance(value, dict):
+        raise TypeError(f"{where} must return a dict of facts, not {type(value).__name__}")
+    return {str(k): bool(v) for k, v in value.items()}
+
+
+def _observation(value, where):
+    if not isinstance(value, dict) or not all(
+            isinstance(value.get(k, []), (list, tuple, set)) for k in ("positive", "negative")):
+        raise TypeError("sample_observation must return {'positive': [...], 'negative': [...]}")
+    return {"positive": [str(x) for x in value.get("positive", [])],
+            "negative": [str(x) for x in value.get("negative", [])]}
+
+
+def _reward(value, where):
+    try:
+        return float(value)
+    except (TypeError, ValueError):
+        raise TypeError(f"reward must return a number, not {_short_repr(value)}") from None
+
+
+def _short_repr(value) -> str:
+    try:
+        text = repr(value)
+    except Exception:
+        text = type(value).__name__
+    return text if len(text) <= 80 else text[:77] + "..."
+
+
+CHECKS = {"sample_initial_state": _state, "sample_next_state": _state,
+          "sample_observation": _observation, "reward": _reward}
+NEEDS_RNG = {"sample_initial_state", "sample_next_state", "sample_observation"}
+
+
+def _copy(value):
+    if isinstance(value, dict):
+        return {k: _copy(v) for k, v in value.items()}
+    if isinstance(value, list):
+        return [_copy(v) for v in value]
+    return value
+
+
+def main() -> None:
+    import builtins
+    import math
+    import resource
+    import signal
+
+    setup = read_frame()
+    limits = setup["limits"]
+    layers: dict = {}
+    _leave_network(layers)
+    devnull = os.open(os.devnull, os.O_WRONLY)
+    _jail_and_drop(setup["jail"], layers)
+    _limits(limits, layers, devnull)
+    call_sec = float(limits["call_cpu"])
+    namespace: dict = {}
+    refused: list = []
+    cpu_hard = int(limits["cpu_total"])
+    cpu_step = int(limits["cpu"])
+    getrusage, setrlimit = resource.getrusage, resource.setrlimit
+    RLIMIT_CPU, RUSAGE_SELF = resource.RLIMIT_CPU, resource.RUSAGE_SELF
+    # the per-call budget: a CPU-time timer whose handler interrupts Python code (a loop in
+    # one C call is left to the per-batch RLIMIT_CPU); it keeps firing every 50 ms, so a
+    # program that swallows the first interruption meets the next one
+    in_call = [False]
+
+    def on_timer(signum, frame):
+        if in_call[0]:
+            raise CallBudget()
+
+    signal.signal(signal.SIGPROF, on_timer)
+    signal.signal(signal.SIGXCPU, signal.SIG_DFL)
+    setitimer, ITIMER_PROF = signal.setitimer, signal.ITIMER_PROF
+    for name in ("signal", "_signal", "resource"):  # not importable by name from here on
+        sys.modules.pop(name, None)
+    sys.addaudithook(_make_hook(cpu_hard, RLIMIT_CPU, refused))
+    os.dup2(devnull, 2)  # set-up failures went to the parent; the program writes nowhere
+    os.close(devnull)
+    write_frame({"ready": True, "layers": layers})
+
+    def cpu_budget() -> None:
+        used = getrusage(RUSAGE_SELF)
+        soft = min(cpu_hard, math.ceil(used.ru_utime + used.ru_stime) + cpu_step)
+        setrlimit(RLIMIT_CPU, (soft, cpu_hard))
+
+    def run(thunk):
+        """(0, value) or (1, message, limit); ``limit`` names what stopped the call."""
+        try:
+            in_call[0] = True
+            setitimer(ITIMER_PROF, call_sec, 0.05)
+            value = thunk()
+            in_call[0] = False
+            return (0, value)
+        except CallBudget:
+            return (1, f"more than {call_sec:g} s of CPU in one call (an endless loop?)",
+                    "call")
+        except MemoryError:
+            return (1, f"memory limit reached ({limits['memory'] >> 20} MiB of address "
+                    "space): MemoryError", "memory")
+        except RecursionError as exc:
+            return (1, f"recursion limit reached: {_short(exc)}", "recursion")
+        except BaseException as exc:  # the model's code failing is a finding, not a crash
+            return (1, _short(exc), None)
+        finally:
+            in_call[0] = False
+            setitimer(ITIMER_PROF, 0, 0)
+
+    def fatal_after(result):
+        if refused:
+            return (1, f"refused by the sandbox: {refused[0]}", "refused")
+        return None
+
+    # ------------------------------------------------------------------ load
+    load = read_frame()
+    safe = {name: getattr(builtins, name) for name in load["builtins"] if hasattr(builtins, name)}
+    namespace["__builtins__"] = safe
+    try:
+        code = compile(load["code"], FILENAME, "exec")  # the one compile the hook allows
+    except (SyntaxError, ValueError) as exc:
+        write_frame({"loaded": False, "error": [1, _short(exc), None]})
+        return
+    cpu_budget()
+    result = run(lambda: exec(code, namespace))
+    stop = fatal_after(result)
+    if stop or result[0]:
+        write_frame({"loaded": False, "error": list(stop or result)})
+        return
+    missing = [f for f in CHECKS if not callable(namespace.get(f))]
+    if missing:
+        write_frame({"loaded": False, "error": [1, f"function {missing[0]} is missing", None]})
+        return
+    functions = {f: namespace[f] for f in CHECKS}
+    write_frame({"loaded": True})
+
+    # ------------------------------------------------------------------ calls
+    while True:
+        request = read_frame()
+        if request.get("op") != "call":
+            return
+        name = request["fn"]
+        fn, check = functions[name], CHECKS[name]
+        chunk = [64]
+
+        def refill():
+            write_frame({"need": chunk[0]})
+            reply = read_frame()
+            chunk[0] = min(chunk[0] * 2, 1 << 16)
+            pool = decode_array(reply["pool"]) if reply.get("pool") is not None else ()
+            if not len(pool):
+                raise ValueError("no randomness available for this call")
+            return pool
+
+        pool = decode_array(request["pool"]) if request.get("pool") else ()
+        rng = Rng(pool, refill) if name in NEEDS_RNG else None
+        cpu_budget()
+        results, stop = [], None
+        for item in request["items"]:
+            args = item["args"]
+            for _ in range(int(item.get("n", 1))):
+                call_args = [_copy(a) for a in args] + ([rng] if rng is not None else [])
+                result = run(lambda a=call_args: check(fn(*a), name))
+                stop = fatal_after(result)
+                if stop:
+                    break
+                results.append(result)
+            if stop:
+                break
+        reply = {"results": results}
+        if stop:
+            reply["stop"] = list(stop)
+        write_frame(reply)
+        if stop:
+            return
+
+
+if __name__ == "__main__":
+    try:
+        main()
+    except EOFError:
+        pass
