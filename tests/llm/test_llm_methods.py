@@ -24,6 +24,7 @@ from popddl.llm.coder import (
 )
 from popddl.llm.methods import get_method, run_llm_trial
 from popddl.llm.testing import Reply
+from popddl.sandbox import Limits
 
 from .programs import informed_program, naive_program
 
@@ -102,12 +103,17 @@ def test_program_sandbox_rules():
         "function sample_initial_state is missing", "function sample_next_state is missing",
         "function sample_observation is missing"]
     looping = naive_program().replace("return dict(state)", "while True:\n        pass")
-    program = Program(looping, line_budget=1000)
-    with pytest.raises(ProgramError, match="more than 1000 lines"):
+    program = Program(looping, limits=Limits(call_cpu_sec=0.2, cpu_sec=2, wall_sec=20))
+    with pytest.raises(ProgramError, match=r"more than 0.2 s of CPU in one call") as exc:
         program.next_state({}, {"name": "x", "args": []}, None)
+    assert exc.value.limit == "call" and exc.value.code == "M073"
+    assert program.reward({}, {}, {}) == 0.0  # one call over its budget: the next one runs
     broken = Program(naive_program().replace("return 0.0", "return 1 / 0"))
-    with pytest.raises(ProgramError, match="ZeroDivisionError"):
+    with pytest.raises(ProgramError, match="ZeroDivisionError") as exc:
         broken.reward({}, {}, {})
+    assert exc.value.limit is None and exc.value.code == "M071"
+    for p in (program, broken):
+        p.close()
 
 
 def test_goal_conditions():

@@ -25,9 +25,8 @@ from __future__ import annotations
 import ast
 import json
 import re
-import sys
+import string
 from dataclasses import dataclass, field
-from typing import Any
 
 import numpy as np
 from pydantic import BaseModel, ConfigDict
@@ -35,6 +34,7 @@ from pydantic import BaseModel, ConfigDict
 from popddl.llm.errors import llm_error
 from popddl.llm.messages import system_message, user_message
 from popddl.llm.prompts import render
+from popddl.sandbox import Limits, SandboxedProgram, SandboxStartError
 
 FUNCTIONS = ("sample_initial_state", "sample_next_state", "sample_observation", "reward")
 FILENAME = "<pomdp-program>"
@@ -53,18 +53,17 @@ def sample_observation(next_state: dict, action: dict, rng) -> dict: ...
 def reward(state: dict, action: dict, next_state: dict) -> float: ...
 '''
 
-_SAFE_BUILTINS = {
-    name: __builtins__[name] if isinstance(__builtins__, dict) else getattr(__builtins__, name)
-    for name in ("abs", "all", "any", "bool", "dict", "enumerate", "filter", "float",
-                 "frozenset", "int", "isinstance", "len", "list", "map", "max", "min", "range",
-                 "reversed", "round", "set", "sorted", "str", "sum", "tuple", "zip",
-                 "ValueError", "KeyError", "Exception")
-}
+BUILTINS = ("abs", "all", "any", "bool", "dict", "enumerate", "filter", "float", "frozenset",
+            "int", "isinstance", "len", "list", "map", "max", "min", "range", "reversed",
+            "round", "set", "sorted", "str", "sum", "tuple", "zip", "ValueError", "KeyError",
+            "Exception")
 # private attributes, and the frame/code/generator internals that lead back to our globals
 _FORBIDDEN_PREFIXES = ("_", "f_", "gi_", "cr_", "ag_", "tb_", "co_")
 _FORBIDDEN_NAMES = {"eval", "exec", "open", "compile", "globals", "locals", "vars", "getattr",
                     "setattr", "delattr", "input", "breakpoint", "help", "memoryview", "type",
-                    "object", "super", "classmethod", "staticmethod", "property"}
+                    "object", "super", "classmethod", "staticmethod", "property", "id",
+                    "format_map"}
+_DUNDER = re.compile(r"__\w+__")
 
 
 class ProgramAnswer(BaseModel):
@@ -73,30 +72,38 @@ class ProgramAnswer(BaseModel):
 
 
 class ProgramError(Exception):
-    """The program broke a rule of the sandbox, ran out of budget, or raised."""
+    """The program raised, or the sandbox stopped it: ``limit`` names what stopped it
+    (``refused``, ``cpu``, ``call``, ``wall``, ``memory``, ``recursion``, ``crash``,
+    ``protocol``, ``start``), ``None`` for the program's own exception."""
+
+    def __init__(self, message: str, limit: str | None = None):
+        super().__init__(message)
+        self.limit = limit
+
+    @property
+    def code(self) -> str:
+        """M073 when the sandbox stopped the program, M071 when the program failed."""
+        return "M073" if self.limit else "M071"
 
 
-class SandboxRng:
-    """The only randomness a program sees: a seeded Generator behind three methods."""
-
-    def __init__(self, rng: np.random.Generator):
-        self._rng = rng
-
-    def random(self) -> float:
-        return float(self._rng.random())
-
-    def integers(self, low: int, high: int | None = None) -> int:
-        return int(self._rng.integers(low, high))
-
-    def choice(self, items):
-        items = list(items)
-        if not items:
-            raise ValueError("choice from an empty sequence")
-        return items[int(self._rng.integers(len(items)))]
+def _format_fields(text: str, depth: int = 0):
+    """The replacement fields of ``text`` read as a ``str.format`` template (nested specs
+    too); nothing when it is not one."""
+    try:
+        parsed = list(string.Formatter().parse(text))
+    except ValueError:
+        return
+    for _, field_name, spec, _ in parsed:
+        if field_name is not None:
+            yield field_name
+        if spec and depth < 3:
+            yield from _format_fields(spec, depth + 1)
 
 
 def check_source(code: str) -> list[str]:
-    """Problems that keep ``code`` out of the sandbox, in words for the model."""
+    """Problems that keep ``code`` from running, in words for the model. A first filter
+    against a model's mistakes and the obvious escapes; the sandbox
+    (:mod:`popddl.sandbox`) is what holds against the rest."""
     try:
         tree = ast.parse(code, filename=FILENAME)
     except SyntaxError as exc:
@@ -111,6 +118,17 @@ def check_source(code: str) -> list[str]:
             problems.append(f"line {line}: attribute {node.attr!r} is not allowed")
         elif isinstance(node, ast.Name) and (node.id.startswith("__") or node.id in _FORBIDDEN_NAMES):
             problems.append(f"line {line}: name {node.id!r} is not allowed")
+        elif isinstance(node, ast.MatchClass):
+            # a class pattern reads attributes by name: case C(__class__=x) is x = y.__class__
+            problems += [f"line {line}: match pattern attribute {a!r} is not allowed"
+                         for a in node.kwd_attrs if a.startswith(_FORBIDDEN_PREFIXES)]
+        elif isinstance(node, ast.Constant) and isinstance(node.value, str):
+            if _DUNDER.search(node.value):
+                problems.append(f"line {line}: a string naming a special attribute "
+                                f"({_DUNDER.search(node.value)[0]!r}) is not allowed")
+            elif any("." in f for f in _format_fields(node.value)):
+                problems.append(f"line {line}: format fields that read attributes "
+                                "('{0.name}') are not allowed")
         elif isinstance(node, (ast.Global, ast.Nonlocal, ast.ClassDef, ast.AsyncFunctionDef)):
             problems.append(f"line {line}: {type(node).__name__} is not allowed")
     defined = {n.name for n in tree.body if isinstance(n, ast.FunctionDef)}
@@ -118,76 +136,73 @@ def check_source(code: str) -> list[str]:
     return problems
 
 
+def _rng(rng) -> np.random.Generator | None:
+    return getattr(rng, "_rng", rng)
+
+
 class Program:
-    """A checked program, its four functions callable under a line budget."""
+    """A program in its own sandboxed child interpreter (:mod:`popddl.sandbox`).
 
-    def __init__(self, code: str, *, line_budget: int = 20_000):
-        problems = check_source(code)
-        if problems:
-            raise ProgramError("; ".join(problems))
+    The four functions are called in batches (:meth:`batch`); the single-call methods are
+    batches of one. ``rng`` is the caller's seeded Generator: the program's own ``rng``
+    draws uniforms from it. ``check=False`` skips the AST filter (the hostile-program
+    tests use it to show that the sandbox holds on its own)."""
+
+    def __init__(self, code: str, *, limits: Limits | None = None, check: bool = True):
+        if check:
+            problems = check_source(code)
+            if problems:
+                raise ProgramError("; ".join(problems))
         self.code = code
-        self.line_budget = line_budget
-        namespace: dict[str, Any] = {"__builtins__": dict(_SAFE_BUILTINS)}
-        self._call(lambda: exec(compile(code, FILENAME, "exec"), namespace))
-        self.functions = {f: namespace[f] for f in FUNCTIONS}
-
-    def _call(self, fn):
-        budget = [self.line_budget]
-
-        def local(frame, event, arg):
-            if event == "line":
-                budget[0] -= 1
-                if budget[0] < 0:
-                    raise ProgramError(f"more than {self.line_budget} lines run in one call "
-                                       "(an endless loop?)")
-            return local
-
-        def tracer(frame, event, arg):
-            return local if frame.f_code.co_filename == FILENAME else None
-
-        old = sys.gettrace()
-        sys.settrace(tracer)
         try:
-            return fn()
-        except ProgramError:
-            raise
-        except Exception as exc:  # the model's code failing is a finding, not a crash
-            raise ProgramError(f"{type(exc).__name__}: {exc}") from None
-        finally:
-            sys.settrace(old)
+            self._box = SandboxedProgram(code, list(BUILTINS), limits)
+        except SandboxStartError as exc:
+            raise llm_error("M074", "the sandbox for model-written programs cannot start",
+                            expected="a child interpreter (see docs/llm.md, Sandbox)",
+                            found=str(exc)) from None
+        if self._box.dead is not None:
+            _, message, limit = self._box.dead
+            raise ProgramError(message, limit)
+
+    @property
+    def layers(self) -> dict:
+        return self._box.layers
+
+    def close(self) -> None:
+        self._box.close()
+
+    def batch(self, fn: str, items: list[tuple[list, int]], rng=None) -> list:
+        """One value per run of ``fn`` (each ``(args, n)`` item ``n`` times), or the
+        :class:`ProgramError` that run ended with."""
+        return [r[1] if r[0] == 0 else ProgramError(r[1], r[2])
+                for r in self._box.call(fn, items, _rng(rng))]
+
+    def best_of(self, fn: str, jobs: list[tuple[list, dict, int]], rng=None, *,
+                literals: bool = False) -> list:
+        """Per ``(args, want, n)`` job: ``("match", value)``, ``("miss", closest value)``
+        or the :class:`ProgramError` its run ended with (see
+        :meth:`popddl.sandbox.SandboxedProgram.best_of`)."""
+        return [r[1] if r[0] == 0 else ProgramError(r[1], r[2])
+                for r in self._box.best_of(fn, jobs, _rng(rng), literals=literals)]
+
+    def batch_or_raise(self, fn: str, items: list[tuple[list, int]], rng=None) -> list:
+        out = self.batch(fn, items, rng)
+        for value in out:
+            if isinstance(value, ProgramError):
+                raise value
+        return out
 
     def initial(self, rng) -> dict:
-        return self._state(self._call(lambda: self.functions["sample_initial_state"](rng)),
-                           "sample_initial_state")
+        return self.batch_or_raise("sample_initial_state", [([], 1)], rng)[0]
 
     def next_state(self, state, action, rng) -> dict:
-        return self._state(self._call(
-            lambda: self.functions["sample_next_state"](dict(state), dict(action), rng)),
-            "sample_next_state")
+        return self.batch_or_raise("sample_next_state", [([state, action], 1)], rng)[0]
 
     def observation(self, next_state, action, rng) -> dict:
-        out = self._call(lambda: self.functions["sample_observation"](
-            dict(next_state), dict(action), rng))
-        if not isinstance(out, dict) or not all(
-                isinstance(out.get(k, []), (list, tuple, set)) for k in ("positive", "negative")):
-            raise ProgramError("sample_observation must return {'positive': [...], "
-                               "'negative': [...]}")
-        return {"positive": [str(x) for x in out.get("positive", [])],
-                "negative": [str(x) for x in out.get("negative", [])]}
+        return self.batch_or_raise("sample_observation", [([next_state, action], 1)], rng)[0]
 
     def reward(self, state, action, next_state) -> float:
-        value = self._call(lambda: self.functions["reward"](dict(state), dict(action),
-                                                            dict(next_state)))
-        try:
-            return float(value)
-        except (TypeError, ValueError):
-            raise ProgramError(f"reward must return a number, not {value!r}") from None
-
-    @staticmethod
-    def _state(value, where: str) -> dict:
-        if not isinstance(value, dict):
-            raise ProgramError(f"{where} must return a dict of facts, not {type(value).__name__}")
-        return {str(k): bool(v) for k, v in value.items()}
+        return self.batch_or_raise("reward", [([state, action, next_state], 1)])[0]
 
 
 # ---------------------------------------------------------------------------------------
@@ -274,21 +289,21 @@ def _diff(expected: dict, got: dict) -> dict:
     return {f: got.get(f) for f, v in expected.items() if got.get(f) != v}
 
 
-def _best_of(draws: int, want: dict, produce) -> tuple[bool, object]:
-    """Does one of ``draws`` calls of ``produce()`` match ``want``? Else the closest miss
-    (fewest differing fields), or the program's error."""
-    produced = None
-    for _ in range(draws):
-        try:
-            got = produce()
-        except ProgramError as exc:
-            return False, f"error: {exc}"
-        diff = _diff(want, got)
-        if not diff:
-            return True, None
-        if produced is None or len(diff) < len(produced):
-            produced = diff
-    return False, produced
+def _best_of(program: Program, fn: str, jobs: list[tuple[list, dict]], draws: int, rng,
+             literals: bool = False) -> list[tuple[bool, object]]:
+    """For each ``(args, want)`` job: does one of ``draws`` runs of ``fn(*args)`` match
+    ``want``? Else the closest miss (fewest differing fields), or the program's error.
+    One batch for all jobs; the child stops drawing for a job at its first match."""
+    out = []
+    for (_, want), got in zip(jobs, program.best_of(fn, [(a, w, draws) for a, w in jobs], rng,
+                                                    literals=literals), strict=True):
+        if isinstance(got, ProgramError):
+            out.append((False, f"error: {got}"))
+        elif got[0] == "match":
+            out.append((True, None))
+        else:
+            out.append((False, _diff(want, _literals(got[1]) if literals else got[1])))
+    return out
 
 
 def _literals(obs: dict) -> dict:
@@ -297,8 +312,8 @@ def _literals(obs: dict) -> dict:
 
 def coverage(program: Program, records: Records, rng: np.random.Generator,
              samples: int = 20) -> Coverage:
-    """How many records the program reproduces within ``samples`` draws each."""
-    sandbox = SandboxRng(rng)
+    """How many records the program reproduces within ``samples`` draws each (the calls
+    go to the sandbox in batches)."""
     by: dict[str, list[int]] = {k: [0, 0] for k in
                                 ("initial", "transition", "observation", "reward")}
     mismatches: list[dict] = []
@@ -309,28 +324,29 @@ def coverage(program: Program, records: Records, rng: np.random.Generator,
         if not ok:
             mismatches.append({"component": kind, "record": record, "produced": produced})
 
-    for rec in records.initial:
-        # an initial state has the most to get right: twice the draws
-        best, produced = _best_of(samples * 2, rec["state"], lambda: program.initial(sandbox))
-        tally("initial", best, {"episode": rec["episode"], "expected": rec["state"]}, produced)
-    for rec in records.transitions:
-        best, produced = _best_of(
-            samples, rec["next_state"],
-            lambda rec=rec: program.next_state(rec["state"], rec["action"], sandbox))
-        tally("transition", best, rec, produced)
-        try:
-            value = program.reward(rec["state"], rec["action"], rec["next_state"])
+    # an initial state has the most to get right: twice the draws
+    initial = _best_of(program, "sample_initial_state",
+                       [([], rec["state"]) for rec in records.initial], samples * 2, rng)
+    for rec, (ok, produced) in zip(records.initial, initial, strict=True):
+        tally("initial", ok, {"episode": rec["episode"], "expected": rec["state"]}, produced)
+    moves = _best_of(program, "sample_next_state",
+                     [([rec["state"], rec["action"]], rec["next_state"])
+                      for rec in records.transitions], samples, rng)
+    rewards = program.batch("reward", [([rec["state"], rec["action"], rec["next_state"]], 1)
+                                       for rec in records.transitions])
+    for rec, (ok, produced), value in zip(records.transitions, moves, rewards, strict=True):
+        tally("transition", ok, rec, produced)
+        if isinstance(value, ProgramError):
+            value, ok = f"error: {value}", False
+        else:
             ok = abs(value - rec["reward"]) <= 1e-3 * max(1.0, abs(rec["reward"]))
-        except ProgramError as exc:
-            value, ok = f"error: {exc}", False
         tally("reward", ok, {"episode": rec["episode"], "step": rec["step"],
                              "action": rec["action"], "expected": rec["reward"]}, value)
-    for rec in records.observations:
-        best, produced = _best_of(
-            samples, _literals(rec["observation"]),
-            lambda rec=rec: _literals(program.observation(rec["next_state"], rec["action"],
-                                                          sandbox)))
-        tally("observation", best, rec, produced)
+    seen = _best_of(program, "sample_observation",
+                    [([rec["next_state"], rec["action"]], _literals(rec["observation"]))
+                     for rec in records.observations], samples, rng, literals=True)
+    for rec, (ok, produced) in zip(records.observations, seen, strict=True):
+        tally("observation", ok, rec, produced)
     covered = sum(v[0] for v in by.values())
     total = sum(v[1] for v in by.values())
     return Coverage(covered, total, {k: (v[0], v[1]) for k, v in by.items()}, mismatches)
@@ -386,21 +402,30 @@ def learn_program(client, records: Records, rng: np.random.Generator, *,
                                for r in _subset(records.observations, examples)),
     )
 
+    checked: dict[str, Program] = {}  # the program that passed the check, reused
+
     def check(answer: ProgramAnswer) -> list[str]:
         problems = check_source(answer.code)
         if problems:
             return problems
+        program = None
         try:  # one call of each function, on the first records, must run
             program = Program(answer.code)
-            sandbox = SandboxRng(np.random.default_rng(0))
-            program.initial(sandbox)
+            probe = np.random.default_rng(0)
+            program.initial(probe)
             if records.transitions:
                 rec = records.transitions[0]
-                program.next_state(rec["state"], rec["action"], sandbox)
+                program.next_state(rec["state"], rec["action"], probe)
                 program.reward(rec["state"], rec["action"], rec["next_state"])
-                program.observation(rec["next_state"], rec["action"], sandbox)
+                program.observation(rec["next_state"], rec["action"], probe)
         except ProgramError as exc:
+            if program is not None:
+                program.close()
             return [f"running the program failed: {exc}"]
+        for old in checked.values():
+            old.close()
+        checked.clear()
+        checked[answer.code] = program
         return []
 
     messages = [system_message(render("system")), user_message(context)]
@@ -408,12 +433,16 @@ def learn_program(client, records: Records, rng: np.random.Generator, *,
     history = []
     for round_ in range(coverage_rounds + 1):
         answer = client.ask(stage, messages, ProgramAnswer, check=check)
-        program = Program(answer.code)
+        program = checked.pop(answer.code, None) or Program(answer.code)
         cov = coverage(program, records, rng, samples)
         history.append(round(cov.fraction, 6))
         if best is None or (cov.covered, -len(cov.mismatches)) > (best[1].covered,
                                                                    -len(best[1].mismatches)):
+            if best is not None:
+                best[0].close()
             best = (program, cov, round_)
+        else:
+            program.close()
         if cov.covered == cov.total or round_ == coverage_rounds:
             break
         shown = "\n".join(
@@ -425,6 +454,8 @@ def learn_program(client, records: Records, rng: np.random.Generator, *,
                         components=", ".join(f"{k} {a}/{b}" for k, (a, b) in
                                              cov.by_component.items()),
                         uncovered=len(cov.mismatches), mismatches=shown))]
+    for unused in checked.values():
+        unused.close()
     program, cov, round_ = best
     return LearnedProgram(program, cov, round_, history)
 
@@ -482,7 +513,9 @@ def goal_function(condition: str):
 
 
 class ProgramPlanner:
-    """A particle belief over the program's states and a Monte Carlo lookahead."""
+    """A particle belief over the program's states and a Monte Carlo lookahead. The
+    program's calls go to its sandbox in batches: all particles at once, and the lookahead
+    level by level."""
 
     def __init__(self, program: Program, actions: list[dict], goal, rng: np.random.Generator,
                  *, particles: int = 64, lookahead: int = 12, depth: int = 3,
@@ -491,25 +524,25 @@ class ProgramPlanner:
         self.actions = actions
         self.goal = goal
         self.rng = rng
-        self.sandbox = SandboxRng(rng)
         self.lookahead = lookahead
         self.depth = depth
         self.discount = discount
         self.goal_bonus = goal_bonus
         self.report_at = report_at
-        self.particles = [program.initial(self.sandbox) for _ in range(particles)]
+        self.particles = program.batch_or_raise("sample_initial_state", [([], particles)], rng)
 
     def update(self, action: dict | None, readings: dict) -> None:
         """Propagate (when ``action`` ran) and reweight by the readings seen (fact -> 0/1),
         each disagreement with a sampled observation halving a particle's weight."""
-        moved = []
+        moved = self.particles if action is None else self.program.batch_or_raise(
+            "sample_next_state", [([s, action], 1) for s in self.particles], self.rng)
+        shown = action or {"name": "", "args": []}
+        observed = self.program.batch_or_raise(
+            "sample_observation", [([s, shown], 1) for s in moved], self.rng)
         weights = []
-        for state in self.particles:
-            nxt = state if action is None else self.program.next_state(state, action, self.sandbox)
-            obs = self.program.observation(nxt, action or {"name": "", "args": []}, self.sandbox)
+        for obs in observed:
             seen = {**{f: 1 for f in obs["positive"]}, **{f: 0 for f in obs["negative"]}}
             bad = sum(1 for f, v in readings.items() if v is not None and seen.get(f, v) != v)
-            moved.append(nxt)
             weights.append(0.5 ** bad)
         w = np.asarray(weights, dtype=float)
         w /= w.sum()
@@ -525,24 +558,41 @@ class ProgramPlanner:
             return None
         picks = self.rng.choice(len(self.particles), size=min(self.lookahead, len(self.particles)),
                                 replace=False)
+        values = self._values([(a, self.particles[i]) for a, _ in enumerate(self.actions)
+                               for i in picks])
         best, best_value = None, -np.inf
-        for action in self.actions:
-            total = 0.0
-            for i in picks:
-                total += self._value(self.particles[i], action)
-            if total / len(picks) > best_value:
-                best, best_value = action, total / len(picks)
+        for a, action in enumerate(self.actions):
+            mean = sum(values[a * len(picks):(a + 1) * len(picks)]) / len(picks)
+            if mean > best_value:
+                best, best_value = action, mean
         return best
 
-    def _value(self, state, action) -> float:
-        value, gamma = 0.0, 1.0
+    def _values(self, starts: list[tuple[int, dict]]) -> list[float]:
+        """The discounted return of a random rollout after each (first action, state),
+        all rollouts one level at a time."""
+        chains = [{"state": s, "action": self.actions[a], "value": 0.0, "gamma": 1.0}
+                  for a, s in starts]
+        alive = list(range(len(chains)))
         for d in range(self.depth + 1):
-            nxt = self.program.next_state(state, action, self.sandbox)
-            value += gamma * self.program.reward(state, action, nxt)
-            gamma *= self.discount
-            if self.goal(nxt):
-                return value + gamma * self.goal_bonus
-            state = nxt
-            if d < self.depth:
-                action = self.actions[int(self.rng.integers(len(self.actions)))]
-        return value
+            if not alive:
+                break
+            nxts = self.program.batch_or_raise(
+                "sample_next_state", [([chains[c]["state"], chains[c]["action"]], 1)
+                                      for c in alive], self.rng)
+            rewards = self.program.batch_or_raise(
+                "reward", [([chains[c]["state"], chains[c]["action"], nxt], 1)
+                           for c, nxt in zip(alive, nxts, strict=True)])
+            still = []
+            for c, nxt, r in zip(alive, nxts, rewards, strict=True):
+                chain = chains[c]
+                chain["value"] += chain["gamma"] * r
+                chain["gamma"] *= self.discount
+                if self.goal(nxt):
+                    chain["value"] += chain["gamma"] * self.goal_bonus
+                    continue
+                chain["state"] = nxt
+                if d < self.depth:
+                    chain["action"] = self.actions[int(self.rng.integers(len(self.actions)))]
+                    still.append(c)
+            alive = still
+        return [c["value"] for c in chains]

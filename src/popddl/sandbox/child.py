@@ -27,6 +27,7 @@ Frames are a 4-byte big-endian length and a UTF-8 JSON document. Numeric arrays 
 from __future__ import annotations
 
 import base64
+import contextlib
 import json
 import os
 import struct
@@ -134,16 +135,10 @@ def _jail_and_drop(jail: str, layers: dict) -> None:
     try:
         ctypes, libc = _libc()
 
-        class Header(ctypes.Structure):
-            _fields_ = [("version", ctypes.c_uint32), ("pid", ctypes.c_int)]
-
-        class Data(ctypes.Structure):
-            _fields_ = [("effective", ctypes.c_uint32), ("permitted", ctypes.c_uint32),
-                        ("inheritable", ctypes.c_uint32)]
-
-        header, data = Header(0x20080522, 0), (Data * 2)()
-        layers["capabilities"] = "none" if libc.capset(ctypes.byref(header), data) == 0 \
-            else "unchanged"
+        # struct __user_cap_header_struct {version, pid} and two zeroed data structs
+        header = (ctypes.c_uint32 * 2)(0x20080522, 0)
+        data = (ctypes.c_uint32 * 6)()
+        layers["capabilities"] = "none" if libc.capset(header, data) == 0 else "unchanged"
         libc.prctl(38, 1, 0, 0, 0)  # PR_SET_NO_NEW_PRIVS
         libc.prctl(4, 0, 0, 0, 0)  # PR_SET_DUMPABLE 0: no ptrace, no /proc/<pid> peeking
     except (ImportError, OSError):
@@ -198,10 +193,10 @@ def _make_hook(cpu_hard: int, rlimit_cpu: int, refused: list):
             code = args[0] if args else None
             if getattr(code, "co_filename", None) == ok_exec:
                 return
-        elif event == "resource.setrlimit":
-            if (len(args) == 2 and args[0] == rlimit_cpu and isinstance(args[1], tuple)
-                    and len(args[1]) == 2 and args[1][1] == cpu_hard and args[1][0] <= cpu_hard):
-                return
+        elif event == "resource.setrlimit" and (
+                len(args) == 2 and args[0] == rlimit_cpu and isinstance(args[1], tuple)
+                and len(args[1]) == 2 and args[1][1] == cpu_hard and args[1][0] <= cpu_hard):
+            return
         what = event if not args else f"{event}({_describe(args[0])})"
         if len(refused) < 8:
             refused.append(what)
@@ -217,12 +212,13 @@ class Rng:
     """The program's randomness: uniforms drawn by the parent from its seeded numpy
     Generator, consumed in order (``random``, ``integers``, ``choice``)."""
 
-    __slots__ = ("_pool", "_pos", "_refill")
+    __slots__ = ("_pool", "_pos", "_refill", "_used")
 
     def __init__(self, pool, refill):
         self._pool = pool
         self._pos = 0
         self._refill = refill
+        self._used = 0
 
     def random(self) -> float:
         if self._pos >= len(self._pool):
@@ -230,6 +226,7 @@ class Rng:
             self._pos = 0
         u = self._pool[self._pos]
         self._pos += 1
+        self._used += 1
         return u
 
     def integers(self, low, high=None) -> int:
@@ -291,11 +288,8 @@ NEEDS_RNG = {"sample_initial_state", "sample_next_state", "sample_observation"}
 
 
 def _copy(value):
-    if isinstance(value, dict):
-        return {k: _copy(v) for k, v in value.items()}
-    if isinstance(value, list):
-        return [_copy(v) for v in value]
-    return value
+    """A fresh shallow copy of an argument for each call (a program may change it)."""
+    return dict(value) if isinstance(value, dict) else value
 
 
 def main() -> None:
@@ -396,44 +390,77 @@ def main() -> None:
         request = read_frame()
         if request.get("op") != "call":
             return
-        name = request["fn"]
-        fn, check = functions[name], CHECKS[name]
-        chunk = [64]
-
-        def refill():
-            write_frame({"need": chunk[0]})
-            reply = read_frame()
-            chunk[0] = min(chunk[0] * 2, 1 << 16)
-            pool = decode_array(reply["pool"]) if reply.get("pool") is not None else ()
-            if not len(pool):
-                raise ValueError("no randomness available for this call")
-            return pool
-
-        pool = decode_array(request["pool"]) if request.get("pool") else ()
-        rng = Rng(pool, refill) if name in NEEDS_RNG else None
         cpu_budget()
-        results, stop = [], None
-        for item in request["items"]:
-            args = item["args"]
-            for _ in range(int(item.get("n", 1))):
-                call_args = [_copy(a) for a in args] + ([rng] if rng is not None else [])
-                result = run(lambda a=call_args: check(fn(*a), name))
-                stop = fatal_after(result)
-                if stop:
-                    break
-                results.append(result)
-            if stop:
-                break
-        reply = {"results": results}
-        if stop:
-            reply["stop"] = list(stop)
+        reply = _serve_call(request, functions, run, fatal_after)
         write_frame(reply)
-        if stop:
+        if "stop" in reply:
             return
 
 
+def _literals(obs: dict) -> dict:
+    return {**{f: True for f in obs["positive"]}, **{f: False for f in obs["negative"]}}
+
+
+def _misses(want: dict, got: dict) -> int:
+    return sum(1 for k, v in want.items() if got.get(k) != v)
+
+
+def _serve_call(request: dict, functions: dict, run, fatal_after) -> dict:
+    """Plain items ``{"args", "n"}`` give ``n`` results each. Items with a ``want`` run
+    at most ``n`` times, stopping at the first result that matches it (``literals``: an
+    observation compared as fact -> bool), and give one result: ``[0, "match", value]``,
+    ``[0, "miss", the closest value]`` or the error. The parent checks every claim."""
+    name = request["fn"]
+    fn, check = functions[name], CHECKS[name]
+    chunk = [64]
+
+    def refill():
+        write_frame({"need": chunk[0]})
+        reply = read_frame()
+        chunk[0] = min(chunk[0] * 2, 1 << 16)
+        pool = decode_array(reply["pool"]) if reply.get("pool") is not None else ()
+        if not len(pool):
+            raise ValueError("no randomness available for this call")
+        return pool
+
+    pool = decode_array(request["pool"]) if request.get("pool") else ()
+    rng = Rng(pool, refill) if name in NEEDS_RNG else None
+    results, calls = [], 0
+
+    def reply(stop=None):
+        out = {"results": results, "calls": calls, "draws": rng._used if rng else 0}
+        if stop:
+            out["stop"] = list(stop)
+        return out
+
+    for item in request["items"]:
+        args, want = item["args"], item.get("want")
+        best, best_misses = None, None
+        for _ in range(int(item.get("n", 1))):
+            call_args = [_copy(a) for a in args] + ([rng] if rng is not None else [])
+            result = run(lambda a=call_args: check(fn(*a), name))
+            calls += 1
+            stop = fatal_after(result)
+            if stop:
+                return reply(stop)
+            if want is None:
+                results.append(result)
+                continue
+            if result[0]:
+                best = result
+                break
+            value = result[1]
+            misses = _misses(want, _literals(value) if item.get("literals") else value)
+            if misses == 0:
+                best = (0, "match", value)
+                break
+            if best_misses is None or misses < best_misses:
+                best, best_misses = (0, "miss", value), misses
+        if want is not None:
+            results.append(best)
+    return reply()
+
+
 if __name__ == "__main__":
-    try:
+    with contextlib.suppress(EOFError):
         main()
-    except EOFError:
-        pass

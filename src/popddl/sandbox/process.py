@@ -10,6 +10,7 @@ program is dead from then on: every later call fails with the same reason.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import selectors
@@ -72,20 +73,14 @@ def _kill(proc: subprocess.Popen, jail: str, owner: int) -> None:
     if os.getpid() != owner:  # a forked copy of the parent does not own the child
         return
     if proc.poll() is None:
-        try:
+        with contextlib.suppress(ProcessLookupError, PermissionError):
             os.killpg(proc.pid, signal.SIGKILL)
-        except (ProcessLookupError, PermissionError):
-            pass
-    try:
+    with contextlib.suppress(subprocess.TimeoutExpired):
         proc.wait(timeout=5)
-    except subprocess.TimeoutExpired:
-        pass
     for stream in (proc.stdin, proc.stdout, proc.stderr):
         if stream is not None:
-            try:
+            with contextlib.suppress(OSError):
                 stream.close()
-            except OSError:
-                pass
     shutil.rmtree(jail, ignore_errors=True)
 
 
@@ -245,12 +240,13 @@ class _Stop(Exception):
         self.result = result
 
 
-def _result(value) -> Result | None:
-    """A result from the child, checked for shape (its value is checked by the caller)."""
+def _result(value, best: bool = False) -> Result | None:
+    """A result from the child, checked for shape (its value is checked by the caller);
+    ``best``: a best-of result, ``[0, tag, value]``."""
     if not isinstance(value, list) or not value or value[0] not in (0, 1):
         return None
-    if value[0] == 0 and len(value) == 2:
-        return (0, value[1])
+    if value[0] == 0 and len(value) == (3 if best else 2):
+        return (0, value[1:]) if best else (0, value[1])
     if value[0] == 1 and len(value) == 3 and isinstance(value[1], str) and (
             value[2] is None or value[2] in LIMIT_NAMES):
         return (1, value[1][:500], value[2])
@@ -275,9 +271,11 @@ VALUE_CHECKS = {"sample_initial_state": _check_state, "sample_next_state": _chec
 
 
 class SandboxedProgram:
-    """A program in its own child interpreter. ``call(fn, items, rng)`` runs ``fn`` on
-    every ``(args, n)`` item ``n`` times and returns one :data:`Result` per run, in order.
+    """A program in its own child interpreter.
 
+    :meth:`call` runs a function on every ``(args, n)`` item ``n`` times and returns one
+    :data:`Result` per run; :meth:`best_of` runs it at most ``n`` times per
+    ``(args, want, n)`` item, stopping at a result that matches ``want``, in one batch.
     ``rng`` (a seeded :class:`numpy.random.Generator`, or ``None`` for functions without
     randomness) supplies the uniforms the program's ``rng`` consumes."""
 
@@ -288,80 +286,94 @@ class SandboxedProgram:
         self.dead: Result | None = None
         self._draws = 4.0  # uniforms per call, a running estimate for the pool's size
         self._child: _Child | None = None
-        self._start()
-
-    @property
-    def layers(self) -> dict:
-        return dict(self._child.layers) if self._child is not None else {}
-
-    def _start(self) -> None:
         self._child = _Child(self.code, self.builtins, self.limits)
         if self._child.load_error is not None:
             self.dead = self._child.load_error
             self._child.close()
 
+    @property
+    def layers(self) -> dict:
+        return dict(self._child.layers) if self._child is not None else {}
+
     def call(self, fn: str, items: list[tuple[list, int]], rng: np.random.Generator | None
              ) -> list[Result]:
-        if fn not in VALUE_CHECKS:
-            raise ValueError(f"no program function {fn!r}")
-        check = VALUE_CHECKS[fn]
-        pending = [(list(args), int(n)) for args, n in items if n > 0]
+        check = _value_check(fn)
+        payload = [{"args": list(args), "n": int(n)} for args, n in items if n > 0]
+        calls = sum(p["n"] for p in payload)
+        return self._run(fn, payload, calls, calls, rng, lambda i, r: r if check(r[1]) else None)
+
+    def best_of(self, fn: str, jobs: list[tuple[list, dict, int]], rng, *,
+                literals: bool = False) -> list[Result]:
+        """One result per job: ``(0, ("match", value))``, ``(0, ("miss", closest value))``
+        or the error. Every claim is checked here: a "match" must match, a "miss" must
+        not, or the reply is a protocol error."""
+        check = _value_check(fn)
+        payload = [{"args": list(args), "want": want, "n": max(1, int(n)),
+                    **({"literals": True} if literals else {})} for args, want, n in jobs]
+
+        def verify(i, r):
+            if len(r) != 2 or not isinstance(r[1], list) or len(r[1]) != 2:
+                return None
+            tag, value = r[1]
+            if tag not in ("match", "miss") or not check(value):
+                return None
+            want = payload[i]["want"]
+            got = _literals(value) if literals else value
+            matches = all(got.get(k) == v for k, v in want.items())
+            return (0, (tag, value)) if matches == (tag == "match") else None
+
+        return self._run(fn, payload, len(payload), sum(p["n"] for p in payload), rng,
+                         verify, best=True)
+
+    def _run(self, fn, payload, n_results, est_calls, rng, verify, best=False):
+        if self.dead is not None or self._child is None or not self._child.alive:
+            return [self.dead or (1, "the program is stopped", None)] * n_results
+
+        def pool_of(n):
+            return encode_array("<f8", [n], rng.random(n).astype("<f8").tobytes())
+
+        pool = None
+        if rng is not None and fn != "reward":
+            pool = pool_of(int(min(1 << 16, est_calls * self._draws + 16)))
+        try:
+            reply = self._child.exchange(
+                {"op": "call", "fn": fn, "items": payload, "pool": pool},
+                lambda n: pool_of(n) if rng is not None else None,
+                time.monotonic() + self.limits.wall_sec)
+        except _Stop as stop:
+            self.dead = stop.result
+            return [self.dead] * n_results
         results: list[Result] = []
-        while pending:
-            if self.dead is not None:
-                results.extend([self.dead] * sum(n for _, n in pending))
+        got = reply.get("results") if isinstance(reply, dict) else None
+        stop = _result(reply.get("stop")) if isinstance(reply, dict) and "stop" in reply \
+            else None
+        bad = not isinstance(got, list) or len(got) > n_results or (
+            "stop" in reply and stop is None)
+        for i, raw in enumerate(got if not bad else []):
+            r = _result(raw, best)
+            if r is not None and r[0] == 0:
+                r = verify(i, r)
+            if r is None:
+                bad = True
                 break
-            if self._child is None or not self._child.alive:
-                self._start()
-                continue
-            calls = sum(n for _, n in pending)
-            drawn = [0]
-
-            def on_need(n, drawn=drawn):
-                if rng is None:
-                    return None
-                drawn[0] += n
-                return encode_array("<f8", [n], rng.random(n).astype("<f8").tobytes())
-
-            pool = None
-            if rng is not None and fn != "reward":
-                size = int(min(1 << 16, calls * self._draws + 16))
-                drawn[0] = size
-                pool = encode_array("<f8", [size], rng.random(size).astype("<f8").tobytes())
-            try:
-                reply = self._child.exchange(
-                    {"op": "call", "fn": fn, "items": [{"args": a, "n": n} for a, n in pending],
-                     "pool": pool}, on_need, time.monotonic() + self.limits.wall_sec)
-            except _Stop as stop:
-                self.dead = stop.result
-                continue
-            got = reply.get("results") if isinstance(reply, dict) else None
-            stop = _result(reply.get("stop")) if isinstance(reply, dict) and "stop" in reply \
-                else None
-            if not isinstance(got, list) or len(got) > calls or (
-                    isinstance(reply, dict) and "stop" in reply and stop is None):
+            results.append(r)
+        if bad:
+            self._child.close()
+            self.dead = (1, f"protocol: a malformed reply to a batch of {fn}", "protocol")
+        elif stop:  # the child stops after a refusal: so does the program
+            results.append(stop)
+            self._child.close()
+            self.dead = stop
+        else:
+            calls, draws = reply.get("calls"), reply.get("draws")
+            if isinstance(calls, int) and isinstance(draws, int) and calls > 0:
+                self._draws = 0.5 * self._draws + 0.5 * max(1.0, draws / calls)
+            if len(results) != n_results:
                 self._child.close()
-                self.dead = (1, "protocol: a malformed reply", "protocol")
-                continue
-            checked = []
-            for raw in got:
-                r = _result(raw)
-                if r is None or (r[0] == 0 and not check(r[1])):
-                    self._child.close()
-                    self.dead = (1, f"protocol: a malformed result for {fn}", "protocol")
-                    break
-                checked.append(r)
-            if self.dead is not None:
-                continue
-            if not stop:
-                self._draws = 0.5 * self._draws + 0.5 * max(1.0, drawn[0] / max(calls, 1))
-            done = len(checked) + (1 if stop else 0)
-            results.extend(checked)
-            if stop:  # the child stops after a refusal: so does the program
-                results.append(stop)
-                self._child.close()
-                self.dead = stop
-            pending = _drop(pending, done)
+                self.dead = (1, f"protocol: a short reply to a batch of {fn}", "protocol")
+        if self.dead is not None:
+            results = results[:n_results]
+            results += [self.dead] * (n_results - len(results))
         return results
 
     def close(self) -> None:
@@ -371,13 +383,13 @@ class SandboxedProgram:
             self.dead = (1, "the program was closed", None)
 
 
-def _drop(items: list[tuple[list, int]], k: int) -> list[tuple[list, int]]:
-    """``items`` without its first ``k`` calls."""
-    out = []
-    for args, n in items:
-        if k >= n:
-            k -= n
-            continue
-        out.append((args, n - k))
-        k = 0
-    return out
+def _value_check(fn: str):
+    if fn not in VALUE_CHECKS:
+        raise ValueError(f"no program function {fn!r}")
+    return VALUE_CHECKS[fn]
+
+
+def _literals(obs: dict) -> dict:
+    return {**{f: True for f in obs["positive"]}, **{f: False for f in obs["negative"]}}
+
+
