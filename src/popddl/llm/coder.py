@@ -73,8 +73,9 @@ class ProgramAnswer(BaseModel):
 
 class ProgramError(Exception):
     """The program raised, or the sandbox stopped it: ``limit`` names what stopped it
-    (``refused``, ``cpu``, ``call``, ``wall``, ``memory``, ``recursion``, ``crash``,
-    ``protocol``, ``start``), ``None`` for the program's own exception."""
+    (``ast``, ``refused``, ``cpu``, ``call``, ``wall``, ``memory``, ``recursion``,
+    ``processes``, ``crash``, ``protocol``, ``start``), ``None`` for the program's own
+    exception."""
 
     def __init__(self, message: str, limit: str | None = None):
         super().__init__(message)
@@ -152,7 +153,7 @@ class Program:
         if check:
             problems = check_source(code)
             if problems:
-                raise ProgramError("; ".join(problems))
+                raise ProgramError("refused by the AST filter: " + "; ".join(problems), "ast")
         self.code = code
         try:
             self._box = SandboxedProgram(code, list(BUILTINS), limits)

@@ -28,6 +28,8 @@ Baselines:
     M070  an LLM method needs an endpoint and none is configured
     M071  the LLM-written POMDP program failed while planning
     M072  a goal condition cannot be read
+    M073  the sandbox stopped an LLM-written program (a refused operation or a limit)
+    M074  the sandbox for LLM-written programs cannot start
 """
 
 from __future__ import annotations
@@ -57,6 +59,8 @@ CODES: dict[str, str] = {
     "M070": "no LLM endpoint for an LLM method",
     "M071": "LLM-written POMDP program failed",
     "M072": "goal condition unreadable",
+    "M073": "LLM-written program stopped by the sandbox",
+    "M074": "sandbox cannot start",
 }
 
 

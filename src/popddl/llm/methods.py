@@ -24,15 +24,18 @@ work.
 from __future__ import annotations
 
 import json
+import logging
 import time
 from pathlib import Path
 
 import numpy as np
 
+from popddl.diagnostics import PopddlError
 from popddl.llm.errors import llm_error
 from popddl.util.io import atomic_write_json, atomic_write_text
 
 LLM_METHOD_IDS = ("vlm-planner", "pomdp-coder")
+log = logging.getLogger("popddl.llm")
 
 
 def _spec(method_id: str):
@@ -81,7 +84,15 @@ class _LLMMethod:
         world = World(task.sample_initial(world_rng), world_rng)
         scene = world.observe_initial()
         env = TabletopEnvironment(world, task, RewardScheme(), HIDDEN_PREDICATES, scene)
+        if prepared.get("failed"):  # the method could not be prepared: every trial fails
+            raise llm_error(prepared.get("code", "M071"), prepared["failed"])
         decide = self._decider(client, job, prepared, task, world, scene, env)
+        try:
+            return self._play(job, task, world, env, decide)
+        finally:
+            getattr(decide, "close", lambda: None)()  # stop a sandboxed program's child
+
+    def _play(self, job, task, world, env, decide):
         discount = 0.95
         gamma, total, discounted = 1.0, 0.0, 0.0
         times, actions = [], []
@@ -192,6 +203,7 @@ class PomdpCoderMethod(_LLMMethod):
         learned = learn_program(client, records, np.random.default_rng(s.get("seed", 0)),
                                 coverage_rounds=s.get("coverage_rounds", 3),
                                 examples=s.get("examples", 12))
+        learned.program.close()  # each trial starts its own sandboxed child
         program = atomic_write_text(work / "program.py", learned.program.code)
         cov = learned.coverage
         report = {"covered": cov.covered, "total": cov.total,
@@ -220,13 +232,19 @@ class _ProgramDecider:
         self.names = {json.dumps(a, sort_keys=True): _world_action(s, t)
                       for a, (s, t) in zip(actions, skills, strict=True)}
         rng = np.random.default_rng(job.planner_seed)
+        self.program = None
         with self._guard():
+            self.program = Program(code)
             self.planner = ProgramPlanner(
-                Program(code), actions, goal_function(task.goal_pddl(world.state)), rng,
+                self.program, actions, goal_function(task.goal_pddl(world.state)), rng,
                 particles=settings.get("particles", 64), lookahead=settings.get("lookahead", 12),
                 depth=settings.get("depth", 3))
             self.planner.update(None, dict(scene.visual_state))
         self.last = None
+
+    def close(self):
+        if self.program is not None:
+            self.program.close()
 
     def _guard(self):
         from contextlib import contextmanager
@@ -236,8 +254,10 @@ class _ProgramDecider:
             try:
                 yield
             except self.error as exc:
-                raise llm_error("M071", "the LLM-written POMDP program failed while planning",
-                                found=str(exc)) from None
+                self.close()
+                what = "was stopped by the sandbox" if exc.code == "M073" else "failed"
+                raise llm_error(exc.code, f"the LLM-written POMDP program {what} while "
+                                f"planning: {exc}", found=str(exc)) from None
 
         return guard()
 
@@ -267,8 +287,23 @@ def get_method(method_id: str, client=None, **settings):
 
 
 def prepare_llm_method(method_id: str, dataset_dir, work_dir, **options) -> dict:
-    """The bench's preparation hook: ``artifacts[method_id] = prepare_llm_method(...)``."""
-    return get_method(method_id).prepare(dataset_dir, work_dir, **options)
+    """The bench's preparation hook: ``artifacts[method_id] = prepare_llm_method(...)``.
+
+    A method whose preparation fails (the model never wrote a usable program, the endpoint
+    kept failing, the sandbox stopped every proposal) does not stop the bench: its result
+    says why (``{"failed": reason, "code": M-code}``) and each of its trials fails with that
+    reason. No endpoint at all (M070) is still an error of the whole run."""
+    try:
+        return get_method(method_id).prepare(dataset_dir, work_dir, **options)
+    except PopddlError as exc:
+        d = exc.diagnostics[0]
+        if d.code == "M070":
+            raise
+        reason = "; ".join(f"{x.message}" + (f" ({x.found})" if x.found else "")
+                           for x in exc.diagnostics)
+        log.warning("%s could not be prepared: %s", method_id, reason)
+        return {"failed": f"{method_id} could not be prepared ({d.code}): {reason}",
+                "code": d.code}
 
 
 def run_llm_trial(job, artifacts: dict):

@@ -352,6 +352,11 @@ def main() -> None:
                     "space): MemoryError", "memory")
         except RecursionError as exc:
             return (1, f"recursion limit reached: {_short(exc)}", "recursion")
+        except RuntimeError as exc:
+            if "can't start new thread" in str(exc):
+                return (1, "no new processes or threads (RLIMIT_NPROC is 0): "
+                        f"{_short(exc)}", "processes")
+            return (1, _short(exc), None)
         except BaseException as exc:  # the model's code failing is a finding, not a crash
             return (1, _short(exc), None)
         finally:

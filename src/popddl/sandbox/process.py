@@ -30,8 +30,8 @@ import numpy as np
 from popddl.sandbox.child import encode_array, pack
 
 CHILD = str(Path(__file__).with_name("child.py"))
-LIMIT_NAMES = {"cpu", "call", "wall", "memory", "recursion", "refused", "crash", "protocol",
-               "start"}
+LIMIT_NAMES = {"cpu", "call", "wall", "memory", "recursion", "processes", "refused", "crash",
+               "protocol", "start"}
 
 
 @dataclass(frozen=True)
