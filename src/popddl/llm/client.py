@@ -34,6 +34,7 @@ from popddl.llm.errors import llm_error
 from popddl.llm.images import image_count
 from popddl.llm.messages import assistant_message, user_message
 from popddl.llm.prompts import render
+from popddl.llm.redact import redact, register_secret
 
 __all__ = [
     "Answer",
@@ -95,6 +96,7 @@ class LLMClient:
         sleep: Callable[[float], None] = time.sleep,
     ):
         self.config = config if config is not None else load_config()
+        register_secret(self.config.key_value())  # never printed, logged or cached
         if cache is None and self.config.cache_dir is not None:
             cache = ResponseCache(self.config.cache_dir, replay_only=self.config.replay_only)
         if self.config.replay_only and cache is None:
@@ -413,7 +415,7 @@ class LLMClient:
             )
         usage = getattr(completion, "usage", None)
         return Answer(
-            text=message.content or "",
+            text=redact(message.content or "", pairs=False),
             finish_reason=choice.finish_reason,
             key=key,
             from_cache=False,

@@ -65,10 +65,13 @@ CODES: dict[str, str] = {
 
 
 def llm_error(code: str, message: str, **where) -> PopddlError:
-    """Like :func:`popddl.diagnostics.error`, but only for the codes listed above."""
+    """Like :func:`popddl.diagnostics.error`, but only for the codes listed above, and with
+    secrets redacted (:mod:`popddl.llm.redact`) from every text field."""
     if code not in CODES:
         raise ValueError(f"unknown LLM diagnostic code {code}")
-    return error(code, message, **where)
+    from popddl.llm.redact import redact, redact_fields  # server text may quote the key
+
+    return error(code, redact(message), **redact_fields(where))
 
 
 def line_col(text: str, offset: int) -> tuple[int, int]:
