@@ -115,6 +115,10 @@ def bench(
             from popddl.bench.methods import METHODS as _all
 
             needed.append(_all["po-pddl"])
+        if any(m.id == "pomdp-coder" for m in needed):  # the one method running model code
+            from popddl.sandbox import notice
+
+            err.print(notice(), markup=False, highlight=False, soft_wrap=True)
         artifacts = prepare(config, out, needed)
         progress.update(prep, completed=1)
         bar = progress.add_task(f"trials ({config.workers} workers)", total=len(jobs))
