@@ -232,3 +232,14 @@ def test_the_ast_filter_reads_match_patterns_format_fields_and_dunder_strings():
     with pytest.raises(ProgramError) as exc:
         Program(match_only)
     assert exc.value.limit == "ast" and exc.value.code == "M073"
+
+
+def test_error_text_from_the_child_loses_its_control_characters():
+    code = BENIGN + "\ndef reward(state, action, next_state):\n" \
+                    "    raise ValueError('\\x1b]0;owned\\x07\\x1b[31m red')\n"
+    program = Program(code, limits=TIGHT)
+    (error,) = program.batch("reward", [([{}, {}, {}], 1)])
+    program.close()
+    assert isinstance(error, ProgramError) and error.limit is None
+    assert "\x1b" not in str(error) and "\x07" not in str(error)
+    assert str(error) == "ValueError: ?]0;owned??[31m red"

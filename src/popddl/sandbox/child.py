@@ -104,13 +104,17 @@ def _leave_network(layers: dict) -> None:
     """A new network namespace (only a loopback device, down): no route anywhere."""
     try:
         ctypes, libc = _libc()
-    except (ImportError, OSError) as exc:
+    except (ImportError, OSError, AttributeError) as exc:
         layers["netns"] = f"unavailable (no ctypes: {exc})"
         return
-    if os.geteuid() == 0 and libc.unshare(CLONE_NEWNET) == 0:
+    unshare = getattr(libc, "unshare", None)
+    if unshare is None:
+        layers["netns"] = "unavailable (no unshare on this OS)"
+        return
+    if os.geteuid() == 0 and unshare(CLONE_NEWNET) == 0:
         layers["netns"] = "yes"
         return
-    if libc.unshare(CLONE_NEWUSER | CLONE_NEWNET) == 0:
+    if unshare(CLONE_NEWUSER | CLONE_NEWNET) == 0:
         layers["netns"] = "yes (in a user namespace)"
         layers["userns"] = True
         return
@@ -141,8 +145,8 @@ def _jail_and_drop(jail: str, layers: dict) -> None:
         layers["capabilities"] = "none" if libc.capset(header, data) == 0 else "unchanged"
         libc.prctl(38, 1, 0, 0, 0)  # PR_SET_NO_NEW_PRIVS
         libc.prctl(4, 0, 0, 0, 0)  # PR_SET_DUMPABLE 0: no ptrace, no /proc/<pid> peeking
-    except (ImportError, OSError):
-        layers["capabilities"] = "unchanged (no ctypes)"
+    except (ImportError, OSError, AttributeError):
+        layers["capabilities"] = "unchanged (no capset/prctl)"
     for name in [m for m in sys.modules if m == "_ctypes" or m.split(".")[0] == "ctypes"]:
         del sys.modules[name]  # ctypes cannot be reached by name after this
 
@@ -156,7 +160,11 @@ def _limits(limits: dict, layers: dict, keep: int) -> None:
     set_(resource.RLIMIT_CORE, (0, 0))
     set_(resource.RLIMIT_FSIZE, (0, 0))
     set_(resource.RLIMIT_NOFILE, (3, 3))  # stdin, stdout, stderr: nothing new
-    set_(resource.RLIMIT_AS, (limits["memory"], limits["memory"]))
+    try:  # (the others must hold: a failure there stops the set-up, M074)
+        set_(resource.RLIMIT_AS, (limits["memory"], limits["memory"]))
+        layers["memory"] = f"{limits['memory'] >> 20} MiB"
+    except (ValueError, OSError) as exc:
+        layers["memory"] = f"unset ({exc})"
     set_(resource.RLIMIT_CPU, (limits["cpu"], limits["cpu_total"]))
     try:
         set_(resource.RLIMIT_NPROC, (0, 0))

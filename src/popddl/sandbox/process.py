@@ -188,8 +188,9 @@ class _Child:
         body = self._read_exact(n, deadline)
         try:
             return json.loads(body.decode("utf-8"))
-        except (UnicodeDecodeError, json.JSONDecodeError) as exc:
-            self._die(f"protocol: the reply is not JSON ({exc})", "protocol")
+        except (ValueError, RecursionError) as exc:  # bad UTF-8 or JSON, too deep, huge ints
+            self._die(f"protocol: the reply is not usable JSON ({type(exc).__name__})",
+                      "protocol")
 
     def exchange(self, message: dict, on_need, deadline: float):
         """Send ``message``; answer the child's requests for randomness; return its reply."""
@@ -249,7 +250,9 @@ def _result(value, best: bool = False) -> Result | None:
         return (0, value[1:]) if best else (0, value[1])
     if value[0] == 1 and len(value) == 3 and isinstance(value[1], str) and (
             value[2] is None or value[2] in LIMIT_NAMES):
-        return (1, value[1][:500], value[2])
+        # the text ends up on terminals and in files: no control characters from the child
+        text = "".join(c if c.isprintable() else "?" for c in value[1][:500])
+        return (1, text, value[2])
     return None
 
 
