@@ -434,7 +434,11 @@ def learn_program(client, records: Records, rng: np.random.Generator, *,
     history = []
     for round_ in range(coverage_rounds + 1):
         answer = client.ask(stage, messages, ProgramAnswer, check=check)
-        program = checked.pop(answer.code, None) or Program(answer.code)
+        try:
+            program = checked.pop(answer.code, None) or Program(answer.code)
+        except ProgramError as exc:  # (the check started it once; a second start failed)
+            raise llm_error(exc.code, f"the program the model wrote cannot run: {exc}",
+                            found=str(exc)) from None
         cov = coverage(program, records, rng, samples)
         history.append(round(cov.fraction, 6))
         if best is None or (cov.covered, -len(cov.mismatches)) > (best[1].covered,
@@ -577,14 +581,11 @@ class ProgramPlanner:
         for d in range(self.depth + 1):
             if not alive:
                 break
-            nxts = self.program.batch_or_raise(
-                "sample_next_state", [([chains[c]["state"], chains[c]["action"]], 1)
-                                      for c in alive], self.rng)
-            rewards = self.program.batch_or_raise(
-                "reward", [([chains[c]["state"], chains[c]["action"], nxt], 1)
-                           for c, nxt in zip(alive, nxts, strict=True)])
+            steps = self.program.batch_or_raise(  # next state and reward in one call
+                "step", [([chains[c]["state"], chains[c]["action"]], 1) for c in alive],
+                self.rng)
             still = []
-            for c, nxt, r in zip(alive, nxts, rewards, strict=True):
+            for c, (nxt, r) in zip(alive, steps, strict=True):
                 chain = chains[c]
                 chain["value"] += chain["gamma"] * r
                 chain["gamma"] *= self.discount

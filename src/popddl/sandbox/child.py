@@ -292,7 +292,11 @@ def _short_repr(value) -> str:
 
 CHECKS = {"sample_initial_state": _state, "sample_next_state": _state,
           "sample_observation": _observation, "reward": _reward}
-NEEDS_RNG = {"sample_initial_state", "sample_next_state", "sample_observation"}
+NEEDS_RNG = {"sample_initial_state", "sample_next_state", "sample_observation", "step"}
+PROGRAM_FUNCTIONS = tuple(CHECKS)
+# "step": a transition and its reward in one call (the planner's lookahead), one round
+# trip and one copy of the states fewer than two batches
+CHECKS["step"] = lambda value, where: list(value)
 
 
 def _copy(value):
@@ -391,11 +395,18 @@ def main() -> None:
     if stop or result[0]:
         write_frame({"loaded": False, "error": list(stop or result)})
         return
-    missing = [f for f in CHECKS if not callable(namespace.get(f))]
+    missing = [f for f in PROGRAM_FUNCTIONS if not callable(namespace.get(f))]
     if missing:
         write_frame({"loaded": False, "error": [1, f"function {missing[0]} is missing", None]})
         return
-    functions = {f: namespace[f] for f in CHECKS}
+    functions = {f: namespace[f] for f in PROGRAM_FUNCTIONS}
+    move, gain = functions["sample_next_state"], functions["reward"]
+
+    def step(state, action, rng):
+        nxt = _state(move(dict(state), dict(action), rng), "sample_next_state")
+        return nxt, _reward(gain(dict(state), dict(action), dict(nxt)), "reward")
+
+    functions["step"] = step
     write_frame({"loaded": True})
 
     # ------------------------------------------------------------------ calls

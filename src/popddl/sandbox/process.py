@@ -269,8 +269,13 @@ def _check_reward(v) -> bool:
     return isinstance(v, (int, float)) and not isinstance(v, bool)
 
 
+def _check_step(v) -> bool:
+    return isinstance(v, list) and len(v) == 2 and _check_state(v[0]) and _check_reward(v[1])
+
+
 VALUE_CHECKS = {"sample_initial_state": _check_state, "sample_next_state": _check_state,
-                "sample_observation": _check_observation, "reward": _check_reward}
+                "sample_observation": _check_observation, "reward": _check_reward,
+                "step": _check_step}
 
 
 class SandboxedProgram:
