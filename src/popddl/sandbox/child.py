@@ -39,6 +39,7 @@ NOBODY = 65534
 CLONE_NEWUSER = 0x10000000
 CLONE_NEWNET = 0x40000000
 
+CodeType = type(compile("", FILENAME, "exec"))
 _TYPECODES = {"<f8": "d", "<i8": "q", "|u1": "B", "|b1": "?"}
 
 
@@ -199,7 +200,7 @@ def _make_hook(cpu_hard: int, rlimit_cpu: int, refused: list):
             return
         if event == "exec":
             code = args[0] if args else None
-            if getattr(code, "co_filename", None) == ok_exec:
+            if type(code) is CodeType and code.co_filename == ok_exec:
                 return
         elif event == "resource.setrlimit" and (
                 len(args) == 2 and args[0] == rlimit_cpu and isinstance(args[1], tuple)
