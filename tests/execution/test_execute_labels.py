@@ -79,40 +79,59 @@ def test_a_reported_failure_keeps_the_drawer_shut_and_a_success_opens_it(drawers
     entries = [{"success": False, "observations": []}, {"success": True, "observations": []}]
     records, said = _run(drawers, tmp_path, entries)
     first, second = records
-    assert first["outcome_label"] == "no effect" and first["success_evidence"]
+    assert first["outcome_label"] == "failure" and first["success_evidence"]
     assert "(open yellow_drawer)" not in first["belief"]
-    assert second["outcome_label"] == "effect" and second["success_evidence"]
+    assert second["outcome_label"] == "success" and second["success_evidence"]
     assert "(open yellow_drawer)" in second["belief"]
-    assert not any("success flag" in line for line in said)
+    assert not any("warning" in line for line in said)
     logged = [json.loads(x) for x in (tmp_path / "steps.jsonl").read_text().splitlines()]
-    assert [(r["outcome"], r["outcome_label"]) for r in logged] == [
-        (first["outcome"], "no effect"),
-        (second["outcome"], "effect"),
-    ]
-    assert first["outcome"] != second["outcome"]
+    assert [r["outcome_label"] for r in logged] == ["failure", "success"]
+    assert set(first["outcome_modes"]).isdisjoint(second["outcome_modes"])
 
 
-def test_a_success_with_several_effect_modes_is_logged_not_used(model, tmp_path):
-    # Picking a cup: grasped, or grasped with the liquid spilled; "success" cannot say
-    # which, so the flag is not used and the operator is told. A failure still selects
-    # the no-effect mode: the cup stays where it was.
+def test_a_failure_selects_every_mode_that_leaves_the_asked_about_facts(model, tmp_path):
+    # Picking a cup: grasped (0.97), spilled without a grasp (0.01) or nothing (0.02). The
+    # spill leaves the gripper and the cup's place as they were, so it is a failure mode
+    # like the empty branch: "n" keeps both, "y" keeps only the grasp.
+    from popddl.execution.execute import label_action
+
     pick = "(pick_up_object_in_front_of_object_on_left green_cup yellow_drawer)"
+    labels = label_action(model, model.action_index(pick), _states(model))
+    assert labels.labels == ("success", "failure", "failure")
+    assert "(gripper_holding green_cup)" in labels.target
     entries = [{"success": False, "observations": []}, {"success": True, "observations": []}]
     records, said = _run(model, tmp_path, entries, action_name=pick)
     first, second = records
-    assert first["outcome_label"] == "no effect" and first["success_evidence"]
+    assert first["outcome_label"] == "failure" and first["outcome_modes"] == [1, 2]
     assert "(gripper_holding green_cup)" not in first["belief"]
-    assert second["outcome_label"] is None and not second["success_evidence"]
-    assert any("success flag is logged, not used" in line for line in said)
+    assert second["outcome_label"] == "success" and second["outcome_modes"] == [0]
+    assert "(gripper_holding green_cup)" in second["belief"]
 
 
-def test_a_sensing_action_logs_no_effect_without_a_warning(model, tmp_path):
+def test_a_sensing_action_is_not_asked_whether_it_succeeded(model, tmp_path):
     records, said = _run(
         model,
         tmp_path,
-        [{"success": True, "observations": []}],
+        [{"observations": []}],
         action_name="(look_into_object_in_front_of_object_on_left green_cup yellow_drawer)",
     )
     assert records[0]["outcome_label"] == "no effect"
+    assert records[0]["asked"]["success"] is False
     assert not records[0]["success_evidence"]
-    assert not any("success flag" in line for line in said)
+    assert not any("warning" in line for line in said)
+
+
+def test_a_failure_of_a_skill_the_model_thinks_cannot_fail_keeps_the_state(tmp_path):
+    # The learned pick from a left drawer never failed in the demonstrations: one mode.
+    # "n" is a contradiction: the belief keeps the state (gripper empty), with a warning.
+    from popddl.execution.execute import label_action
+
+    m = _generated(tmp_path, "cups_then_blocks")
+    pick = "(pick_up_object_in_front_of_object_on_left green_cup yellow_drawer)"
+    a = m.action_index(pick)
+    m.set_outcome_probabilities(a, [1.0] + [0.0] * (m.outcome_count(a) - 1))
+    labels = label_action(m, a, _states(m))
+    assert labels.kind == "act" and labels.failure == ()
+    records, said = _run(m, tmp_path, [{"success": False, "observations": []}], action_name=pick)
+    assert "(gripper_holding green_cup)" not in records[0]["belief"]
+    assert any("contradiction" in line and "no failure mode" in line for line in said)

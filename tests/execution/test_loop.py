@@ -109,7 +109,7 @@ def test_execute_with_a_feedback_script_including_bad_feedback(tmp_path):
                     "success": True,
                     "observations": ["hear_middle()"],
                 },  # unknown literal: asked again
-                {"succes": True},  # malformed: asked again
+                {"succes": True},  # a misspelt key: asked again
                 {"success": "yes", "observations": []},  # malformed: asked again
                 {"success": True, "observations": ["(hear_right)"]},
                 {"success": True, "observations": []},
@@ -130,7 +130,8 @@ def test_execute_with_a_feedback_script_including_bad_feedback(tmp_path):
     )
     text = "\n".join(messages)
     assert "unknown observable literal 'hear_middle()'" in text
-    assert "feedback entry is malformed" in text
+    # listening cannot fail, so "success" may be left out, but not misspelt
+    assert "unexpected keys in feedback entry" in text
     assert "'success' must be true or false" in text
     assert text.count("the step is asked again") == 3
     lines = [json.loads(x) for x in (tmp_path / "log" / "steps.jsonl").read_text().splitlines()]

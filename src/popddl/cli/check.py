@@ -10,6 +10,7 @@ import json
 
 import click
 
+from popddl.cli.options import dialect_option
 from popddl.diagnostics import Diagnostic, has_errors
 
 
@@ -118,13 +119,7 @@ class _Invalid(click.ClickException):
     type=click.Path(exists=True, dir_okay=False),
 )
 @click.option("--json", "as_json", is_flag=True, help="Print one JSON object.")
-@click.option(
-    "--dialect",
-    type=click.Choice(["auto", "po-pddl", "ppddl"]),
-    default="auto",
-    show_default=True,
-    help="How to read the files (auto: by clear signs, see docs).",
-)
+@dialect_option
 def check(domain_path, problem_path, as_json, dialect) -> None:
     """Parse and check a PO-PDDL (or PPDDL) domain, and a problem if given."""
     from popddl.lang.check import analyze

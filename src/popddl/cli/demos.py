@@ -7,6 +7,8 @@ from dataclasses import replace
 
 import click
 
+from popddl.cli.options import FiniteFloat, seed_option
+
 
 @click.group("demos")
 def demos() -> None:
@@ -16,9 +18,9 @@ def demos() -> None:
 @demos.command("generate")
 @click.option("--out", "out", required=True, type=click.Path(file_okay=False),
               help="Dataset folder to write (new, empty, or an earlier dataset).")
-@click.option("--seed", default=0, show_default=True, type=click.IntRange(min=0), help="Seed of the simulation.")
-@click.option("--scale", default=1.0, show_default=True, type=float,
-              help="Multiply the 29-episode dataset (10, 100, 1000 for scaling runs).")
+@seed_option("Seed of the simulation (a non-negative integer).")
+@click.option("--scale", default=1.0, show_default=True, type=FiniteFloat(0.0, 10_000.0, lo_open=True),
+              help="Multiply the 29-episode dataset (10, 100, 1000 for scaling runs; at most 10000).")
 def generate(out: str, seed: int, scale: float) -> None:
     """Simulate the paper's 29 demonstrations (x SCALE) and write them to OUT."""
     from popddl.dataset import load_dataset
@@ -51,8 +53,7 @@ def validate(directory: str) -> None:
 
 @demos.command("replay")
 @click.argument("directory", type=click.Path(exists=True, file_okay=False))
-@click.option("--seed", default=0, show_default=True, type=click.IntRange(min=0),
-              help="The seed the dataset was generated with.")
+@seed_option("The seed the dataset was generated with.")
 def replay(directory: str, seed: int) -> None:
     """Re-run every episode's actions in the world and compare with the recorded outcomes."""
     from popddl.dataset import load_dataset

@@ -4,23 +4,47 @@ from __future__ import annotations
 
 import click
 
+from popddl.cli.options import (
+    MAX_COUNT,
+    count,
+    despot_options,
+    dialect_option,
+    particles_option,
+    seed_option,
+    show_states_option,
+)
+
+
+class FeedbackSource(click.ParamType):
+    """``console`` (ask the operator) or the path of a feedback.json script."""
+
+    name = "console|FILE"
+
+    def convert(self, value, param, ctx):
+        return "console" if str(value).strip().lower() == "console" else str(value)
+
 
 @click.command()
 @click.argument("domain", type=click.Path(dir_okay=False))
 @click.argument("problem", type=click.Path(dir_okay=False), required=False)
-@click.option("--feedback", type=click.Choice(["console"]), default=None, help="ask the operator")
+@click.option("--feedback", type=FeedbackSource(), default=None,
+              help="Where the outcome of each action comes from: console (ask the operator, "
+                   "the default) or a feedback.json script.")
 @click.option(
     "--feedback-script",
     type=click.Path(dir_okay=False),
-    help="feedback.json: [{success, observations}]",
+    help="Same as --feedback FILE: feedback.json, a list of {success, observations}.",
 )
-@click.option("--log", "log_dir", type=click.Path(file_okay=False), help="write DIR/steps.jsonl")
-@click.option("--seed", default=0, show_default=True)
-@click.option("--max-steps", default=30, show_default=True)
-@click.option("--particles", default=2000, show_default=True)
+@click.option("--log", "log_dir", type=click.Path(file_okay=False),
+              help="Write DIR/steps.jsonl (one JSON object per step).")
+@seed_option("Seed of the belief and the planner (a non-negative integer).")
+@click.option("--max-steps", type=count(1, MAX_COUNT), default=30, show_default=True,
+              help="Steps at most.")
+@particles_option()
 @click.option("--time-per-move", default=1.0, show_default=True, type=float)
-@click.option("-K", "K", default=500, show_default=True, help="DESPOT scenarios")
-@click.option("-D", "D", default=50, show_default=True, help="DESPOT search depth")
+@despot_options(K=500, D=50)
+@dialect_option
+@show_states_option
 def execute(
     domain,
     problem,
@@ -33,6 +57,8 @@ def execute(
     time_per_move,
     K,
     D,
+    dialect,
+    show_states,
 ):
     """Propose actions with DESPOT; take the outcome and observed literals as feedback."""
     from pathlib import Path
@@ -46,18 +72,21 @@ def execute(
     from popddl.execution.feedback import ConsoleFeedback, ScriptFeedback
 
     if feedback and feedback_script:
-        raise click.UsageError("give --feedback console or --feedback-script, not both")
-    source = ScriptFeedback(feedback_script) if feedback_script else ConsoleFeedback()
+        raise click.UsageError("give --feedback or --feedback-script, not both")
+    if feedback not in (None, "console"):
+        feedback_script = feedback
+    source = ScriptFeedback(feedback_script) if feedback_script else ConsoleFeedback(say=click.echo)
     log_path = None
     if log_dir:
         log_path = check_out_dir(log_dir) / "steps.jsonl"
     from popddl.ground import load_model  # type: ignore[attr-defined]
 
-    model = load_model(domain, problem or domain)
+    model = load_model(domain, problem, dialect=dialect)
     rng = np.random.default_rng(seed)
     belief = ParticleBelief.initial(model, particles, rng)
     planner = make_despot(model, K=K, D=D, time_per_move=time_per_move, step_limit=max_steps)
     log = run(
-        model, belief, planner, source, rng, max_steps=max_steps, log_path=log_path, say=click.echo
+        model, belief, planner, source, rng, max_steps=max_steps, log_path=log_path,
+        say=click.echo, show_states=show_states,
     )
     click.echo(f"{len(log.records)} steps" + (f", log: {Path(log_path)}" if log_path else ""))

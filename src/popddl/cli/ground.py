@@ -6,16 +6,16 @@ import json
 
 import click
 
+from popddl.cli.options import dialect_option
 from popddl.ground.dump import STAGES
 
 
 @click.command("ground")
-@click.argument("domain", type=click.Path(dir_okay=False))
-@click.argument("problem", type=click.Path(dir_okay=False), required=False)
+@click.argument("domain", type=click.Path(exists=True, dir_okay=False))
+@click.argument("problem", type=click.Path(exists=True, dir_okay=False), required=False)
 @click.option("--dump", "stage", type=click.Choice(STAGES), default="timings", show_default=True,
               help="Which intermediate stage to print.")
-@click.option("--dialect", type=click.Choice(["auto", "po-pddl", "ppddl"]), default="auto",
-              show_default=True)
+@dialect_option
 @click.option("--json", "as_json", is_flag=True, help="Print one JSON object.")
 def ground(domain: str, problem: str | None, stage: str, dialect: str, as_json: bool) -> None:
     """Ground DOMAIN (and PROBLEM, or a problem in the domain file) and print STAGE."""

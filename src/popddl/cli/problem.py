@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import click
 
+from popddl.cli.options import PROBABILITY, seed_option
 from popddl.diagnostics import Diagnostic, PopddlError
 
 
@@ -36,7 +37,7 @@ def _tabletop_inputs(task_id: str, seed: int):
     "--domain",
     "domain_path",
     required=True,
-    type=click.Path(dir_okay=False),
+    type=click.Path(exists=True, dir_okay=False),
     help="learned domain.pddl",
 )
 @click.option(
@@ -47,7 +48,7 @@ def _tabletop_inputs(task_id: str, seed: int):
 )
 @click.option("--goal", "goal_text", help="goal condition, PDDL text")
 @click.option("--task", "task_id", help="a tabletop task id instead of --scene/--goal")
-@click.option("--seed", default=0, show_default=True, help="scene seed with --task")
+@seed_option("scene seed with --task (a non-negative integer)")
 @click.option(
     "--prior",
     "prior_path",
@@ -55,25 +56,34 @@ def _tabletop_inputs(task_id: str, seed: int):
     help="empirical prior (JSON) from popddl learn",
 )
 @click.option(
-    "--lambda",
+    "--prior-weight",
     "lam",
-    default=0.5,
-    show_default=True,
-    type=float,
-    help="empirical-uniform mixing weight",
+    default=None,
+    type=PROBABILITY,
+    help="weight of the empirical prior against the uniform one, 0 to 1  [default: 0.5]",
 )
+@click.option("--lambda", "old_lambda", type=PROBABILITY, default=None, hidden=True,
+              help="deprecated name of --prior-weight")
 @click.option("--name", default="task", show_default=True, help="problem name")
 @click.option(
     "--out", "out_path", required=True, type=click.Path(dir_okay=False), help="output .pddl"
 )
 def generate(
-    domain_path, scene_path, goal_text, task_id, seed, prior_path, lam, name, out_path
+    domain_path, scene_path, goal_text, task_id, seed, prior_path, lam, old_lambda, name, out_path
 ) -> None:
     """Write the task domain (domain + report-completion action) and the problem to OUT."""
     from popddl.lang import parse_file, parse_text
     from popddl.problems import EmpiricalPrior, generate_problem, load_prior, load_scene
     from popddl.util.io import atomic_write_text
 
+    if old_lambda is not None:
+        if lam is not None:
+            raise click.UsageError("--lambda is the old name of --prior-weight; give one")
+        click.echo("warning: --lambda is deprecated here; use --prior-weight "
+                   "(--lambda is DESPOT's regularization on run)", err=True)
+        lam = old_lambda
+    if lam is None:
+        lam = 0.5
     if task_id is None and (scene_path is None or goal_text is None):
         raise click.UsageError("give --scene and --goal, or --task")
     if task_id is not None and (scene_path is not None or goal_text is not None):
@@ -114,5 +124,5 @@ def generate(
     hidden = sum(len(f.facts) for f in gen.factors)
     click.echo(
         f"wrote {out_path}: {len(gen.certain)} certain facts, {hidden} hidden facts in "
-        f"{len(gen.factors)} factors, lambda={lam}"
+        f"{len(gen.factors)} factors, prior weight {lam}"
     )

@@ -6,10 +6,23 @@ import json
 
 import click
 
+from popddl.cli.options import (
+    DISCOUNT,
+    MAX_COUNT,
+    MAX_DEPTH,
+    FiniteFloat,
+    count,
+    despot_options,
+    dialect_option,
+    json_option,
+    particles_option,
+    seed_option,
+    show_states_option,
+)
 from popddl.diagnostics import Diagnostic, PopddlError
 
 
-def _load(domain: str, problem: str, dialect: str):
+def _load(domain: str, problem: str | None, dialect: str):
     try:
         from popddl.ground import load_model
     except ImportError as exc:  # the grounder is another part; say so instead of a traceback
@@ -98,28 +111,28 @@ def make_planner(model, solver: str, *, gamma: float, time_per_move, trials, dep
     return lambda: Despot(model, cfg, bound, policy)
 
 
-@click.command(help="Simulate episodes with a planner, the model acting as the environment.")
+@click.command(help="Simulate episodes with a planner, the model acting as the environment. "
+                    "DOMAIN may hold the problem too (one combined file, as `popddl problem "
+                    "generate` writes it); then PROBLEM is left out.")
 @click.argument("domain", type=click.Path(exists=True, dir_okay=False))
-@click.argument("problem", type=click.Path(exists=True, dir_okay=False))
+@click.argument("problem", type=click.Path(exists=True, dir_okay=False), required=False)
 @click.option("--solver", type=click.Choice(["despot", "pomcp", "exact"]), default="despot",
-              show_default=True)
-@click.option("--episodes", type=click.IntRange(min=1), default=10, show_default=True)
-@click.option("--seed", type=int, default=0, show_default=True)
+              show_default=True, help="The planner: online DESPOT, POMCP, or the exact "
+              "finite-horizon policy (small models).")
+@click.option("--episodes", type=count(1, MAX_COUNT), default=10, show_default=True,
+              help="Episodes to simulate.")
+@seed_option("Seed of the episodes (environment, planner and belief streams).")
 @click.option("--time-per-move", type=click.FloatRange(min=0, min_open=True), default=None,
               help="Search seconds per move (default 1.0 unless --trials is given).")
 @click.option("--trials", type=click.IntRange(min=1), default=None,
               help="Trials (DESPOT) or simulations (POMCP) per move instead of a time budget.")
-@click.option("--discount", "gamma", type=click.FloatRange(0, 1, min_open=True), default=0.95,
-              show_default=True)
-@click.option("--max-steps", type=click.IntRange(min=1), default=90, show_default=True)
-@click.option("--depth", "D", type=click.IntRange(min=1), default=50, show_default=True,
-              help="Search depth D (POMCP: simulation depth).")
-@click.option("--scenarios", "K", type=click.IntRange(min=1), default=500, show_default=True)
-@click.option("--rollout-depth", type=click.IntRange(min=0), default=20, show_default=True)
-@click.option("--lambda", "lambda_", type=float, default=0.0, show_default=True)
-@click.option("--xi", type=float, default=0.95, show_default=True)
+@click.option("--discount", "gamma", type=DISCOUNT, default=0.95, show_default=True,
+              help="Discount factor γ in (0, 1].")
+@click.option("--max-steps", type=count(1, MAX_COUNT), default=90, show_default=True,
+              help="Steps per episode at most.")
+@despot_options(K=500, D=50, rollout_depth=20, lambda_=0.0, xi=0.95)
 @click.option("--upper", type=click.Choice(["mdp", "trivial"]), default="mdp",
-              show_default=True)
+              show_default=True, help="DESPOT upper bound: the MDP value or R_max/(1-γ).")
 @click.option("--rollout", type=click.Choice(["blind", "random"]), default="blind",
               show_default=True, help="Default policy: best blind action or random.")
 @click.option("--lower", type=click.Choice(["rollout", "expected"]), default="rollout",
@@ -130,52 +143,72 @@ def make_planner(model, solver: str, *, gamma: float, time_per_move, trials, dep
               show_default=True,
               help="kernel: compiled search on the tabular model; numpy: array planners.")
 @click.option("--debug", is_flag=True, help="DESPOT: fail on a lower > upper bound violation.")
-@click.option("--r-max", type=float, default=None, help="Reward bound for --upper trivial.")
-@click.option("--c", "c", type=float, default=10.0, show_default=True,
+@click.option("--r-max", type=FiniteFloat(), default=None, help="Reward bound for --upper trivial.")
+@click.option("--c", "c", type=FiniteFloat(0.0, None), default=10.0, show_default=True,
               help="POMCP exploration constant.")
-@click.option("--n-init", type=click.IntRange(min=0), default=0, show_default=True,
+@click.option("--n-init", type=count(0, MAX_COUNT), default=0, show_default=True,
               help="POMCP: pseudo-visits of a new action node (0: untried actions first).")
-@click.option("--v-init", type=float, default=0.0, show_default=True,
+@click.option("--v-init", type=FiniteFloat(), default=0.0, show_default=True,
               help="POMCP: value of those pseudo-visits.")
-@click.option("--horizon", type=click.IntRange(min=1), default=90, show_default=True,
+@click.option("--horizon", type=count(1, MAX_DEPTH), default=90, show_default=True,
               help="Horizon of --solver exact.")
 @click.option("--belief", type=click.Choice(["auto", "exact", "particle"]), default="auto",
-              show_default=True)
-@click.option("--particles", type=click.IntRange(min=1), default=2000, show_default=True)
-@click.option("--dialect", type=click.Choice(["auto", "popddl", "ppddl"]), default="auto",
-              show_default=True)
-@click.option("--json", "as_json", is_flag=True, help="Print the summary as one JSON object.")
-@click.option("--verbose", is_flag=True, help="Print every step.")
-def run(domain, problem, solver, episodes, seed, time_per_move, trials, gamma, max_steps, D,
-        K, rollout_depth, lambda_, xi, upper, rollout, lower, engine, debug, r_max, c, n_init,
-        v_init, horizon, belief, particles, dialect, as_json, verbose):
+              show_default=True, help="Belief filter: exact when small (auto), exact, particle.")
+@particles_option()
+@dialect_option
+@json_option("Print the configuration and the summary as one JSON object.")
+@click.option("--verbose", is_flag=True,
+              help="Print every step, with the probabilities of the uncertain facts.")
+@show_states_option
+@click.option("--progress/--no-progress", default=None,
+              help="Show progress on stderr (default: when stderr is a terminal).")
+@click.pass_context
+def run(ctx, domain, problem, solver, episodes, seed, time_per_move, trials, gamma, max_steps,
+        K, D, rollout_depth, lambda_, xi, upper, rollout, lower, engine, debug, r_max, c,
+        n_init, v_init, horizon, belief, particles, dialect, as_json, verbose, show_states,
+        progress):
+    from popddl.belief.display import describe
     from popddl.solvers.simulate import run_episodes
 
     if time_per_move is not None and trials is not None:
         raise click.UsageError("give --time-per-move or --trials, not both")
     if time_per_move is None and trials is None:
         time_per_move = 1.0
-    model = _load(domain, problem, dialect)
-    factory = make_planner(model, solver, gamma=gamma, time_per_move=time_per_move,
-                           trials=trials, depth=D, scenarios=K, rollout_depth=rollout_depth,
-                           lambda_=lambda_, xi=xi, upper=upper, rollout=rollout, r_max=r_max,
-                           c=c, horizon=horizon, seed=seed, debug=debug, engine=engine,
-                           lower=lower, n_init=n_init, v_init=v_init)
+    config = _configuration(ctx, solver=solver, time_per_move=time_per_move, trials=trials)
+    with _Progress(progress, episodes) as bar:
+        bar.phase("loading and compiling the model")
+        model = _load(domain, problem, dialect)
+        bar.phase(f"preparing {solver}")
+        factory = make_planner(model, solver, gamma=gamma, time_per_move=time_per_move,
+                               trials=trials, depth=D, scenarios=K,
+                               rollout_depth=rollout_depth, lambda_=lambda_, xi=xi,
+                               upper=upper, rollout=rollout, r_max=r_max, c=c,
+                               horizon=horizon, seed=seed, debug=debug, engine=engine,
+                               lower=lower, n_init=n_init, v_init=v_init)
+        bar.phase("episodes")
 
-    def on_step(tr):
-        click.echo(f"episode {tr.episode} step {tr.step}: {tr.action_name} -> "
-                   f"{tr.observation_name}, reward {tr.reward:g}, "
-                   f"plan {tr.planning_time * 1000:.1f} ms | belief {tr.belief}")
+        def on_step(tr):
+            bar.step(tr.episode, tr.step)
+            if verbose:
+                bar.echo(f"episode {tr.episode} step {tr.step}: {tr.action_name} -> "
+                         f"{tr.observation_name}, reward {tr.reward:g}, "
+                         f"plan {tr.planning_time * 1000:.1f} ms")
+                belief_now = getattr(tr, "belief_object", None)
+                if belief_now is not None:
+                    bar.echo("  belief: " + describe(belief_now, model, top=show_states))
+                else:
+                    bar.echo(f"  belief: {tr.belief}")
 
-    def on_warning(text):
-        click.echo(text, err=True)
+        def on_warning(text):
+            bar.echo(text, err=True)
 
-    summary, _ = run_episodes(model, factory, episodes=episodes, seed=seed, gamma=gamma,
-                              max_steps=max_steps, belief=belief if solver != "exact" else "exact",
-                              particles=particles, on_step=on_step if verbose else None,
-                              on_warning=on_warning)
+        summary, _ = run_episodes(model, factory, episodes=episodes, seed=seed, gamma=gamma,
+                                  max_steps=max_steps,
+                                  belief=belief if solver != "exact" else "exact",
+                                  particles=particles, on_step=on_step,
+                                  on_warning=on_warning)
     if as_json:
-        click.echo(json.dumps(summary.to_json()))
+        click.echo(json.dumps({"config": config, **summary.to_json()}))
         return
     t = summary.planning_time_per_step
     click.echo(f"episodes: {summary.episodes}")
@@ -189,17 +222,87 @@ def run(domain, problem, solver, episodes, seed, time_per_move, trials, gamma, m
         click.echo(f"belief warnings: {summary.warnings}")
 
 
-@click.command(help="Solve a small model exactly: the optimal value of the initial belief.")
+def _configuration(ctx: click.Context, **resolved) -> dict:
+    """Every option as parsed (so options added later are recorded too), the resolved
+    defaults and the popddl version: enough to re-run the same experiment."""
+    from importlib.metadata import PackageNotFoundError, version
+
+    names = {"K": "scenarios", "D": "depth", "gamma": "discount", "lambda_": "lambda"}
+    config = {names.get(k, k): v for k, v in ctx.params.items()
+              if k not in ("as_json", "verbose", "progress", "show_states")}
+    config.update(resolved)
+    try:
+        config["popddl_version"] = version("popddl")
+    except PackageNotFoundError:  # running from a source tree
+        config["popddl_version"] = None
+    return config
+
+
+class _Progress:
+    """Rich progress on stderr: the phase (model, planner), then episodes and the step."""
+
+    def __init__(self, enabled: bool | None, episodes: int):
+        from rich.console import Console
+
+        self.console = Console(stderr=True)
+        self.enabled = self.console.is_terminal if enabled is None else enabled
+        self.episodes = episodes
+        self.progress = None
+        self.task = None
+
+    def __enter__(self):
+        if self.enabled:
+            from rich.progress import (
+                BarColumn,
+                MofNCompleteColumn,
+                Progress,
+                SpinnerColumn,
+                TextColumn,
+                TimeElapsedColumn,
+            )
+
+            self.progress = Progress(SpinnerColumn(), TextColumn("{task.description}"),
+                                     BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
+                                     console=self.console, transient=True)
+            self.progress.__enter__()
+            self.task = self.progress.add_task("starting", total=self.episodes)
+        return self
+
+    def __exit__(self, *exc):
+        if self.progress is not None:
+            self.progress.__exit__(*exc)
+        return False
+
+    def phase(self, text: str) -> None:
+        if self.progress is not None:
+            self.progress.update(self.task, description=text)
+
+    def step(self, episode: int, step: int) -> None:
+        if self.progress is not None:
+            self.progress.update(self.task, completed=episode,
+                                 description=f"episode {episode + 1}/{self.episodes}, "
+                                             f"step {step}")
+
+    def echo(self, text: str, err: bool = False) -> None:
+        if self.progress is not None:
+            self.progress.console.print(text, markup=False, highlight=False, soft_wrap=True)
+        else:
+            click.echo(text, err=err)
+
+
+@click.command(help="Solve a small model exactly: the optimal value of the initial belief. "
+                    "DOMAIN may hold the problem too (one combined file).")
 @click.argument("domain", type=click.Path(exists=True, dir_okay=False))
-@click.argument("problem", type=click.Path(exists=True, dir_okay=False))
-@click.option("--exact", is_flag=True, required=True,
-              help="Finite-horizon value iteration over reachable beliefs (the only method).")
-@click.option("--horizon", type=click.IntRange(min=1), default=90, show_default=True)
-@click.option("--discount", "gamma", type=click.FloatRange(0, 1, min_open=True), default=0.95,
-              show_default=True)
-@click.option("--dialect", type=click.Choice(["auto", "popddl", "ppddl"]), default="auto",
-              show_default=True)
-@click.option("--json", "as_json", is_flag=True)
+@click.argument("problem", type=click.Path(exists=True, dir_okay=False), required=False)
+@click.option("--exact", is_flag=True, default=True,
+              help="Finite-horizon value iteration over reachable beliefs (the default, and "
+                   "at present the only method; accepted for compatibility).")
+@click.option("--horizon", type=count(1, MAX_DEPTH), default=90, show_default=True,
+              help="Steps of the finite horizon.")
+@click.option("--discount", "gamma", type=DISCOUNT, default=0.95, show_default=True,
+              help="Discount factor γ in (0, 1].")
+@dialect_option
+@json_option("Print the value, horizon, discount and belief count as one JSON object.")
 def solve(domain, problem, exact, horizon, gamma, dialect, as_json):
     from popddl.solvers.exact import ExactSolver
 

@@ -79,29 +79,200 @@ def outcome_labels(model, action: int, states: np.ndarray) -> list[str] | None:
     ]
 
 
-def _outcome_for(model, action: int, success: bool, belief, rng) -> tuple[int | None, str | None]:
-    """The realized mode a success flag implies, and its label (None: no evidence)."""
+@dataclass(frozen=True)
+class ActionLabels:
+    """What the modes of one ground action mean, judged on the belief's states.
+
+    ``kind``: ``"sensing"`` (no mode changes any believed state: a look), ``"final"`` (every
+    successor ends the task: the completion report), ``"act"`` (a skill that may fail) or
+    ``"unknown"`` (the model cannot enumerate modes, or the action applies in no believed
+    state). ``success`` / ``failure``: the mode indices of each kind. A failure mode is one
+    whose effects leave the *asked-about facts* (the atoms the action's most probable
+    changing mode changes) as they were: the learner's empty ``(and)`` branch, a branch that
+    only pays a cost, or one that changes something else. ``target``: those atoms.
+    """
+
+    kind: str
+    success: tuple[int, ...] = ()
+    failure: tuple[int, ...] = ()
+    target: tuple[str, ...] = ()
+    labels: tuple[str, ...] = ()
+
+
+def label_action(model, action: int, states: np.ndarray) -> ActionLabels:
     hook = getattr(model, "success_outcomes", None)
     if hook is not None:
-        modes = list(hook(action))
-        if success:
-            return (modes[0], "success") if len(modes) == 1 else (None, None)
-        count = getattr(model, "num_outcomes", lambda a: 0)(action)
-        others = [k for k in range(count) if k not in modes]
-        return (others[0], "failure") if others else (None, None)
+        modes = tuple(int(k) for k in hook(action))
+        count = int(getattr(model, "num_outcomes", lambda a: 0)(action))
+        others = tuple(k for k in range(count) if k not in modes)
+        return ActionLabels("act", modes, others, (),
+                            tuple("success" if k in modes else "failure" for k in range(count)))
+    successors = getattr(model, "successors", None)
+    if successors is None or len(states) == 0:
+        return ActionLabels("unknown")
+    ok = model.applicable(states)[:, action]
+    if not ok.any():
+        return ActionLabels("unknown")
+    s = states[ok]
+    nxt, probs, _ = successors(s, action)
+    possible = (probs > 0).any(axis=0)
+    diff = (nxt ^ s[:, None, :]) & np.where((probs > 0)[:, :, None], ~np.uint64(0), np.uint64(0))
+    changes = diff.any(axis=(0, 2))  # per mode: changes some believed state
+    if not (changes & possible).any():
+        return ActionLabels("sensing", labels=tuple("no effect" if p else "impossible"
+                                                    for p in possible))
+    if bool(np.all(model.is_terminal(nxt[probs > 0]))):
+        return ActionLabels("final", tuple(int(k) for k in np.flatnonzero(possible)), (),
+                            labels=tuple("success" if p else "impossible" for p in possible))
+    mean = probs.mean(axis=0)
+    primary = max((k for k in range(len(mean)) if possible[k] and changes[k]),
+                  key=lambda k: mean[k])
+    target_mask = np.bitwise_or.reduce(diff[:, primary, :], axis=0)
+    touched = (diff & target_mask[None, None, :]).any(axis=(0, 2))
+    labels = tuple(("success" if touched[k] else "failure") if possible[k] else "impossible"
+                   for k in range(len(mean)))
+    names = getattr(model, "atom_names", None)
+    target = ()
+    if names is not None:
+        target = tuple(n for i, n in enumerate(names)
+                       if (int(target_mask[i >> 6]) >> (i & 63)) & 1)
+    return ActionLabels("act", tuple(k for k, lab in enumerate(labels) if lab == "success"),
+                        tuple(k for k, lab in enumerate(labels) if lab == "failure"),
+                        target, labels)
+
+
+def _distribution(belief):
+    from popddl.belief.display import distribution
+
+    return distribution(belief)
+
+
+def _rebuild(belief, states, weights, rng):
+    """A belief of ``belief``'s kind over ``states`` with ``weights`` (particles are
+    resampled back to their number)."""
+    from popddl.belief import ExactBelief, ParticleBelief
+
+    w = weights / weights.sum()
+    if isinstance(belief, ParticleBelief):
+        return ParticleBelief(states, w).resample(rng, len(belief))
+    if isinstance(belief, ExactBelief):
+        return ExactBelief(states, w)
+    return type(belief)(states, w)
+
+
+def condition_on_modes(model, belief, action: int, modes, success: bool | None, rng):
+    """``Σ_s T(s'|s,a) b(s)`` through the modes in ``modes`` only (``None``: all modes).
+
+    A reported success also says the action applied; after a reported failure a state where
+    it does not apply stays as it was. Returns None when no state is left (zero likelihood).
+    """
+    from popddl.belief.common import merge_duplicates
+
+    states, w = _distribution(belief)
+    nxt, probs, _ = model.successors(states, action)
+    ok = model.applicable(states)[:, action]
+    weight = probs * w[:, None]
+    if modes is not None:
+        keep = np.zeros_like(weight, dtype=bool)
+        keep[:, list(modes)] = True
+        keep &= ok[:, None]
+        if not success:
+            keep[~ok, 0] = True  # inapplicable: the state is unchanged (mode column 0)
+        weight = np.where(keep, weight, 0.0)
+    flat = nxt.reshape(-1, nxt.shape[-1])
+    fw = weight.reshape(-1)
+    pos = fw > 0
+    if not pos.any():
+        return None
+    merged, mw = merge_duplicates(flat[pos], fw[pos])
+    return _rebuild(belief, merged, mw, rng)
+
+
+def contradictions(model, belief, literals) -> list[str]:
+    """Observed literals the belief rules out: ``obs_p(x)`` seen true while ``(p x)`` has
+    probability 0 (or seen false while it has probability 1)."""
+    from popddl.belief.display import marginals
+
+    probs = marginals(belief, model)
+    out = []
+    for positive, key in literals:
+        try:
+            pred, args = parse_fact(key)
+        except ValueError:
+            continue
+        base = pred[4:] if pred.startswith("obs_") else pred
+        atom = "(" + " ".join((base, *args)) + ")"
+        if atom not in probs:
+            continue
+        p = probs[atom]
+        if (positive and p <= 1e-12) or (not positive and p >= 1 - 1e-12):
+            seen = key if positive else f"not {key}"
+            out.append(f"{seen} was seen but the belief gives {atom} probability {p:.2f}")
+    return out
+
+
+def _outcome_for(model, action: int, success: bool, belief, rng) -> tuple[int | None, str | None]:
+    """The realized mode a success flag implies, and its label (None: no evidence).
+    Kept for callers of the earlier interface; :func:`label_action` is the full story."""
     states = belief.sample(256, rng) if hasattr(belief, "sample") else belief.states
-    labels = outcome_labels(model, action, np.asarray(states))
-    if labels is None:
+    labels = label_action(model, action, np.asarray(states))
+    if labels.kind == "unknown":
         return None, None
-    if "effect" not in labels:
-        return None, "no effect"  # a sensing action: nothing for the flag to select
-    wanted = "effect" if success else "no effect"
-    modes = [k for k, label in enumerate(labels) if label == wanted]
-    if success and len(modes) == 1:
-        return modes[0], wanted
-    if not success and modes:
-        return modes[0], wanted
-    return None, None
+    if labels.kind == "sensing":
+        return None, "no effect"
+    modes = labels.success if success else labels.failure
+    return (modes[0], "effect" if success else "no effect") if len(modes) == 1 else (None, None)
+
+
+def _observe(agent, model, action, literals, step, before_step, modes, success, rng, say):
+    """Reweight by the observation; on zero likelihood name the contradiction and recover
+    as :mod:`popddl.belief` does (the initial belief through the action, restricted to the
+    evidence), else keep the predicted belief. Returns (consulted, observation, warnings)."""
+    states = getattr(agent.belief, "states", None)
+    hook = getattr(model, "action_observes", None)
+    if hook is not None:
+        ok, agent._names = bool(hook(action)), None
+    else:
+        ok, agent._names = agent.reportable(action, states)
+    if not ok:
+        return False, None, []
+    agent.observation_calls += 1
+    observation = agent.encode(literals)
+    states, w = _distribution(agent.belief)
+    lik = model.observation_likelihood(states, action, observation)
+    if (w * lik).sum() > 0:
+        agent.belief = _rebuild(agent.belief, states, w * lik, rng)
+        return True, observation, []
+    named = contradictions(model, agent.belief, literals_of(literals)) or [
+        f"observation {model.observation_name(observation)} has zero likelihood"]
+    why = "; ".join(named)
+    prior = _initial_like(model, agent.belief, rng)
+    recovered = condition_on_modes(model, prior, action, modes, success, rng)
+    if recovered is not None:
+        ps, pw = _distribution(recovered)
+        plik = model.observation_likelihood(ps, action, observation)
+        if (pw * plik).sum() > 0:
+            agent.belief = _rebuild(agent.belief, ps, pw * plik, rng)
+            return True, observation, [
+                f"{step}: contradiction: {why}; restarted from the initial belief pushed "
+                "through this action and restricted to what was seen"]
+    return True, observation, [
+        f"{step}: contradiction: {why}; no state of the initial belief explains it either, "
+        "so the observation is ignored (kept the predicted belief)"]
+
+
+def literals_of(texts) -> list[tuple[bool, str]]:
+    from popddl.execution.feedback import parse_literal
+
+    return [parse_literal(t) for t in texts]
+
+
+def _initial_like(model, belief, rng):
+    from popddl.belief import ExactBelief, ParticleBelief
+
+    if isinstance(belief, ParticleBelief):
+        return ParticleBelief.initial(model, len(belief), rng)
+    return ExactBelief.initial(model)
 
 
 def execute(
@@ -115,45 +286,94 @@ def execute(
     log_path: str | Path | None = None,
     say: Callable[[str], None] = print,
     latency_cost: float = 1.0,
+    show_states: int = 0,
 ) -> ExecuteLog:
-    """The operator's loop: same belief semantics as :func:`popddl.execution.run_episode`."""
+    """The operator's loop: same belief semantics as :func:`popddl.execution.run_episode`,
+    plus the operator's answers as evidence (see the module docstring)."""
+    from popddl.belief.display import changed, describe, marginals
     from popddl.execution.agent import Agent
-    from popddl.execution.environment import StepFeedback
+    from popddl.execution.feedback import Questions
 
     agent = Agent(model, belief, planner, rng)
     observables = observable_names(model)
     log = ExecuteLog(Path(log_path) if log_path else None)
+    say("  belief: " + describe(agent.belief, model, top=show_states))
     for t in range(1, max_steps + 1):
         action, elapsed = agent.plan()
         name = model.action_name(action)
+        step = f"step {t}"
         say(f"step {t}: proposed action {name}  (planned in {elapsed:.3f} s)")
+        states, _w = _distribution(agent.belief)
+        labels = label_action(model, action, states)
+        rules = getattr(model, "rules_for", None)
+        asks_obs = bool(rules(action)) if rules is not None else True
+        questions = Questions(success=labels.kind in ("act", "unknown"),
+                              observations=asks_obs, observables=observables)
         try:
-            answer: Answer = ask_until_valid(source, name, observables, say)
+            answer: Answer = ask_until_valid(source, name, observables, say, questions)
         except FeedbackExhausted:
             say("no more feedback: stopping")
             break
+        if not questions.observations and answer.observations:
+            say("  the model has no observation rule for this action: the literals are "
+                "logged, not used")
         literals = [k if pos else f"not {k}" for pos, k in answer.observations]
-        outcome, label = _outcome_for(model, action, answer.success, agent.belief, rng)
-        warned = len(agent.warnings)
-        consulted, observation = agent.act_update(
-            action,
-            StepFeedback(success=answer.success, outcome=outcome),
-            lambda lits=literals: lits,
-            f"step {t}",
-        )
-        if outcome is None and label is None:
-            say(
-                f"  the model has no single {'effect' if answer.success else 'no-effect'} mode "
-                "for this action here: the success flag is logged, not used"
-            )
-        if literals and not consulted:
-            say(
-                "  the model has no observation rule for this action: the literals are logged, not used"
-            )
-        for w in agent.warnings[warned:]:
+        before = marginals(agent.belief, model)
+        notes: list[str] = []
+        success = answer.success if questions.success else None
+        modes = None
+        label = None
+        if success is not None and labels.kind == "act":
+            modes = labels.success if success else labels.failure
+            label = "success" if success else "failure"
+        elif labels.kind in ("sensing", "final"):
+            label = "no effect" if labels.kind == "sensing" else "final"
+        new = None
+        if modes is not None and not modes:
+            what = "success" if success else "failure"
+            if success:
+                notes.append(f"{step}: the operator reported success but {name} has no mode "
+                             "that changes what it is for in the believed states; the flag "
+                             "is logged, not used")
+            else:
+                notes.append(f"{step}: contradiction: the operator reported failure but the "
+                             f"model has no failure mode for {name} (it always changes "
+                             f"{' '.join(labels.target) or 'the state'}); taken as no effect: "
+                             "the believed state is kept as it was")
+                new = agent.belief
+            label = f"{what} (no such mode)"
+        if new is None:
+            new = condition_on_modes(model, agent.belief, action,
+                                     modes if modes else None, success, rng) \
+                if hasattr(model, "successors") else None
+        if new is None and modes:
+            notes.append(f"{step}: the reported {label} has zero likelihood under the belief; "
+                         "the flag is ignored")
+            new = condition_on_modes(model, agent.belief, action, None, None, rng)
+        if new is not None:
+            agent.belief = new
+        else:  # a model without enumerable modes: the agent's own update
+            from popddl.execution.environment import StepFeedback
+
+            agent.update(action, StepFeedback(success=success), None, step)
+        consulted, observation, warned = (False, None, [])
+        if questions.observations and literals:  # nothing reported: no evidence
+            consulted, observation, warned = _observe(
+                agent, model, action, literals, step, None, modes if modes else None,
+                success, rng, say)
+            if literals and not consulted:
+                say("  the model has no observation rule for this action here: the literals "
+                    "are logged, not used")
+        notes.extend(warned)
+        for w in notes:
             say(f"  warning: {w}")
+        after = marginals(agent.belief, model)
+        moved = changed(before, after)
+        if moved:
+            say("  changed: " + ", ".join(f"P{a} {p:.2f} -> {q:.2f}" for a, p, q in moved[:12])
+                + (f" (+{len(moved) - 12} more)" if len(moved) > 12 else ""))
+        say("  belief: " + describe(agent.belief, model, top=show_states))
         summary = agent.describe()
-        say(f"  belief: {summary}")
         log.add(
             {
                 "step": t,
@@ -166,11 +386,15 @@ def execute(
                     "observations": literals,
                     "source": answer.source,
                 },
+                "asked": {"success": questions.success, "observations": questions.observations},
                 "observation": None if observation is None else model.observation_name(observation),
-                "outcome": outcome,
+                "action_kind": labels.kind,
+                "outcome_modes": None if modes is None else list(modes),
                 "outcome_label": label,
-                "success_evidence": outcome is not None,
+                "success_evidence": bool(modes),
+                "warnings": notes,
                 "belief": summary,
+                "uncertain": {a: p for a, p in after.items() if 1e-9 < p < 1 - 1e-9},
             }
         )
         states = getattr(agent.belief, "states", None)

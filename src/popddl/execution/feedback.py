@@ -24,8 +24,19 @@ from popddl.problems.scene import fact_key, parse_fact
 
 
 @dataclass(frozen=True)
+class Questions:
+    """What makes sense to ask after an action: whether it succeeded (not for a sensing
+    action or the final report, which cannot fail in the model), and which literals were
+    seen (only when the model has observation rules for the action)."""
+
+    success: bool = True
+    observations: bool = True
+    observables: set[str] | None = None
+
+
+@dataclass(frozen=True)
 class Answer:
-    success: bool
+    success: bool | None  # None: not asked (the action cannot fail in the model)
     observations: tuple[tuple[bool, str], ...]  # (positive?, canonical literal "pred(a,b)")
     source: str
 
@@ -48,22 +59,25 @@ def parse_literal(text: str) -> tuple[bool, str]:
     return positive, fact_key(*parse_fact(t))
 
 
-def check_answer(data, observables: set[str] | None, source: str) -> Answer:
-    """Validate one feedback entry; raise PopddlError saying what is wrong."""
+def check_answer(
+    data, observables: set[str] | None, source: str, need_success: bool = True
+) -> Answer:
+    """Validate one feedback entry; raise PopddlError saying what is wrong. ``success`` may
+    be left out when it was not asked (``need_success=False``)."""
 
     def bad(message, expected=None, found=None):
         return PopddlError(
             Diagnostic("error", "R030", message, file=source, expected=expected, found=found)
         )
 
-    if not isinstance(data, dict) or "success" not in data:
+    if not isinstance(data, dict) or (need_success and "success" not in data):
         raise bad(
             "feedback entry is malformed",
             '{"success": true|false, "observations": [...]}',
-            repr(data),
+            _short(repr(data)),
         )
-    if not isinstance(data["success"], bool):
-        raise bad("'success' must be true or false", "true or false", repr(data["success"]))
+    if "success" in data and not isinstance(data["success"], bool):
+        raise bad("'success' must be true or false", "true or false", _short(repr(data["success"])))
     extra = set(data) - {"success", "observations"}
     if extra:
         raise bad(
@@ -73,20 +87,20 @@ def check_answer(data, observables: set[str] | None, source: str) -> Answer:
         )
     obs = data.get("observations", [])
     if not isinstance(obs, list):
-        raise bad("'observations' must be a list of literals", "a list", repr(obs))
+        raise bad("'observations' must be a list of literals", "a list", _short(repr(obs)))
     lits = []
     for item in obs:
         if not isinstance(item, str):
             raise bad(
                 "an observation must be a literal string",
                 '"obs_in(blue_block,green_drawer)"',
-                repr(item),
+                _short(repr(item)),
             )
         try:
             positive, key = parse_literal(item)
         except ValueError:
             raise bad(
-                "cannot read observed literal", "pred(arg1,arg2) or not pred(...)", repr(item)
+                "cannot read observed literal", "pred(arg1,arg2) or not pred(...)", _short(repr(item))
             ) from None
         if observables is not None and key not in observables:
             near = sorted(observables)
@@ -97,7 +111,84 @@ def check_answer(data, observables: set[str] | None, source: str) -> Answer:
                 item,
             )
         lits.append((positive, key))
-    return Answer(data["success"], tuple(lits), source)
+    return Answer(data.get("success"), tuple(lits), source)
+
+
+def _short(text: str, limit: int = 80) -> str:
+    return text if len(text) <= limit else text[: limit - 3] + "..."
+
+
+MAX_SCRIPT_BYTES = 64 * 1024 * 1024
+MAX_NESTING = 64  # an entry is 3 levels deep; anything far deeper is not a feedback script
+
+
+def _nesting_depth(text: str) -> int:
+    """How deeply ``[``/``{`` nest outside strings (a linear scan: no recursion)."""
+    depth = deepest = 0
+    in_string = escaped = False
+    for ch in text:
+        if in_string:
+            if escaped:
+                escaped = False
+            elif ch == "\\":
+                escaped = True
+            elif ch == '"':
+                in_string = False
+        elif ch == '"':
+            in_string = True
+        elif ch in "[{":
+            depth += 1
+            deepest = max(deepest, depth)
+        elif ch in "]}":
+            depth -= 1
+    return deepest
+
+
+def _script_error(path: str, message: str, **where) -> PopddlError:
+    return PopddlError(Diagnostic("error", "R031", message, file=path, **where))
+
+
+def read_script(path: str | Path) -> list:
+    """The entries of a feedback script, or a located R031 error (never a traceback)."""
+    name = str(path)
+    p = Path(path)
+    if not p.exists():
+        raise _script_error(name, "feedback script not found")
+    if p.is_dir():
+        raise _script_error(name, "feedback script is a folder",
+                            expected="a feedback.json file", found="a folder")
+    try:
+        raw = p.read_bytes()
+    except OSError as exc:
+        raise _script_error(name, f"cannot read the feedback script: {exc.strerror or exc}") from None
+    if len(raw) > MAX_SCRIPT_BYTES:
+        raise _script_error(name, "feedback script is too large",
+                            expected=f"at most {MAX_SCRIPT_BYTES} bytes", found=f"{len(raw)} bytes")
+    try:
+        text = raw.decode("utf-8-sig")
+    except UnicodeDecodeError as exc:
+        before = raw[: exc.start]
+        line = before.count(b"\n") + 1
+        column = len(before[before.rfind(b"\n") + 1 :].decode("utf-8", errors="replace")) + 1
+        raise _script_error(name, "feedback script is not UTF-8 text", line=line, column=column,
+                            expected="UTF-8 JSON", found=f"byte 0x{raw[exc.start]:02X}") from None
+    depth = _nesting_depth(text) if text.count("[") + text.count("{") > MAX_NESTING else 0
+    if depth > MAX_NESTING:
+        raise _script_error(name, "feedback script is nested too deeply",
+                            expected=f"a list of entries (at most {MAX_NESTING} levels)",
+                            found=f"{depth} levels")
+    try:
+        data = json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise _script_error(name, f"feedback script is not valid JSON: {exc.msg}",
+                            line=exc.lineno, column=exc.colno) from None
+    except (RecursionError, ValueError) as exc:  # e.g. an integer of more than 4300 digits
+        raise _script_error(name, f"feedback script cannot be read: {exc}") from None
+    if not isinstance(data, list):
+        raise _script_error(name, "feedback script must be a list of entries",
+                            expected='[{"success": ..., "observations": [...]}, ...]',
+                            found=type(data).__name__)
+    return data
 
 
 class ScriptFeedback:
@@ -105,38 +196,10 @@ class ScriptFeedback:
 
     def __init__(self, path: str | Path):
         self.path = str(path)
-        try:
-            data = json.loads(Path(path).read_text(encoding="utf-8"))
-        except FileNotFoundError:
-            raise PopddlError(
-                Diagnostic("error", "R031", "feedback script not found", file=self.path)
-            ) from None
-        except json.JSONDecodeError as exc:
-            raise PopddlError(
-                Diagnostic(
-                    "error",
-                    "R031",
-                    f"feedback script is not valid JSON: {exc.msg}",
-                    file=self.path,
-                    line=exc.lineno,
-                    column=exc.colno,
-                )
-            ) from None
-        if not isinstance(data, list):
-            raise PopddlError(
-                Diagnostic(
-                    "error",
-                    "R031",
-                    "feedback script must be a list of entries",
-                    file=self.path,
-                    expected='[{"success": ..., "observations": [...]}, ...]',
-                    found=type(data).__name__,
-                )
-            )
-        self.entries = data
+        self.entries = read_script(path)
         self.position = 0
 
-    def next(self, action: str) -> tuple[object, str]:
+    def next(self, action: str, questions: Questions | None = None) -> tuple[object, str]:
         if self.position >= len(self.entries):
             raise FeedbackExhausted()
         entry = self.entries[self.position]
@@ -144,34 +207,66 @@ class ScriptFeedback:
         return entry, f"{self.path} > entry {self.position}"
 
 
+YES = {"y": True, "yes": True, "n": False, "no": False}
+
+
+def split_literals(text: str) -> list[str]:
+    """``"a(x,y), not b(z); c()"`` -> three literals (commas inside parentheses kept)."""
+    return [s.strip() for s in re.split(r"[;]|,(?![^()]*\))", text) if s.strip()]
+
+
 class ConsoleFeedback:
-    """Asks the operator: ``y``/``n`` for success, then literals separated by commas or ``;``."""
+    """Asks the operator, one question at a time, each answer checked at once: ``y``/``n``
+    for success (only for actions that can fail), then the observed literals separated by
+    commas or ``;`` (only for actions with observation rules), asked again until valid."""
 
     def __init__(self, ask: Callable[[str], str] = input, say: Callable[[str], None] = print):
         self.ask = ask
         self.say = say
 
-    def next(self, action: str) -> tuple[object, str]:
+    def next(self, action: str, questions: Questions | None = None) -> tuple[object, str]:
+        q = questions or Questions()
+        entry: dict = {}
         try:
-            ok = self.ask(f"Did '{action}' succeed? [y/n] ").strip().lower()
-            obs = self.ask(
-                "Observed literals (e.g. obs_in(blue_block,green_drawer), not obs_x(a)); empty for none: "
-            )
+            if q.success:
+                while True:
+                    ok = self.ask(f"Did '{action}' succeed? [y/n] ").strip().lower()
+                    if ok in YES:
+                        entry["success"] = YES[ok]
+                        break
+                    self.say(f"  please answer y or n (got {ok!r})")
+            if q.observations:
+                while True:
+                    items = split_literals(self.ask(
+                        "Observed literals (e.g. obs_in(blue_block,green_drawer), "
+                        "not obs_x(a)); empty for none: "))
+                    try:
+                        check_answer({"success": True, "observations": items}, q.observables,
+                                     "console")
+                    except PopddlError as exc:
+                        for d in exc.diagnostics:
+                            self.say(d.format() + "\n    type the literals again")
+                        continue
+                    entry["observations"] = items
+                    break
         except EOFError:
             raise FeedbackExhausted() from None
-        success = {"y": True, "yes": True, "n": False, "no": False}.get(ok, ok)
-        items = [s.strip() for s in re.split(r"[;]|,(?![^()]*\))", obs) if s.strip()]
-        return {"success": success, "observations": items}, "console"
+        return entry, "console"
 
 
 def ask_until_valid(
-    source, action: str, observables: set[str] | None, report: Callable[[str], None]
+    source,
+    action: str,
+    observables: set[str] | None,
+    report: Callable[[str], None],
+    questions: Questions | None = None,
 ) -> Answer:
     """Ask ``source`` until it gives a valid answer; each bad one is reported, never raised."""
+    q = questions or Questions(observables=observables)
     while True:
-        data, where = source.next(action)
+        data, where = source.next(action, q)
         try:
-            return check_answer(data, observables, where)
+            return check_answer(data, observables, where, need_success=q.success)
         except PopddlError as exc:
             for d in exc.diagnostics:
                 report(d.format() + "\n    the step is asked again")

@@ -38,6 +38,7 @@ class StepTrace:
     belief: str
     planning_time: float
     warning: str | None = None
+    belief_object: object = None  # the belief itself, for displays (popddl run --verbose)
 
 
 @dataclass
@@ -128,7 +129,7 @@ def run_episode(model, planner, belief, *, gamma: float, max_steps: int,
             on_step(StepTrace(episode, t + 1, action, model.action_name(action), obs,
                               model.observation_name(obs), reward,
                               belief.summary(model) if hasattr(belief, "summary") else "",
-                              elapsed, warning))
+                              elapsed, warning, belief))
         if batch.terminal[0]:
             result.reached_terminal = True
             break
