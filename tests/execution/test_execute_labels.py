@@ -100,7 +100,7 @@ def test_a_failure_selects_every_mode_that_leaves_the_asked_about_facts(model, t
     assert labels.labels == ("success", "failure", "failure")
     assert "(gripper_holding green_cup)" in labels.target
     entries = [{"success": False, "observations": []}, {"success": True, "observations": []}]
-    records, said = _run(model, tmp_path, entries, action_name=pick)
+    records, _said = _run(model, tmp_path, entries, action_name=pick)
     first, second = records
     assert first["outcome_label"] == "failure" and first["outcome_modes"] == [1, 2]
     assert "(gripper_holding green_cup)" not in first["belief"]

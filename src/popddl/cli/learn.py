@@ -26,7 +26,8 @@ def _fraction(ctx, param, value):
 @click.argument("dataset_dir", type=click.Path(exists=True, file_okay=False))
 @click.option("--out", "out", required=True, type=click.Path(file_okay=False),
               help="Run directory to write.")
-@click.option("--backend", default="offline", show_default=True,
+@click.option("--backend", type=click.Choice(["offline", "llm"]), default="offline",
+              show_default=True,
               help="Learning backend: offline (deterministic, no LLM) or llm (an OpenAI-compatible endpoint, see docs/llm.md).")
 @click.option("--from-stage", "from_stage", type=click.Choice(STAGES), default=None,
               help="Resume: reload the saved outputs of the earlier stages from --out.")
@@ -39,7 +40,7 @@ def _fraction(ctx, param, value):
 @click.option("--no-active-obs", is_flag=True, help="Ablation: perception operators as passive.")
 @click.option("--deterministic", is_flag=True,
               help="Baseline: most frequent effect only, no observation model.")
-@click.option("--threshold", type=float, default=None, callback=_fraction,
+@click.option("--threshold", type=float, default=None, callback=_fraction, metavar="0..1",
               help="Contradiction rate (0 to 1) that makes a predicate partially observable.")
 @click.option("--json", "as_json", is_flag=True, help="Print the report as JSON.")
 def learn(dataset_dir, out, backend, from_stage, extend, encoding, open_pass, no_active_obs,
@@ -68,7 +69,12 @@ def learn(dataset_dir, out, backend, from_stage, extend, encoding, open_pass, no
         deterministic=deterministic,
         **kw,
     )
+    from popddl.cli import seen
+
+    hashes = (seen.check_extend(dataset_dir, extend, lambda t: click.echo(t, err=True))
+              if extend is not None else None)
     result = run_learn(dataset_dir, out, options, from_stage=from_stage, extend=extend)
+    seen.record(result.run_dir, hashes or seen.episode_hashes(dataset_dir), extend)
     report = result.report
     if as_json:
         click.echo(json.dumps(report, indent=2))
@@ -122,4 +128,7 @@ def analyze(learned, reference, as_json) -> None:
     if as_json:
         click.echo(json.dumps(result, indent=2))
         return
-    render(result, Console(width=160))
+    console = Console()
+    if not console.is_terminal:  # piped: one long line per row, nothing wrapped or cut
+        console = Console(width=1000)
+    render(result, console)

@@ -19,6 +19,7 @@ without one; D010 a malformed ``visual_state`` fact, an object not in ``objects`
 from __future__ import annotations
 
 import json
+import math
 import re
 from collections.abc import Iterator
 from dataclasses import dataclass
@@ -147,6 +148,10 @@ def load_episode(path: str | Path) -> EpisodeRecord:
                                      line=exc.lineno, column=exc.colno,
                                      breadcrumb=(folder.name,), expected="a JSON object",
                                      found=_snippet(text, exc.pos))) from None
+    except ValueError as exc:  # e.g. an integer literal of more than 4300 digits
+        raise PopddlError(Diagnostic("error", "D001", f"cannot read the JSON: {exc}",
+                                     file=str(file), breadcrumb=(folder.name,),
+                                     expected="an episode object")) from None
     episode_label = data.get("episode_name", folder.name) if isinstance(data, dict) else folder.name
     step_spans = _LazySpans(text)  # scanning the text is slow: only done for an error
     try:
@@ -156,6 +161,14 @@ def load_episode(path: str | Path) -> EpisodeRecord:
                            for err in exc.errors()]) from None
     _check_episode(record, file, folder, step_spans)
     return record
+
+
+MAX_FRAMES = 10**12  # a year of 30 fps video is 1e9 frames
+
+
+def _short_int(n: int) -> str:
+    text = str(n)
+    return text if len(text) <= 20 else f"an integer of {len(text)} digits"
 
 
 def _snippet(text: str, pos: int) -> str:
@@ -257,7 +270,12 @@ def _check_episode(record: EpisodeRecord, file: Path, folder: Path, spans) -> No
            f">= {previous_end}", f"{record.total_duration_sec}")
     if record.total_frames is not None:
         frames = record.total_duration_sec * record.fps
-        if abs(record.total_frames - frames) > 1.0 + 1e-9:
+        if not (0 <= record.total_frames <= MAX_FRAMES and math.isfinite(frames)):
+            # a float cannot hold 10**400: compare as a range first, never convert
+            at(None, "D005", "total_frames is out of range",
+               f"0 to {MAX_FRAMES}, about total_duration_sec * fps",
+               _short_int(record.total_frames))
+        elif abs(record.total_frames - frames) > 1.0 + 1e-9:
             at(None, "D005", "total_frames does not match total_duration_sec * fps",
                f"about {frames:.0f}", f"{record.total_frames}")
     if record.has_scene_data:

@@ -17,7 +17,9 @@ C026 probabilistic :init in PO-PDDL C027 :init-belief in PPDDL C028 goal-reward 
 C029 PO-PDDL problem without :init or :init-belief              C030 belief factor not summing to 1
 C031 belief factors overlap     C032 belief factor overlaps a certain fact
 C033 contradictory certain facts C035 belief row sets an atom true and false
-C036 repeated belief row        C037 empty oneof                C040 outcome sets an atom true and false
+C036 repeated belief row        C037 empty oneof
+C038 :init outside the support of :init-belief (warning)       C039 hint: :init-belief omits
+facts that :init makes true                                     C040 outcome sets an atom true and false
 C050 observation rules can emit contradictory values            C060 hint: marker predicates
 """
 
@@ -646,6 +648,8 @@ class _Checker:
                     (pc, "init-belief"),
                 )
             self.belief(p.init_belief, (pc, "init-belief"), p.span)
+            if p.init is not None and self.dialect == "po-pddl":
+                self.init_in_belief(p, pc)
         if p.init is None and p.init_belief is None and self.dialect == "po-pddl":
             self.warn(
                 "C029", "no :init and no :init-belief: every atom starts false", p.span, (pc,)
@@ -762,6 +766,110 @@ class _Checker:
                     )
                 else:
                     owner[key] = desc
+
+    def init_in_belief(self, p: ast.Problem, pc: str) -> None:
+        """C038: the true state of ``:init`` has probability 0 under ``:init-belief`` (the
+        planner's belief never contains the world it acts in); C039: the reason is often
+        that the belief leaves out facts ``:init`` makes true (unmentioned atoms are false)."""
+        init_true: dict[tuple, object] = {}
+
+        def collect(item) -> bool:
+            if isinstance(item, ast.Atom):
+                init_true.setdefault(_key(item), getattr(item, "span", None))
+            elif isinstance(item, ast.AndEffect):
+                return all(collect(x) for x in item.effects)
+            elif isinstance(item, ast.Probabilistic):
+                return False  # not one true state: nothing to compare
+            return True
+
+        if not all(collect(item) for item in p.init):
+            return
+        crumbs = (pc, "init-belief")
+        reasons: list[tuple[str, object]] = []
+        mentioned: set[tuple] = set()
+
+        def assignment_ok(literals, scope) -> bool:
+            signs = {_key(x.arg if isinstance(x, ast.Not) else x): not isinstance(x, ast.Not)
+                     for x in literals
+                     if isinstance(x.arg if isinstance(x, ast.Not) else x, ast.Atom)}
+            return all(signs.get(k, False) == (k in init_true) for k in scope)
+
+        entries = p.init_belief or ()
+        i = 0
+        while i < len(entries):
+            e = entries[i]
+            span = e.span or p.span
+            if isinstance(e, ast.BeliefFact):
+                lit = e.literal
+                atom = lit.arg if isinstance(lit, ast.Not) else lit
+                if isinstance(atom, ast.Atom):
+                    key, value = _key(atom), not isinstance(lit, ast.Not)
+                    mentioned.add(key)
+                    if value != (key in init_true):
+                        reasons.append((f"it states {'' if value else 'not '}{_show_key(key)} "
+                                        f"for certain, :init makes it {str(not value).lower()}",
+                                        span))
+                i += 1
+            elif isinstance(e, ast.BeliefProb):
+                key = _key(e.atom)
+                mentioned.add(key)
+                p_init = e.probability if key in init_true else 1 - e.probability
+                if p_init <= 0:
+                    reasons.append((f"(prob {_show_key(key)} {e.probability:g}) gives the "
+                                    f":init value probability 0", span))
+                i += 1
+            elif isinstance(e, ast.BeliefJoint):
+                scope = self.row_scope(e.literals)
+                j, hit = i, False
+                while j < len(entries) and isinstance(entries[j], ast.BeliefJoint) and (
+                        j == i or self.row_scope(entries[j].literals) == scope):
+                    r = entries[j]
+                    hit |= r.probability > 0 and assignment_ok(r.literals, scope)
+                    j += 1
+                mentioned |= scope
+                if not hit:
+                    reasons.append((f"no row of the joint factor over {_show_scope(scope)} "
+                                    "with positive probability matches :init", span))
+                i = j
+            elif isinstance(e, ast.BeliefOneOf):
+                scope = set()
+                for alt in e.alternatives:
+                    scope |= self.row_scope(alt)
+                mentioned |= scope
+                if not any(assignment_ok(alt, scope) for alt in e.alternatives):
+                    reasons.append((f"no alternative of the oneof over {_show_scope(scope)} "
+                                    "matches :init", span))
+                i += 1
+            else:
+                i += 1
+        omitted = [k for k in init_true if k not in mentioned]
+        if omitted:
+            shown = ", ".join(_show_key(k) for k in omitted[:4])
+            more = f" and {len(omitted) - 4} more" if len(omitted) > 4 else ""
+            reasons.append((f"it leaves out {shown}{more}, which :init makes true "
+                            "(an atom the belief does not mention is false)", None))
+        if not reasons:
+            return
+        text, span = reasons[0]
+        others = f" (and {len(reasons) - 1} more reason(s))" if len(reasons) > 1 else ""
+        self.warn(
+            "C038",
+            f"the true state in :init is outside the support of :init-belief: {text}{others}; "
+            "the planner will never believe the world it acts in",
+            span or p.span,
+            crumbs,
+            expected=":init to be one of the states :init-belief allows",
+            found=text,
+        )
+        if omitted:
+            self.hint(
+                "C039",
+                f":init-belief omits {len(omitted)} fact(s) that :init makes true, e.g. "
+                f"{_show_key(omitted[0])}: list the facts you are sure of as certain facts "
+                "of :init-belief",
+                init_true[omitted[0]] or p.span,
+                (pc, "init"),
+            )
 
     def row_scope(self, literals) -> set:
         return {_key(x.arg if isinstance(x, ast.Not) else x) for x in literals}

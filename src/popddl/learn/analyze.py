@@ -311,7 +311,7 @@ def render(result: dict, console) -> None:
 
     t = Table(title=f"{result['learned']} vs {result['reference']}: operators")
     for col in ("operator", "pre found", "missing", "spurious", "modes L/R/match", "max |dp|", "reward L / R"):
-        t.add_column(col)
+        t.add_column(col, no_wrap=col == "operator")  # names differ only at the end: never cut
     for r in result["operators"]:
         if not (r["in_learned"] and r["in_reference"]):
             t.add_row(r["operator"], "-", "-", "-", "only in " + ("learned" if r["in_learned"] else "reference"), "-", "-")
@@ -336,7 +336,7 @@ def render(result: dict, console) -> None:
     if result["observation_rules"]:
         t2 = Table(title="observation likelihoods Z(obs+ | condition, operator)")
         for col in ("operator", "observable", "condition", "learned", "reference", "|error|"):
-            t2.add_column(col)
+            t2.add_column(col, no_wrap=col == "operator")
         for r in result["observation_rules"]:
             t2.add_row(
                 r["operator"],
