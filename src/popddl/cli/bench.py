@@ -6,6 +6,8 @@ import json
 
 import click
 
+from popddl.cli.options import DISCOUNT, MAX_SCENARIOS, MAX_WORKERS, count, seed_option
+
 
 def _split(values: tuple[str, ...]) -> list[str] | None:
     out = [v.strip() for item in values for v in item.split(",") if v.strip()]
@@ -18,7 +20,7 @@ def _split(values: tuple[str, ...]) -> list[str] | None:
 )
 @click.option("--methods", multiple=True, help="method ids; default: every offline method")
 @click.option("--trials", default=10, show_default=True, type=int)
-@click.option("--seed", default=0, show_default=True, type=int)
+@seed_option("Seed of the demonstrations, learning and trials (a non-negative integer).")
 @click.option("--out", "out_dir", default="bench-results", show_default=True, type=click.Path())
 @click.option("--json", "as_json", is_flag=True, help="print the results as JSON")
 @click.option(
@@ -29,13 +31,14 @@ def _split(values: tuple[str, ...]) -> list[str] | None:
     help="DESPOT seconds per decision (the search checks the clock between trials, so a "
     "decision takes a little longer)",
 )
-@click.option("-K", "K", default=500, show_default=True, help="DESPOT scenarios")
+@click.option("-K", "--scenarios", "K", default=500, show_default=True,
+              type=count(1, MAX_SCENARIOS), help="DESPOT: sampled scenarios K.")
 @click.option(
     "--discount",
     "gamma",
     default=0.99,
     show_default=True,
-    type=click.FloatRange(0.0, 1.0, min_open=True),
+    type=DISCOUNT,
     help="the planner's discount (results are scored undiscounted)",
 )
 @click.option(
@@ -46,7 +49,8 @@ def _split(values: tuple[str, ...]) -> list[str] | None:
     help="DESPOT's default policy: belief (acts on what the agent knows), mdp-exploit "
     "(the earlier policy that reads the scenario's hidden state), random",
 )
-@click.option("--workers", default=None, type=int, help="processes (default: min(2, cores))")
+@click.option("--workers", default=None, type=count(1, MAX_WORKERS),
+              help="processes, at least 1 (default: min(2, cores))")
 @click.option("--no-figure", is_flag=True, help="skip the figure")
 @click.option(
     "--no-adapt", is_flag=True, help="plan without online adaptation of effect probabilities"

@@ -25,6 +25,7 @@ MAX_PARTICLES = 10_000_000
 MAX_SCENARIOS = 1_000_000
 MAX_DEPTH = 100_000
 MAX_WORKERS = 1024
+MAX_MAGNITUDE = 1e9  # rewards, bounds and constants: beyond this a value is a typo
 
 DIALECTS = ("auto", "po-pddl", "ppddl")
 DIALECT_ALIASES = {"popddl": "po-pddl", "po_pddl": "po-pddl"}
@@ -127,7 +128,7 @@ def despot_options(*, K: int = 500, D: int = 50, rollout_depth: int | None = Non
                 show_default=True, help="Steps of the default policy at a new leaf."))
         if lambda_ is not None:
             opts.append(click.option(
-                "--lambda", "lambda_", type=FiniteFloat(0.0, None), default=lambda_,
+                "--lambda", "lambda_", type=FiniteFloat(0.0, MAX_MAGNITUDE), default=lambda_,
                 show_default=True, help="DESPOT regularization λ (penalty per tree node)."))
         if xi is not None:
             opts.append(click.option(

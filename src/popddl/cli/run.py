@@ -10,6 +10,7 @@ from popddl.cli.options import (
     DISCOUNT,
     MAX_COUNT,
     MAX_DEPTH,
+    MAX_MAGNITUDE,
     FiniteFloat,
     count,
     despot_options,
@@ -143,12 +144,13 @@ def make_planner(model, solver: str, *, gamma: float, time_per_move, trials, dep
               show_default=True,
               help="kernel: compiled search on the tabular model; numpy: array planners.")
 @click.option("--debug", is_flag=True, help="DESPOT: fail on a lower > upper bound violation.")
-@click.option("--r-max", type=FiniteFloat(), default=None, help="Reward bound for --upper trivial.")
-@click.option("--c", "c", type=FiniteFloat(0.0, None), default=10.0, show_default=True,
+@click.option("--r-max", type=FiniteFloat(-MAX_MAGNITUDE, MAX_MAGNITUDE), default=None,
+              help="Reward bound for --upper trivial.")
+@click.option("--c", "c", type=FiniteFloat(0.0, MAX_MAGNITUDE), default=10.0, show_default=True,
               help="POMCP exploration constant.")
 @click.option("--n-init", type=count(0, MAX_COUNT), default=0, show_default=True,
               help="POMCP: pseudo-visits of a new action node (0: untried actions first).")
-@click.option("--v-init", type=FiniteFloat(), default=0.0, show_default=True,
+@click.option("--v-init", type=FiniteFloat(-MAX_MAGNITUDE, MAX_MAGNITUDE), default=0.0, show_default=True,
               help="POMCP: value of those pseudo-visits.")
 @click.option("--horizon", type=count(1, MAX_DEPTH), default=90, show_default=True,
               help="Horizon of --solver exact.")

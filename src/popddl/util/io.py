@@ -63,4 +63,10 @@ def read_json(path: str | os.PathLike, code: str, what: str):
     except json.JSONDecodeError as exc:
         raise PopddlError(Diagnostic("error", code, f"{what} is not valid JSON: {exc.msg}",
                                      file=str(path), line=exc.lineno, column=exc.colno)) from None
+    except RecursionError:  # the json module recurses once per nesting level
+        message = f"{what} file is nested too deeply to read"
+    except ValueError as exc:  # e.g. an integer literal of more than 4300 digits
+        message = f"{what} file cannot be read: {exc}"
+    except OSError as exc:
+        message = f"cannot read the {what} file: {exc.strerror or exc}"
     raise PopddlError(Diagnostic("error", code, message, file=str(path)))
