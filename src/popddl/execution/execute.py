@@ -224,10 +224,50 @@ def _outcome_for(model, action: int, success: bool, belief, rng) -> tuple[int | 
     return (modes[0], "effect" if success else "no effect") if len(modes) == 1 else (None, None)
 
 
-def _observe(agent, model, action, literals, step, before_step, modes, success, rng, say):
-    """Reweight by the observation; on zero likelihood name the contradiction and recover
-    as :mod:`popddl.belief` does (the initial belief through the action, restricted to the
-    evidence), else keep the predicted belief. Returns (consulted, observation, warnings)."""
+def reported_likelihood(model, states, action: int, literals, wanted=None) -> np.ndarray | None:
+    """``P(the operator sees these literals | s', a)``: the model's observation distribution
+    summed over every observation that gives each reported literal its reported value. The
+    operator types what they saw, usually not every observable the model would report; the
+    ones left out are unknown, not false. None when the model cannot list its observations."""
+    dist = getattr(model, "observation_distribution", None)
+    assign = getattr(model, "observation_assignment", None)
+    if dist is None or assign is None:
+        return None
+    from popddl.execution.agent import _pddl_name
+
+    wanted_lits = {}
+    for positive, key in literals_of(literals):
+        name = _pddl_name(key)
+        if wanted is None or name in wanted:
+            wanted_lits[name] = positive
+    out = np.zeros(len(states))
+    cache: dict[int, bool] = {}
+    for i, row in enumerate(states):
+        ids, probs = dist(row, action)
+        total = 0.0
+        for o, p in zip(ids.tolist(), probs.tolist(), strict=True):
+            hit = cache.get(o)
+            if hit is None:
+                got = assign(int(o))
+                hit = cache[o] = all(got.get(n) == v for n, v in wanted_lits.items())
+            if hit:
+                total += p
+        out[i] = total
+    return out
+
+
+def _likelihood(agent, model, states, action, observation, literals):
+    lik = reported_likelihood(model, states, action, literals, getattr(agent, "_names", None))
+    return model.observation_likelihood(states, action, observation) if lik is None else lik
+
+
+def _observe(agent, model, action, literals, step, history, rng):
+    """Reweight by the observation. On zero likelihood, name the contradiction and recover
+    as :mod:`popddl.belief` does, from the initial belief: here pushed through every action
+    executed so far with the operator's success reports (``history``, this step included)
+    but none of the earlier observations, one of which the new one contradicts; then
+    restricted to what was seen. If even that cannot explain it, the observation is ignored.
+    Returns ``(consulted, observation id or None, warnings)``."""
     states = getattr(agent.belief, "states", None)
     hook = getattr(model, "action_observes", None)
     if hook is not None:
@@ -237,28 +277,41 @@ def _observe(agent, model, action, literals, step, before_step, modes, success, 
     if not ok:
         return False, None, []
     agent.observation_calls += 1
+    notes = []
+    wanted = getattr(agent, "_names", None)
+    if wanted is not None:
+        from popddl.execution.agent import _pddl_name
+
+        dropped = [t for t, (_pos, key) in zip(literals, literals_of(literals), strict=True)
+                   if _pddl_name(key) not in wanted]
+        if dropped:
+            notes.append(f"{step}: the model cannot observe {', '.join(dropped)} after this "
+                         "action in the believed states (e.g. inside a closed drawer): logged, "
+                         "not used")
     observation = agent.encode(literals)
     states, w = _distribution(agent.belief)
-    lik = model.observation_likelihood(states, action, observation)
+    lik = _likelihood(agent, model, states, action, observation, literals)
     if (w * lik).sum() > 0:
         agent.belief = _rebuild(agent.belief, states, w * lik, rng)
-        return True, observation, []
+        return True, observation, notes
     named = contradictions(model, agent.belief, literals_of(literals)) or [
-        f"observation {model.observation_name(observation)} has zero likelihood"]
+        f"observation {model.observation_name(observation)} has zero likelihood under the belief"]
     why = "; ".join(named)
-    prior = _initial_like(model, agent.belief, rng)
-    recovered = condition_on_modes(model, prior, action, modes, success, rng)
-    if recovered is not None:
-        ps, pw = _distribution(recovered)
-        plik = model.observation_likelihood(ps, action, observation)
-        if (pw * plik).sum() > 0:
-            agent.belief = _rebuild(agent.belief, ps, pw * plik, rng)
-            return True, observation, [
-                f"{step}: contradiction: {why}; restarted from the initial belief pushed "
-                "through this action and restricted to what was seen"]
-    return True, observation, [
-        f"{step}: contradiction: {why}; no state of the initial belief explains it either, "
-        "so the observation is ignored (kept the predicted belief)"]
+    recovered = _initial_like(model, agent.belief, rng)
+    for a, modes, success in history:
+        recovered = (condition_on_modes(model, recovered, a, modes, success, rng)
+                     or condition_on_modes(model, recovered, a, None, None, rng))
+    ps, pw = _distribution(recovered)
+    plik = _likelihood(agent, model, ps, action, observation, literals)
+    if (pw * plik).sum() > 0:
+        agent.belief = _rebuild(agent.belief, ps, pw * plik, rng)
+        return True, observation, [*notes,
+            f"{step}: contradiction: {why}; restarted from the initial belief pushed through "
+            f"the {len(history)} action(s) so far (without their observations) and "
+            "restricted to what was seen"]
+    return True, observation, [*notes,
+        f"{step}: contradiction: {why}; no state reachable from the initial belief explains "
+        "it either, so the observation is ignored (kept the predicted belief)"]
 
 
 def literals_of(texts) -> list[tuple[bool, str]]:
@@ -297,6 +350,7 @@ def execute(
     agent = Agent(model, belief, planner, rng)
     observables = observable_names(model)
     log = ExecuteLog(Path(log_path) if log_path else None)
+    history: list[tuple[int, tuple[int, ...] | None, bool | None]] = []
     say("  belief: " + describe(agent.belief, model, top=show_states))
     for t in range(1, max_steps + 1):
         action, elapsed = agent.plan()
@@ -350,6 +404,9 @@ def execute(
             notes.append(f"{step}: the reported {label} has zero likelihood under the belief; "
                          "the flag is ignored")
             new = condition_on_modes(model, agent.belief, action, None, None, rng)
+        predicted = None
+        if modes is not None and hasattr(model, "successors"):
+            predicted = condition_on_modes(model, agent.belief, action, None, None, rng)
         if new is not None:
             agent.belief = new
         else:  # a model without enumerable modes: the agent's own update
@@ -357,10 +414,11 @@ def execute(
 
             agent.update(action, StepFeedback(success=success), None, step)
         consulted, observation, warned = (False, None, [])
+        if not (modes is not None and not modes and not success):  # a kept state: no step
+            history.append((action, modes if modes else None, success if modes else None))
         if questions.observations and literals:  # nothing reported: no evidence
             consulted, observation, warned = _observe(
-                agent, model, action, literals, step, None, modes if modes else None,
-                success, rng, say)
+                agent, model, action, literals, step, history, rng)
             if literals and not consulted:
                 say("  the model has no observation rule for this action here: the literals "
                     "are logged, not used")
@@ -368,10 +426,16 @@ def execute(
         for w in notes:
             say(f"  warning: {w}")
         after = marginals(agent.belief, model)
-        moved = changed(before, after)
+        moved = changed(before, after, eps=0.02)
         if moved:
             say("  changed: " + ", ".join(f"P{a} {p:.2f} -> {q:.2f}" for a, p, q in moved[:12])
                 + (f" (+{len(moved) - 12} more)" if len(moved) > 12 else ""))
+        if predicted is not None:
+            told = changed(marginals(predicted, model), after, eps=0.02)
+            if told:
+                say("  without the answers the model would predict: "
+                    + ", ".join(f"P{a}={p:.2f}" for a, p, _q in told[:6])
+                    + (f" (+{len(told) - 6} more)" if len(told) > 6 else ""))
         say("  belief: " + describe(agent.belief, model, top=show_states))
         summary = agent.describe()
         log.add(
