@@ -21,7 +21,8 @@ def _split(values: tuple[str, ...]) -> list[str] | None:
 @click.option("--methods", multiple=True, help="method ids; default: every offline method")
 @click.option("--trials", default=10, show_default=True, type=int)
 @seed_option("Seed of the demonstrations, learning and trials (a non-negative integer).")
-@click.option("--out", "out_dir", default="bench-results", show_default=True, type=click.Path())
+@click.option("--out", "out_dir", default="bench-results", show_default=True,
+              type=click.Path(file_okay=False), help="Results folder (created if missing).")
 @click.option("--json", "as_json", is_flag=True, help="print the results as JSON")
 @click.option(
     "--time-per-move",
