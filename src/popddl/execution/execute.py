@@ -5,18 +5,18 @@ the observed literals; the belief is updated and shown; one JSON line is logged 
 action, the feedback, the belief summary and the planning time. The log is rewritten
 atomically after every step, so an interrupted run leaves a complete log of the steps done.
 
-How feedback enters the belief (documented in docs/execution.md): the observed literals
-become the model's observation (``encode_observation``) when the model has observation
-rules for the action. ``success`` is read as *the skill changed the world* and selects the
-realized effect mode through :func:`outcome_labels`: each mode of the ground action is
-labelled ``"effect"`` if it changes some state the belief holds (where the action
-applies) and ``"no effect"`` otherwise. A reported failure selects a no-effect mode (they
-all leave every believed state unchanged, so which one does not matter); a reported
-success selects the effect mode when there is exactly one. Otherwise (several effect
-modes, such as a grasp that may succeed or spill, or no mode of the reported kind) the flag
-is logged with ``"success_evidence": false`` and the belief is not conditioned on it. A
-model may override the labels with ``success_outcomes(a)`` (the modes that count as
-success).
+How feedback enters the belief (docs/cli.md and docs/execution.md): :func:`label_action`
+labels each mode of the ground action on the belief's states. The most probable mode that
+changes something defines the asked-about facts; a mode leaving them unchanged is a failure
+mode (the learner's empty branch, a spill), the others success modes; an action no mode of
+which changes anything is a sensing action and one whose successors all end the task is the
+final report (neither is asked whether it succeeded). A reported success or failure keeps
+only the modes of that kind (:func:`condition_on_modes`); a failure of an action without a
+failure mode is a contradiction, reported, and the state is kept. Observed literals are a
+partial observation (:func:`reported_likelihood`); a report of zero likelihood is named
+(:func:`contradictions`) and recovered from by replaying the executed actions from the
+initial belief without their observations. A model may give its own labels with
+``success_outcomes(a)`` (the modes that count as success).
 """
 
 from __future__ import annotations
