@@ -54,7 +54,10 @@ class LazyGroup(click.Group):
 @click.group(cls=LazyGroup, context_settings={"help_option_names": ["-h", "--help"]})
 @click.version_option(package_name="popddl")
 def app() -> None:
-    """popddl: PO-PDDL models, learned from demonstrations, planned with online DESPOT."""
+    """popddl: PO-PDDL models, learned from demonstrations, planned with online DESPOT.
+
+    Exit codes: 0 ok, 1 input error (located messages), 2 usage error. See docs/cli.md.
+    """
 
 
 def main(argv: list[str] | None = None) -> int:

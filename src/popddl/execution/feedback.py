@@ -224,20 +224,27 @@ class ConsoleFeedback:
         self.ask = ask
         self.say = say
 
+    def _ask(self, prompt: str) -> str:
+        while True:
+            try:
+                return self.ask(prompt)
+            except UnicodeDecodeError:
+                self.say("  could not read that answer (not UTF-8 text); please type it again")
+
     def next(self, action: str, questions: Questions | None = None) -> tuple[object, str]:
         q = questions or Questions()
         entry: dict = {}
         try:
             if q.success:
                 while True:
-                    ok = self.ask(f"Did '{action}' succeed? [y/n] ").strip().lower()
+                    ok = self._ask(f"Did '{action}' succeed? [y/n] ").strip().lower()
                     if ok in YES:
                         entry["success"] = YES[ok]
                         break
                     self.say(f"  please answer y or n (got {ok!r})")
             if q.observations:
                 while True:
-                    items = split_literals(self.ask(
+                    items = split_literals(self._ask(
                         "Observed literals (e.g. obs_in(blue_block,green_drawer), "
                         "not obs_x(a)); empty for none: "))
                     try:
