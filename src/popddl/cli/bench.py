@@ -22,7 +22,7 @@ def _split(values: tuple[str, ...]) -> list[str] | None:
 @click.option("--trials", default=10, show_default=True, type=int)
 @seed_option("Seed of the demonstrations, learning and trials (a non-negative integer).")
 @click.option("--out", "out_dir", default="bench-results", show_default=True,
-              type=click.Path(file_okay=False), help="Results folder (created if missing).")
+              type=click.Path(), help="Results folder (created if missing).")
 @click.option("--json", "as_json", is_flag=True, help="print the results as JSON")
 @click.option(
     "--time-per-move",
