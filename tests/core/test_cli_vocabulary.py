@@ -51,6 +51,12 @@ def test_every_option_has_help_and_shared_names_are_spelt_alike():
                 assert len(p.opts) == 2, f"{name}: -K/--scenarios and -D/--depth together"
 
 
+def test_every_help_page_renders(capsys):
+    for name, _cmd in _commands():
+        assert main([*name.split(), "--help"]) == 0, name
+        assert "Usage: popddl" in capsys.readouterr().out
+
+
 def test_popddl_is_a_hidden_alias_of_po_pddl(combined, capsys):
     for cmd in (["check", combined], ["ground", combined], ["solve", combined, "--horizon", "2"]):
         assert main([*cmd, "--dialect", "popddl"]) == 0, capsys.readouterr().err

@@ -31,43 +31,21 @@ DIALECTS = ("auto", "po-pddl", "ppddl")
 DIALECT_ALIASES = {"popddl": "po-pddl", "po_pddl": "po-pddl"}
 
 
-class FiniteFloat(click.ParamType):
-    """A finite float, optionally within ``[lo, hi]`` (``lo_open``/``hi_open`` exclude the ends)."""
+class FiniteFloat(click.FloatRange):
+    """A finite float, optionally within ``[lo, hi]`` (``lo_open``/``hi_open`` exclude the
+    ends). ``click.FloatRange`` alone accepts ``nan`` (it compares false with both ends)."""
 
     name = "float"
 
     def __init__(self, lo: float | None = None, hi: float | None = None, *,
                  lo_open: bool = False, hi_open: bool = False):
-        self.lo, self.hi, self.lo_open, self.hi_open = lo, hi, lo_open, hi_open
-
-    def _range(self) -> str:
-        if self.lo is None and self.hi is None:
-            return "a finite number"
-        lo = "" if self.lo is None else f"{self.lo:g}{' <' if self.lo_open else ' <='} "
-        hi = "" if self.hi is None else f" {'<' if self.hi_open else '<='} {self.hi:g}"
-        return f"{lo}x{hi}"
+        super().__init__(min=lo, max=hi, min_open=lo_open, max_open=hi_open)
 
     def convert(self, value, param, ctx):
-        if isinstance(value, float) and math.isfinite(value):
-            x = value
-        else:
-            try:
-                x = float(str(value).strip())
-            except ValueError:
-                self.fail(f"{value!r} is not a number", param, ctx)
-            if not math.isfinite(x):
-                self.fail(f"{value!r} is not a finite number", param, ctx)
-        if self.lo is not None and (x < self.lo or (self.lo_open and x == self.lo)):
-            self.fail(f"{value!r} is not in the range {self._range()}", param, ctx)
-        if self.hi is not None and (x > self.hi or (self.hi_open and x == self.hi)):
-            self.fail(f"{value!r} is not in the range {self._range()}", param, ctx)
-        return x
-
-    def get_metavar(self, param, *args) -> str:
-        return "FLOAT"
-
-    def __repr__(self) -> str:
-        return f"FiniteFloat({self._range()})"
+        x = click.FLOAT.convert(value, param, ctx)
+        if not math.isfinite(x):
+            self.fail(f"{value!r} is not a finite number", param, ctx)
+        return super().convert(x, param, ctx)
 
 
 def count(lo: int = 1, hi: int = MAX_COUNT) -> click.IntRange:
