@@ -110,3 +110,17 @@ def test_belief_display_prints_the_marginals_of_uncertain_facts(model):
     assert "P(in blue_block green_drawer)=" in text and "(gripper_empty)" not in text.split("\n")[0]
     assert probs["(gripper_empty)"] == 1.0
     assert text.count("\n    state ") == 2
+
+
+def test_success_of_an_action_the_belief_thinks_inapplicable_is_a_contradiction(model, tmp_path):
+    # Picking the blue block from the green drawer needs the drawer open; after a failed
+    # open the belief holds it shut, yet the operator reports the pick succeeded. The
+    # belief is rebuilt from b0 through the actions done, restricted to a successful pick.
+    pick = "(pick_up_object_in_object_on_right blue_block green_drawer)"
+    records, _ = _run(model, tmp_path, [OPEN, pick],
+                      [{"success": False, "observations": []},
+                       {"success": True, "observations": []}])
+    assert records[1]["action_kind"] == "unknown"
+    assert any("applies in no believed state" in w for w in records[1]["warnings"])
+    assert "(gripper_holding blue_block)" in records[1]["belief"]
+    assert records[1]["outcome_label"] == "success"

@@ -297,10 +297,7 @@ def _observe(agent, model, action, literals, step, history, rng):
     named = contradictions(model, agent.belief, literals_of(literals)) or [
         f"observation {model.observation_name(observation)} has zero likelihood under the belief"]
     why = "; ".join(named)
-    recovered = _initial_like(model, agent.belief, rng)
-    for a, modes, success in history:
-        recovered = (condition_on_modes(model, recovered, a, modes, success, rng)
-                     or condition_on_modes(model, recovered, a, None, None, rng))
+    recovered = _replay(model, agent.belief, history, rng)
     ps, pw = _distribution(recovered)
     plik = _likelihood(agent, model, ps, action, observation, literals)
     if (pw * plik).sum() > 0:
@@ -318,6 +315,16 @@ def literals_of(texts) -> list[tuple[bool, str]]:
     from popddl.execution.feedback import parse_literal
 
     return [parse_literal(t) for t in texts]
+
+
+def _replay(model, belief, history, rng, reports: bool = True):
+    """The initial belief pushed through ``history`` ((action, modes, success) per step),
+    observations left out and, with ``reports=False``, the success reports too."""
+    out = _initial_like(model, belief, rng)
+    for a, modes, success in history:
+        out = ((condition_on_modes(model, out, a, modes, success, rng) if reports else None)
+               or condition_on_modes(model, out, a, None, None, rng))
+    return out
 
 
 def _initial_like(model, belief, rng):
@@ -396,6 +403,25 @@ def execute(
                              "the believed state is kept as it was")
                 new = agent.belief
             label = f"{what} (no such mode)"
+        if labels.kind == "unknown" and success and hasattr(model, "successors"):
+            for reports, without in ((True, "their observations"),
+                                     (False, "their observations and success reports")):
+                replayed = _replay(model, agent.belief, history, rng, reports)
+                again = label_action(model, action, _distribution(replayed)[0])
+                if again.kind == "act" and again.success:
+                    modes, label = again.success, "success"
+                    new = condition_on_modes(model, replayed, action, modes, True, rng)
+                    notes.append(
+                        f"{step}: contradiction: the operator reported success but {name} "
+                        "applies in no believed state (a precondition fails); restarted from "
+                        f"the initial belief pushed through the {len(history)} action(s) so "
+                        f"far (without {without}), restricted to states where it applies "
+                        "and succeeds")
+                    break
+            else:
+                notes.append(
+                    f"{step}: the operator reported success but {name} applies in no state "
+                    "reachable from the initial belief: the report is logged, not used")
         if new is None:
             new = condition_on_modes(model, agent.belief, action,
                                      modes if modes else None, success, rng) \
