@@ -3,10 +3,11 @@
 The model is given a small interface (below, ``INTERFACE``), the vocabulary of the
 demonstrations and a representative subset of grounded demonstration records, and writes
 four functions: an initial state sampler, a transition sampler, an observation sampler and
-a reward. The program runs in a restricted namespace (no imports, no private attributes or frame
-internals, a small set of builtins, a line budget per call): a guard against a model's
-mistakes (an import, an endless loop), not a security boundary against hostile code. It is scored by coverage of
-the records: a record is covered when the program reproduces its outcome within a fixed
+a reward. An AST filter (:func:`check_source`: no imports, no private attributes or frame
+internals, no attribute reads in match patterns or format strings) catches a model's
+mistakes; the program then runs in the sandbox (:mod:`popddl.sandbox`: its own jailed child
+interpreter, a small set of builtins, CPU, memory and wall-clock limits, an audit hook),
+which is what holds against hostile code. It is scored by coverage of the records: a record is covered when the program reproduces its outcome within a fixed
 Monte Carlo budget (rewards: within a tolerance). Uncovered records go back to the model
 as mismatch feedback, for at most ``coverage_rounds`` rewrites; the program with the best
 coverage (then the fewest mismatches) is kept.
