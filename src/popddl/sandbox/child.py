@@ -26,11 +26,8 @@ Frames are a 4-byte big-endian length and a UTF-8 JSON document. Numeric arrays 
 
 from __future__ import annotations
 
-import base64
-import contextlib
-import json
+import binascii
 import os
-import struct
 import sys
 
 MAX_FRAME = 1 << 30  # the parent enforces its own, smaller, cap on what it reads
@@ -46,15 +43,59 @@ _TYPECODES = {"<f8": "d", "<i8": "q", "|u1": "B", "|b1": "?"}
 # ---------------------------------------------------------------------------- frames
 
 
+def _json_codec():
+    """``dumps`` and ``loads`` from the C accelerator ``_json`` alone: the ``json`` package
+    imports ``re``, which costs a child more start-up time than all the rest. Checked on
+    a sample; any difference (another CPython) falls back to ``json``."""
+    try:
+        import _json
+
+        class Context:
+            strict = True
+            object_hook = object_pairs_hook = None
+            parse_float, parse_int, parse_constant = float, int, float
+
+        def refuse(value):
+            raise TypeError(f"{type(value).__name__} is not JSON")
+
+        scan = _json.make_scanner(Context())
+        encode = _json.make_encoder(None, refuse, _json.encode_basestring, None, ":", ",",
+                                    False, False, True)
+
+        def dumps(value) -> str:
+            return "".join(encode(value, 0))
+
+        def loads(text: str):
+            try:
+                value, end = scan(text, 0)
+            except StopIteration:
+                raise ValueError("not a JSON document") from None
+            if end != len(text):
+                raise ValueError("text after the JSON document")
+            return value
+
+        sample = {"a": [1, -2.5, True, False, None, 'q"\\\n\u00e9', {"$nd": []}], "b": {}}
+        if loads(dumps(sample)) != sample or dumps([1.0, "x"]) != '[1.0,"x"]':
+            raise ValueError("unexpected _json behaviour")
+        return dumps, loads
+    except Exception:
+        import json
+
+        return (lambda v: json.dumps(v, separators=(",", ":"), ensure_ascii=False)), json.loads
+
+
+dumps, loads = _json_codec()
+
+
 def encode_array(dtype: str, shape: list[int], data: bytes) -> dict:
-    return {"$nd": [dtype, list(shape), base64.b64encode(data).decode("ascii")]}
+    return {"$nd": [dtype, list(shape), binascii.b2a_base64(data, newline=False).decode()]}
 
 
 def decode_array(value):
     """``{"$nd": ...}`` to a flat read-only memoryview (``array.array`` creation is an
     audited event, which the child refuses once it is locked)."""
     dtype, shape, data = value["$nd"]
-    out = memoryview(base64.b64decode(data)).cast(_TYPECODES[dtype])
+    out = memoryview(binascii.a2b_base64(data)).cast(_TYPECODES[dtype])
     n = 1
     for d in shape:
         n *= int(d)
@@ -64,8 +105,8 @@ def decode_array(value):
 
 
 def pack(message) -> bytes:
-    body = json.dumps(message, separators=(",", ":"), ensure_ascii=False).encode("utf-8")
-    return struct.pack(">I", len(body)) + body
+    body = dumps(message).encode("utf-8")
+    return len(body).to_bytes(4, "big") + body
 
 
 def _read_exact(fd: int, n: int) -> bytes:
@@ -80,10 +121,10 @@ def _read_exact(fd: int, n: int) -> bytes:
 
 
 def read_frame(fd: int = 0):
-    (n,) = struct.unpack(">I", _read_exact(fd, 4))
+    n = int.from_bytes(_read_exact(fd, 4), "big")
     if n > MAX_FRAME:
         raise ValueError("frame too large")
-    return json.loads(_read_exact(fd, n).decode("utf-8"))
+    return loads(_read_exact(fd, n).decode("utf-8"))
 
 
 def write_frame(message, fd: int = 1) -> None:
@@ -306,10 +347,10 @@ def _copy(value):
 
 
 def main() -> None:
+    import _signal as signal  # (the signal module would import enum)
     import builtins
     import math
     import resource
-    import signal
 
     setup = read_frame()
     limits = setup["limits"]
@@ -487,5 +528,7 @@ def _serve_call(request: dict, functions: dict, run, fatal_after) -> dict:
 
 
 if __name__ == "__main__":
-    with contextlib.suppress(EOFError):
+    try:  # noqa: SIM105 - contextlib would cost start-up time
         main()
+    except EOFError:
+        pass
