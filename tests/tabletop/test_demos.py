@@ -119,7 +119,9 @@ def test_cli_generate_validate_replay(tmp_path, capsys):
     assert main(["demos", "replay", str(out), "--seed", "4"]) == 0
     assert main(["demos", "replay", str(out), "--seed", "5"]) == 1
     assert "B406" in capsys.readouterr().err
-    assert main(["demos", "generate", "--out", str(out), "--scale", "0"]) == 1
+    # a scale of 0 is refused when the command line is read (usage error), before any work
+    assert main(["demos", "generate", "--out", str(out), "--scale", "0"]) == 2
+    assert "--scale" in capsys.readouterr().err
     bad = tmp_path / "bad"
     (bad / "episode0").mkdir(parents=True)
     (bad / "episode0" / "annotations.json").write_text("{")
@@ -173,12 +175,16 @@ def test_replay_refuses_a_dataset_it_did_not_generate(capsys):
 
 def test_scale_and_seed_out_of_range(tmp_path, capsys):
     out = tmp_path / "data"
-    for scale in ("inf", "nan", "-2"):
-        assert main(["demos", "generate", "--out", str(out), "--scale", scale]) == 1
-        assert "B404" in capsys.readouterr().err
+    for scale in ("inf", "nan", "-2"):  # refused when parsed: a usage error naming --scale
+        assert main(["demos", "generate", "--out", str(out), "--scale", scale]) == 2
+        assert "--scale" in capsys.readouterr().err
     assert main(["demos", "generate", "--out", str(out), "--seed", "-1"]) == 2
     assert main(["demos", "replay", str(out), "--seed", "-1"]) == 2
     assert "--seed" in capsys.readouterr().err
+    for scale in (float("inf"), float("nan"), -2.0):  # the library checks it as well
+        with pytest.raises(PopddlError) as err:
+            generate_dataset(out, scale=scale)
+        assert err.value.diagnostics[0].code == "B404"
     with pytest.raises(PopddlError) as err:
         generate_dataset(out, seed=-1)
     assert err.value.diagnostics[0].code == "B407"
