@@ -211,19 +211,6 @@ def contradictions(model, belief, literals) -> list[str]:
     return out
 
 
-def _outcome_for(model, action: int, success: bool, belief, rng) -> tuple[int | None, str | None]:
-    """The realized mode a success flag implies, and its label (None: no evidence).
-    Kept for callers of the earlier interface; :func:`label_action` is the full story."""
-    states = belief.sample(256, rng) if hasattr(belief, "sample") else belief.states
-    labels = label_action(model, action, np.asarray(states))
-    if labels.kind == "unknown":
-        return None, None
-    if labels.kind == "sensing":
-        return None, "no effect"
-    modes = labels.success if success else labels.failure
-    return (modes[0], "effect" if success else "no effect") if len(modes) == 1 else (None, None)
-
-
 def reported_likelihood(model, states, action: int, literals, wanted=None) -> np.ndarray | None:
     """``P(the operator sees these literals | s', a)``: the model's observation distribution
     summed over every observation that gives each reported literal its reported value. The
