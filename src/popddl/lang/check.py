@@ -828,8 +828,9 @@ class _Checker:
                     j += 1
                 mentioned |= scope
                 if not hit:
+                    none = "" if scope & set(init_true) else " (:init makes all of them false)"
                     reasons.append((f"no row of the joint factor over {_show_scope(scope)} "
-                                    "with positive probability matches :init", span))
+                                    f"with positive probability matches :init{none}", span))
                 i = j
             elif isinstance(e, ast.BeliefOneOf):
                 scope = set()
