@@ -3,9 +3,10 @@
 At test time grasping blocks in the right (green) drawer degrades (success 0.2 instead of
 the world's usual rate, :func:`popddl.tabletop.skills.right_drawer_grasps_unreliable`).
 PO-PDDL plans with the learned domain and the closed loop's :class:`AdaptedModel`: each
-executed step updates the posterior of its ground action taking effect. We run
-``cups_then_blocks`` (blocks must end in one drawer, so a block in either drawer can be
-moved) in scenes where the blocks start in different drawers, with a longer step limit,
+executed step updates the posterior of its ground action taking effect. We run the paper's
+task, ``block_in_drawer`` (one block on a drawer's top, so the block in either drawer
+will do; ``task_id="cups_then_blocks"`` is the earlier setting, blocks into one drawer) in
+scenes where the blocks start in different drawers, with a longer step limit,
 and record after every step the estimated success probability of each grasp action the
 agent tried. The plot shows the right-drawer grasp's estimate falling with each failure
 and the moment the planner turns to the left drawer.
@@ -27,25 +28,39 @@ def run_adaptation(
     artifacts: dict,
     out: Path,
     seed: int = 0,
-    time_per_move: float = 0.2,
+    time_per_move: float | None = None,
     max_steps: int = 25,
     episodes: int = 3,
     gamma: float = 0.99,
+    budget: str | None = None,
+    task_id: str = "block_in_drawer",
+    provenance_info: dict | None = None,
 ) -> dict:
+    """``budget``: the search budget per decision (``trials:N``, ``time:S``, ``cpu:S``);
+    default the bench's calibrated work for PO-PDDL on the task (reproducible);
+    ``time_per_move`` is the deprecated ``time:S``."""
     from popddl.belief import ParticleBelief
     from popddl.bench.episode import TabletopEnvironment, _need
+    from popddl.bench.latency import auto_trials
     from popddl.bench.planners import make_despot
     from popddl.execution import Agent, run_episode
     from popddl.execution.adaptation import AdaptedModel
     from popddl.lang import parse_file
     from popddl.problems import Scene, generate_problem, load_prior
+    from popddl.solvers.budget import Budget, parse_budget
     from popddl.tabletop.perception import HIDDEN_PREDICATES
     from popddl.tabletop.skills import right_drawer_grasps_unreliable
     from popddl.tabletop.tasks import RewardScheme, get_task
     from popddl.tabletop.world import World
 
+    if time_per_move is not None:
+        chosen = Budget("time", float(time_per_move))
+    elif budget is None or budget == "trials:auto":
+        chosen = Budget("trials", auto_trials("po-pddl", task_id))
+    else:
+        chosen = parse_budget(budget)
     load_model = _need("popddl.ground", "load_model")
-    task = get_task("cups_then_blocks")
+    task = get_task(task_id)
     art = artifacts["full"]
     domain = parse_file(art["domain"]).domains[0]
     prior = load_prior(art["prior"]) if art.get("prior") else None
@@ -68,9 +83,7 @@ def run_adaptation(
         atomic_write_text(path, gen.text())
         model = AdaptedModel(load_model(str(path), str(path)))
         prng = np.random.default_rng(np.random.SeedSequence([seed, 78, trial]))
-        planner = make_despot(
-            model, time_per_move=time_per_move, gamma=gamma, step_limit=max_steps
-        )
+        planner = make_despot(model, **chosen.solver_fields(), gamma=gamma, step_limit=max_steps)
         agent = Agent(model, ParticleBelief.initial(model, 1000, prng), planner, prng)
         env = TabletopEnvironment(world, task, RewardScheme(), HIDDEN_PREDICATES, scene_obs)
         series: dict[str, list[float]] = {}
@@ -111,6 +124,12 @@ def run_adaptation(
         )
     result = {
         "setting": "right-drawer grasps succeed with probability 0.2 at test time",
+        "task": task_id,
+        "budget": str(chosen),
+        "max_steps": max_steps,
+        "seed": seed,
+        "gamma": gamma,
+        "provenance": provenance_info or {},
         "runs": runs,
     }
     atomic_write_json(out / "adaptation.json", result)
@@ -120,6 +139,7 @@ def run_adaptation(
             out / "adaptation.png",
             list(range(1, len(best["actions"]) + 1)),
             best["success_estimates"],
-            "Online adaptation: estimated grasp success (right grasps degraded)",
+            f"Online adaptation on {task_id}: estimated grasp success\n"
+            f"(right-drawer grasps degraded to 0.2; run {best['trial']}, budget {chosen})",
         )
     return result

@@ -139,6 +139,8 @@ class DetReplanner:
         self.load_model = load_model
         self.settings = settings
         self.objects = objects
+        self.trials = settings.get("trials")
+        self.work: list[int] = []  # UCT simulations per decision
 
     def __call__(self, belief, rng):
         from popddl.belief import ParticleBelief
@@ -152,13 +154,20 @@ class DetReplanner:
             path = Path(tmp) / "problem.pddl"
             path.write_text(gen.text(), encoding="utf-8")
             model = self.load_model(str(path), str(path))
-        tpm = self.settings["time_per_move"]
-        sims = self.settings.get("trials")
-        planner = Pomcp(
-            model, PomcpConfig(c=100.0, depth=30, time_per_move=tpm, trials=sims, particles=1)
+        s = self.settings
+        sims = self.trials
+        cfg = PomcpConfig(
+            c=100.0,
+            depth=30,
+            time_per_move=s.get("time_per_move"),
+            trials=sims,
+            clock=s.get("clock", "wall"),
+            particles=1,
         )
+        planner = Pomcp(model, cfg)
         start = ParticleBelief.initial(model, 1, rng)
         name = model.action_name(planner.plan(start, rng))
+        self.work.append(int(planner.stats.simulations))
         return self.agent_model.action_index(name)
 
 
@@ -251,6 +260,7 @@ def run_trial(job, artifacts: dict) -> EpisodeResult:
     from popddl.belief import ParticleBelief
 
     env = TabletopEnvironment(world, task, RewardScheme(), HIDDEN_PREDICATES, scene_obs)
+    s = resolve_settings(s, job.method.id, job.task.id)
     if job.method.planner == "det-mcts":
         planner = DetReplanner(
             domain, task.goal_pddl(world.state), env, model, load_model, s, dict(scene_obs.objects)
@@ -261,8 +271,9 @@ def run_trial(job, artifacts: dict) -> EpisodeResult:
             K=s["K"],
             D=s["D"],
             rollout_depth=s["rollout_depth"],
-            time_per_move=s["time_per_move"],
+            time_per_move=s.get("time_per_move"),
             trials=s.get("trials"),
+            clock=s.get("clock", "wall"),
             gamma=s.get("gamma", 0.99),
             exploit=s.get("exploit", 0.9),
             useful_only=s.get("useful_only", True),
@@ -272,9 +283,13 @@ def run_trial(job, artifacts: dict) -> EpisodeResult:
         )
     particles = s.get("particles", max(s["K"], 1000))
     agent = Agent(model, ParticleBelief.initial(model, particles, rng), planner, rng)
-    trace = run_episode(agent, env, task.step_limit)  # the world's own limit
+    # The loop charges no latency; the bench charges the work done (reproducible), below.
+    trace = run_episode(agent, env, task.step_limit, latency_cost=0.0)  # the world's limit
     goal = task.goal_holds(world.state)
     outcome, why = episode_outcome(env.reported, goal, env.irreversible, task.step_limit)
+    work = list(planner.work)
+    charged = charged_latency(job.method.id, job.task.id, work, trace, s)
+    total, discounted = charge(trace, charged)
     return EpisodeResult(
         job.method.id,
         job.task.id,
@@ -284,11 +299,49 @@ def run_trial(job, artifacts: dict) -> EpisodeResult:
         outcome == "success",
         len(trace.steps),
         task.progress(env.steps),
-        trace.total_reward,
-        trace.discounted_reward,
+        total,
+        discounted,
         trace.planning_times,
         trace.observation_calls,
         why,
         [],
         [st.action for st in trace.steps],
+        work=work,
+        charged_latency=charged,
     )
+
+
+def resolve_settings(settings: dict, method: str, task_id: str) -> dict:
+    """``settings`` with the default budget (``trials: "auto"``) made a number for this
+    method and task (:data:`popddl.bench.latency.AUTO_TRIALS`)."""
+    from popddl.bench.latency import auto_trials
+
+    if settings.get("trials") != "auto":
+        return settings
+    profile = settings.get("profile", "default")
+    return {**settings, "trials": auto_trials(method, task_id, profile)}
+
+
+def charged_latency(
+    method: str, task_id: str, work: list[int], trace, settings: dict
+) -> list[float]:
+    """Seconds of planning latency charged per step: from the work done, not the clock."""
+    from popddl.bench.latency import work_latency
+
+    calls = [bool(st.consulted) for st in trace.steps]
+    return [
+        work_latency(method, task_id, n, c, settings)
+        for n, c in zip(work[: len(calls)], calls, strict=True)
+    ]
+
+
+def charge(trace, charged: list[float], discount: float = 0.95) -> tuple[float, float]:
+    """The episode's return and discounted return with ``charged`` seconds paid per step."""
+    total = discounted = 0.0
+    g = 1.0
+    for st, c in zip(trace.steps, charged, strict=True):
+        r = st.reward - c
+        total += r
+        discounted += g * r
+        g *= discount
+    return total, discounted

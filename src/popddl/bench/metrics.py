@@ -188,10 +188,17 @@ class EpisodeResult:
     explanation: str = ""
     achieved: list[str] = field(default_factory=list)
     actions: list[str] = field(default_factory=list)
+    work: list[int] = field(default_factory=list)  # search trials / simulations per step
+    charged_latency: list[float] = field(default_factory=list)  # seconds charged per step
 
     @property
     def planning_time_per_step(self) -> float:
         return sum(self.planning_times) / len(self.planning_times) if self.planning_times else 0.0
+
+    @property
+    def charged_latency_per_step(self) -> float:
+        c = self.charged_latency
+        return sum(c) / len(c) if c else 0.0
 
     def to_json(self) -> dict:
         return {
@@ -205,6 +212,8 @@ class EpisodeResult:
             "task_progress": self.task_progress,
             "cumulative_reward": self.cumulative_reward,
             "discounted_reward": self.discounted_reward,
+            "work_per_step": list(self.work),
+            "charged_latency_per_step": self.charged_latency_per_step,
             "planning_time_per_step": self.planning_time_per_step,
             "planning_time_median": median(self.planning_times),
             "observation_calls": self.observation_calls,
@@ -220,6 +229,7 @@ def aggregate(results: Sequence[EpisodeResult]) -> dict:
     prog, prog_se = mean_se([r.task_progress for r in results])
     rew, rew_se = mean_se([r.cumulative_reward for r in results])
     pt, pt_se = mean_se([r.planning_time_per_step for r in results])
+    lat, lat_se = mean_se([r.charged_latency_per_step for r in results])
     obs, obs_se = mean_se([r.observation_calls for r in results])
     all_times = [t for r in results for t in r.planning_times]
     failures: dict[str, int] = {}
@@ -238,6 +248,9 @@ def aggregate(results: Sequence[EpisodeResult]) -> dict:
         "planning_time_per_step": pt,
         "se_planning_time_per_step": pt_se,
         "median_planning_time": median(all_times),
+        "charged_latency_per_step": lat,
+        "se_charged_latency_per_step": lat_se,
+        "work_per_step": mean_se([sum(r.work) / max(1, len(r.work)) for r in results])[0],
         "observation_calls": obs,
         "se_observation_calls": obs_se,
         "mean_steps": sum(r.steps for r in results) / len(results),

@@ -29,6 +29,7 @@ def make_despot(
     rollout_depth: int = 20,
     time_per_move: float | None = 1.0,
     trials: int | None = None,
+    clock: str = "wall",
     gamma: float = 0.95,
     r_max: float = 500.0,
     state_limit: int = 200_000,
@@ -55,6 +56,7 @@ def make_despot(
         rollout_depth=rollout_depth,
         time_per_move=time_per_move,
         trials=trials,
+        clock=clock,
         gamma=gamma,
     )
     upper = None
@@ -326,10 +328,12 @@ class UsefulActionPlanner:
         self.steps = 0
         self.skipped = 0
         self.deferred = 0  # reports put off because another action might still be better
+        self.work: list[int] = []  # DESPOT trials per decision (the bench's charged latency)
 
     def plan(self, belief, rng):
         action = self.despot.plan(belief, rng)
         self.steps += 1
+        self.work.append(int(self.despot.stats.trials))
         states = belief.sample(self.samples, rng)
         values = self.despot.root_action_values()
 

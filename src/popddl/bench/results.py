@@ -49,12 +49,48 @@ def json_rows(rows: Sequence[dict]) -> list[dict]:
     return [{k: r[k] for k in JSON_FIELDS} for r in rows]
 
 
+# Fields measured on the clock: they differ between runs of the same seed (machine, load,
+# workers); everything else in results.json is a function of the configuration and seed.
+MEASURED_FIELDS = frozenset(
+    {
+        "planning_time_per_step",
+        "se_planning_time_per_step",
+        "median_planning_time",
+        "planning_time_median",
+        "planning_times",
+    }
+)
+
+
+def comparable(data: dict) -> dict:
+    """``results.json`` content without the provenance block and the measured-time fields:
+    what two runs with the same configuration and seed must agree on exactly."""
+
+    def strip(x):
+        if isinstance(x, dict):
+            return {k: strip(v) for k, v in x.items() if k not in MEASURED_FIELDS}
+        if isinstance(x, list):
+            return [strip(v) for v in x]
+        return x
+
+    return strip({k: v for k, v in data.items() if k != "provenance"})
+
+
 def write_results(
-    out: Path, rows: Sequence[dict], episodes: Sequence[EpisodeResult], config: dict
+    out: Path,
+    rows: Sequence[dict],
+    episodes: Sequence[EpisodeResult],
+    config: dict,
+    provenance: dict | None = None,
 ) -> list[Path]:
-    """``results.json`` (config, rows, every episode with its failure explanation) and
-    ``results.csv``; each appears complete or not at all."""
-    data = {"config": config, "results": list(rows), "episodes": [e.to_json() for e in episodes]}
+    """``results.json`` (config, provenance, rows, every episode with its failure
+    explanation) and ``results.csv``; each appears complete or not at all."""
+    data = {
+        "config": config,
+        "provenance": provenance or {},
+        "results": list(rows),
+        "episodes": [e.to_json() for e in episodes],
+    }
     buf = io.StringIO()
     writer = csv.DictWriter(buf, fieldnames=CSV_FIELDS, lineterminator="\n")
     writer.writeheader()

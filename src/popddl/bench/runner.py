@@ -30,6 +30,23 @@ from popddl.bench.metrics import EpisodeResult
 from popddl.bench.tasks import BenchTask, resolve_tasks
 from popddl.diagnostics import Diagnostic, PopddlError
 
+DEFAULT_BUDGET = "trials:auto"
+
+
+def search_budget(config) -> dict:
+    """The planner settings of ``config``'s budget: ``budget`` (its text), ``trials``,
+    ``time_per_move``, ``clock``. ``trials:auto`` is the calibrated default
+    (:data:`AUTO_TRIALS`, per planner and task); a bad text is a located error."""
+    from popddl.solvers.budget import Budget, parse_budget
+
+    if config.time_per_move is not None:
+        b = Budget("time", float(config.time_per_move))
+    elif str(config.budget).strip().lower() == "trials:auto":
+        return {"budget": "trials:auto", "trials": "auto", "time_per_move": None, "clock": "wall"}
+    else:
+        b = parse_budget(config.budget, "--budget")
+    return {"budget": str(b), **b.solver_fields()}
+
 
 @dataclass
 class BenchConfig:
@@ -38,7 +55,10 @@ class BenchConfig:
     trials: int = 10
     seed: int = 0
     out: str = "bench-results"
-    time_per_move: float = 0.15
+    # Search budget per decision (popddl.solvers.budget): a fixed amount of work by default,
+    # so a seed gives the same episodes on any machine (docs/bench.md, "Budgets").
+    budget: str = DEFAULT_BUDGET
+    time_per_move: float | None = None  # deprecated: the same as budget "time:S"
     K: int = 500
     D: int = 50
     rollout_depth: int = 20
@@ -48,6 +68,16 @@ class BenchConfig:
     gamma: float = 0.99
     workers: int = field(default_factory=lambda: min(2, os.cpu_count() or 1))
     extra: dict = field(default_factory=dict)
+    profile: str = "default"
+
+
+# Named settings (``popddl bench --profile``). K, depth and rollout depth are the authors'
+# in both; the paper's profile takes their discount and their 2.0 s wall budget per move
+# (``--budget trials:auto`` with it: the calibrated work of 2.0 s, reproducible).
+PROFILES: dict[str, dict] = {
+    "default": {"budget": DEFAULT_BUDGET, "gamma": 0.99, "seconds": 0.15},
+    "paper": {"budget": "time:2.0", "gamma": 0.95, "seconds": 2.0},
+}
 
 
 def world_seed(seed: int, task: BenchTask, trial: int) -> int:
@@ -155,7 +185,8 @@ def plan_jobs(config: BenchConfig) -> tuple[list[Method], list[BenchTask], list[
             )
         )
     settings = {
-        "time_per_move": config.time_per_move,
+        **search_budget(config),
+        "profile": config.profile,
         "K": config.K,
         "D": config.D,
         "rollout_depth": config.rollout_depth,
@@ -204,4 +235,23 @@ def run_jobs(
 
 
 def config_json(config: BenchConfig) -> dict:
-    return asdict(config)
+    """The full configuration for ``results.json``: every setting that can change a result,
+    the budget resolved per method and task, and the charged-latency cost model. Where the
+    results were written and how many workers ran them cannot change a result; they are
+    recorded under ``execution`` (compare runs with :func:`popddl.bench.results.comparable`,
+    which drops it with the measured fields)."""
+    from popddl.bench.latency import auto_trials, cost_model
+
+    data = asdict(config)
+    data.pop("out")
+    data.pop("workers")
+    search = search_budget(config)
+    methods, tasks, jobs = plan_jobs(config)
+    if search["trials"] == "auto":
+        search["per_method_task"] = {
+            m.id: {t.id: auto_trials(m.id, t.id, config.profile) for t in tasks} for m in methods
+        }
+    data["search"] = search
+    data["cost_model"] = cost_model()
+    data["settings"] = {k: v for k, v in (jobs[0].settings if jobs else {}).items()}
+    return data

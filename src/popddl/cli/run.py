@@ -38,6 +38,7 @@ def _tabular(model, engine: str):
 
 
 def make_planner(model, solver: str, *, gamma: float, time_per_move, trials, depth: int,
+                 clock: str = "wall",
                  scenarios: int, rollout_depth: int, lambda_: float, xi: float,
                  upper: str, rollout: str, r_max, c: float, horizon: int, seed: int,
                  debug: bool = False, engine: str = "auto", lower: str = "rollout",
@@ -72,7 +73,7 @@ def make_planner(model, solver: str, *, gamma: float, time_per_move, trials, dep
         from popddl.solvers.pomcp import Pomcp, PomcpConfig
 
         cfg = PomcpConfig(c=c, depth=depth, gamma=gamma, time_per_move=time_per_move,
-                          trials=trials, n_init=n_init, v_init=v_init)
+                          trials=trials, clock=clock, n_init=n_init, v_init=v_init)
         if tab is not None:
             from popddl.solvers.tabular import TabularPomcp
 
@@ -87,7 +88,7 @@ def make_planner(model, solver: str, *, gamma: float, time_per_move, trials, dep
         bound = TrivialUpperBound(reward_bound(model) if r_max is None else r_max, gamma)
     cfg = DespotConfig(K=scenarios, D=depth, rollout_depth=rollout_depth, lambda_=lambda_,
                        xi=xi, gamma=gamma, time_per_move=time_per_move, trials=trials,
-                       debug=debug)
+                       clock=clock, debug=debug)
     if tab is not None:
         from popddl.solvers.tabular import TabularDespot
 
@@ -105,10 +106,13 @@ def make_planner(model, solver: str, *, gamma: float, time_per_move, trials, dep
               show_default=True)
 @click.option("--episodes", type=click.IntRange(min=1), default=10, show_default=True)
 @click.option("--seed", type=int, default=0, show_default=True)
+@click.option("--budget", default=None,
+              help="Search budget per move: trials:N (DESPOT trials / POMCP simulations), "
+                   "time:S (wall seconds) or cpu:S (CPU seconds) [default: time:1.0].")
 @click.option("--time-per-move", type=click.FloatRange(min=0, min_open=True), default=None,
-              help="Search seconds per move (default 1.0 unless --trials is given).")
+              hidden=True)  # deprecated alias of --budget time:S
 @click.option("--trials", type=click.IntRange(min=1), default=None,
-              help="Trials (DESPOT) or simulations (POMCP) per move instead of a time budget.")
+              hidden=True)  # deprecated alias of --budget trials:N
 @click.option("--discount", "gamma", type=click.FloatRange(0, 1, min_open=True), default=0.95,
               show_default=True)
 @click.option("--max-steps", type=click.IntRange(min=1), default=90, show_default=True)
@@ -146,18 +150,26 @@ def make_planner(model, solver: str, *, gamma: float, time_per_move, trials, dep
               show_default=True)
 @click.option("--json", "as_json", is_flag=True, help="Print the summary as one JSON object.")
 @click.option("--verbose", is_flag=True, help="Print every step.")
-def run(domain, problem, solver, episodes, seed, time_per_move, trials, gamma, max_steps, D,
+def run(domain, problem, solver, episodes, seed, budget, time_per_move, trials, gamma, max_steps,
+        D,
         K, rollout_depth, lambda_, xi, upper, rollout, lower, engine, debug, r_max, c, n_init,
         v_init, horizon, belief, particles, dialect, as_json, verbose):
+    from popddl.cli.execute import _budget
     from popddl.solvers.simulate import run_episodes
 
     if time_per_move is not None and trials is not None:
-        raise click.UsageError("give --time-per-move or --trials, not both")
-    if time_per_move is None and trials is None:
-        time_per_move = 1.0
+        raise click.UsageError("give --budget (or one of its deprecated aliases --time-per-move "
+                               "and --trials), not both")
+    if trials is not None:
+        if budget is not None:
+            raise click.UsageError("give --budget or the deprecated --trials, not both")
+        click.echo(f"--trials is deprecated: use --budget trials:{trials}", err=True)
+        budget = f"trials:{trials}"
+    chosen = _budget(budget, time_per_move)
+    fields = chosen.solver_fields()
     model = _load(domain, problem, dialect)
-    factory = make_planner(model, solver, gamma=gamma, time_per_move=time_per_move,
-                           trials=trials, depth=D, scenarios=K, rollout_depth=rollout_depth,
+    factory = make_planner(model, solver, gamma=gamma, time_per_move=fields["time_per_move"],
+                           trials=fields["trials"], clock=fields["clock"], depth=D, scenarios=K, rollout_depth=rollout_depth,
                            lambda_=lambda_, xi=xi, upper=upper, rollout=rollout, r_max=r_max,
                            c=c, horizon=horizon, seed=seed, debug=debug, engine=engine,
                            lower=lower, n_init=n_init, v_init=v_init)

@@ -30,6 +30,7 @@ from typing import ClassVar
 import numpy as np
 
 from popddl.model.random import draw_seeds
+from popddl.solvers.budget import clock as budget_clock
 from popddl.solvers.policies import RandomPolicy, rollout
 
 
@@ -45,6 +46,7 @@ class DespotConfig:
     gamma: float = 0.95  # discount
     time_per_move: float | None = 1.0  # seconds of search per decision (None: no limit)
     trials: int | None = None  # trial budget per decision (None: no limit)
+    clock: str = "wall"  # what time_per_move counts: "wall" or "cpu" seconds (solvers/budget)
     epsilon: float = 1e-6  # stop when the root gap is below this
     debug: bool = False  # raise if ℓ > μ at a backup (else μ is clamped up to ℓ)
 
@@ -140,6 +142,8 @@ class Despot:
     def plan(self, belief, rng: np.random.Generator) -> int:
         cfg = self.config
         start_time = time.perf_counter()
+        now = budget_clock(cfg.clock)
+        began = now()
         states = np.ascontiguousarray(belief.sample(cfg.K, rng), dtype=np.uint64)
         # one stream per (scenario, depth), drawn once for this decision
         self.seeds = draw_seeds(rng, (cfg.K, cfg.D + 1))
@@ -155,7 +159,7 @@ class Despot:
         tree.v["start"][root] = tree.add_scenarios(ids, states[ids])
         tree.v["count"][root] = len(ids)
         self._init_bounds(np.array([root]))
-        deadline = None if cfg.time_per_move is None else start_time + cfg.time_per_move
+        deadline = None if cfg.time_per_move is None else began + cfg.time_per_move
         while True:
             self._trial(root)
             stats.trials += 1
@@ -163,7 +167,7 @@ class Despot:
                 break
             if cfg.trials is not None and stats.trials >= cfg.trials:
                 break
-            if deadline is not None and time.perf_counter() >= deadline:
+            if deadline is not None and now() >= deadline:
                 break
             if cfg.trials is None and deadline is None:
                 break

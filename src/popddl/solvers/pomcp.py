@@ -19,6 +19,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from popddl.model.random import draw_seeds, uniforms
+from popddl.solvers.budget import clock as budget_clock
 from popddl.solvers.policies import POLICY_DRAW, RandomPolicy
 
 
@@ -29,6 +30,7 @@ class PomcpConfig:
     gamma: float = 0.95
     time_per_move: float | None = 1.0
     trials: int | None = None  # simulations per decision
+    clock: str = "wall"  # what time_per_move counts: "wall" or "cpu" seconds (solvers/budget)
     particles: int = 1000  # root particles sampled from the belief
     # Silver and Veness's N_init(h, a) and V_init(h, a): a new action node starts with
     # n_init pseudo-visits at value v_init (pomdp_py's POUCT defaults are 1 and 0). With
@@ -59,6 +61,8 @@ class Pomcp:
     def plan(self, belief, rng: np.random.Generator) -> int:
         cfg, model = self.config, self.model
         t0 = time.perf_counter()
+        now = budget_clock(cfg.clock)
+        began = now()
         A = model.num_actions
         particles = np.ascontiguousarray(belief.sample(cfg.particles, rng), dtype=np.uint64)
         cap = 4096
@@ -72,7 +76,7 @@ class Pomcp:
         self.vN[0] = cfg.n_init
         self._expand(0)
         budget_sims = cfg.trials
-        deadline = None if cfg.time_per_move is None else t0 + cfg.time_per_move
+        deadline = None if cfg.time_per_move is None else began + cfg.time_per_move
         sims = 0
         batch = 256
         while True:
@@ -87,7 +91,7 @@ class Pomcp:
                 if budget_sims is not None and sims >= budget_sims:
                     stop = True
                     break
-                if deadline is not None and (sims & 15) == 0 and time.perf_counter() >= deadline:
+                if deadline is not None and (sims & 15) == 0 and now() >= deadline:
                     stop = True
                     break
             if stop or (budget_sims is None and deadline is None):

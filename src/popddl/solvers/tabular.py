@@ -20,6 +20,7 @@ from popddl.model.protocol import INIT
 from popddl.model.random import draw_seeds
 from popddl.solvers import kernels as K_
 from popddl.solvers.bounds import StateIndex
+from popddl.solvers.budget import clock as budget_clock
 from popddl.solvers.despot import DespotConfig, SearchStats
 from popddl.solvers.policies import BlindPolicy, RandomPolicy
 
@@ -246,13 +247,14 @@ class TabularDespot(_KernelUser):
         self._fn("init_root")(vi, vf, pool_id, pool_s, cnt, seeds, root_ids, root_states,
                               *args_tab, cfg.K, cfg.D, cfg.rollout_depth, cfg.gamma, cfg.lambda_)
         run = self._fn("run_trials")
-        deadline = None if cfg.time_per_move is None else t0 + cfg.time_per_move
+        clk = budget_clock(cfg.clock)
+        deadline = None if cfg.time_per_move is None else clk() + cfg.time_per_move
         chunk = 1
         while True:
             todo = chunk
             if cfg.trials is not None:
                 todo = min(todo, cfg.trials - int(cnt[K_.C_TRIALS]))
-            c0, n0 = time.perf_counter(), int(cnt[K_.C_TRIALS])
+            c0, n0 = clk(), int(cnt[K_.C_TRIALS])
             status = run(todo, vi, vf, qi, qf, pool_id, pool_s, cnt, seeds, *args_tab, cfg.K,
                          cfg.D, cfg.rollout_depth, cfg.gamma, cfg.lambda_, cfg.xi, cfg.epsilon,
                          discounts, cfg.debug)
@@ -260,7 +262,7 @@ class TabularDespot(_KernelUser):
                 raise AssertionError("DESPOT bound violation (is the upper bound sound per "
                                      "scenario?)")
             if status == 2:
-                if deadline is not None and time.perf_counter() >= deadline:
+                if deadline is not None and clk() >= deadline:
                     break  # out of time: do not pay for a copy of the tree
                 # grow only the tables that are at least half full (the one that overflowed)
                 if cnt[K_.C_NV] * 2 >= len(vi):
@@ -277,7 +279,7 @@ class TabularDespot(_KernelUser):
             if deadline is None and cfg.trials is None:
                 break
             if deadline is not None:
-                now = time.perf_counter()
+                now = clk()
                 if now >= deadline:
                     break
                 # size the next chunk to half the remaining time at the last chunk's rate
@@ -351,7 +353,9 @@ class TabularPomcp(_KernelUser):
         cnt[K_.P_NQ] = A
         sims = self._fn("pomcp_simulations")
         rehash = self._fn("pomcp_rehash")
-        deadline = None if cfg.time_per_move is None else t0 + cfg.time_per_move
+        clk = budget_clock(cfg.clock)
+        c_start = clk()
+        deadline = None if cfg.time_per_move is None else c_start + cfg.time_per_move
         chunk = 64
         while True:
             todo = chunk
@@ -380,12 +384,12 @@ class TabularPomcp(_KernelUser):
                 if cfg.trials is None:
                     break
                 continue
-            now = time.perf_counter()
+            now = clk()
             if now >= deadline:
                 break
             done = max(int(cnt[K_.P_SIMS]), 1)
-            chunk = int(min(max(16, 0.5 * (deadline - now) * done / (now - t0)), 2 * chunk,
-                            1 << 20))
+            rate = done / max(now - c_start, 1e-9)
+            chunk = int(min(max(16, 0.5 * (deadline - now) * rate), 2 * chunk, 1 << 20))
         self.vN, self.vfirst, self.qN, self.qV = vN, vfirst, qN, qV
         self.stats = PomcpStats(int(cnt[K_.P_SIMS]), int(cnt[K_.P_NV]), time.perf_counter() - t0)
         return self.best_action()
