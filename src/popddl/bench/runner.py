@@ -226,7 +226,14 @@ def run_jobs(
             if on_done:
                 on_done(r)
     else:
-        with ProcessPoolExecutor(max_workers=workers, mp_context=get_context("fork")) as pool:
+        from popddl.bench.hygiene import worker_initializer
+
+        with ProcessPoolExecutor(
+            max_workers=workers,
+            mp_context=get_context("fork"),
+            initializer=worker_initializer,  # workers die with the bench, even on SIGKILL
+            initargs=(os.getpid(),),
+        ) as pool:
             for r, _ in pool.map(_run_job, [(episode_fn, j, artifacts) for j in jobs], chunksize=1):
                 results.append(r)
                 if on_done:

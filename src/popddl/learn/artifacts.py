@@ -243,3 +243,60 @@ STAGE_MODELS: dict[str, type[BaseModel]] = {
     "observability": Observability,
     "observation": ObservationModel,
 }
+
+
+# ---------------------------------------------------------------------------------------
+# Run-folder status: is this folder one complete run, or one being (or once) rewritten?
+
+RUN_STATUS = "run-status.json"
+# What the last stage writes; an interrupted rerun must not leave an earlier run's behind.
+FINAL_OUTPUTS = ("domain.pddl", "report.json", "initial_state_prior.json")
+
+
+def mark_incomplete(run_dir) -> None:
+    """Say, before a run changes anything in ``run_dir``, that the folder is being written;
+    remove the previous run's final outputs, so that an interruption leaves a folder that
+    reads as incomplete, never as a mix of two runs."""
+    import datetime as _dt
+    from pathlib import Path
+
+    from popddl.util.io import atomic_write_json
+
+    run_dir = Path(run_dir)
+    run_dir.mkdir(parents=True, exist_ok=True)
+    atomic_write_json(run_dir / RUN_STATUS, {
+        "complete": False,
+        "started_utc": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
+        "meaning": "popddl learn is writing this folder, or was interrupted while writing "
+                   "it: its stages and outputs are not one complete run",
+    })
+    for name in FINAL_OUTPUTS:
+        (run_dir / name).unlink(missing_ok=True)
+
+
+def mark_complete(run_dir) -> None:
+    """Say that ``run_dir`` now holds one complete run (the last write of a run)."""
+    import datetime as _dt
+    from pathlib import Path
+
+    from popddl.util.io import atomic_write_json
+
+    run_dir = Path(run_dir)
+    atomic_write_json(run_dir / RUN_STATUS, {
+        "complete": True,
+        "finished_utc": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
+        "outputs": [n for n in FINAL_OUTPUTS if (run_dir / n).is_file()],
+    })
+
+
+def run_complete(run_dir) -> bool | None:
+    """True for a complete run, False for one being written or interrupted, None for a
+    folder without a status (a run from before the status file existed, or no run)."""
+    import json
+    from pathlib import Path
+
+    path = Path(run_dir) / RUN_STATUS
+    try:
+        return bool(json.loads(path.read_text(encoding="utf-8")).get("complete"))
+    except (OSError, ValueError, AttributeError):
+        return None

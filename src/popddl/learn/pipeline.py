@@ -27,6 +27,7 @@ from pydantic import BaseModel, ValidationError
 
 from popddl.diagnostics import Diagnostic, PopddlError
 from popddl.learn.artifacts import (
+    RUN_STATUS,
     STAGE_MODELS,
     STAGES,
     Concepts,
@@ -35,6 +36,8 @@ from popddl.learn.artifacts import (
     OperatorSpec,
     PredicateSpec,
     TypeSpec,
+    mark_complete,
+    mark_incomplete,
 )
 from popddl.learn.backend import LearningBackend, get_backend
 from popddl.learn.data import learn_error, load_episodes
@@ -286,7 +289,8 @@ def _learn(
             found=str(run_dir),
         )
     if run_dir.is_dir() and not (run_dir / "stages").is_dir() and not (run_dir / "report.json").is_file():
-        strangers = sorted(e.name for e in run_dir.iterdir() if not e.name.startswith("."))
+        strangers = sorted(e.name for e in run_dir.iterdir()
+                           if not e.name.startswith(".") and e.name != RUN_STATUS)
         if strangers:
             # a run writes domain.pddl and report.json: never over someone's own files
             raise learn_error(
@@ -363,6 +367,7 @@ def _learn(
             continue  # a text-only run never had this stage; the loop below says why
         artifacts[name] = load_stage(run_dir, name)
         reloaded.append(name)
+    mark_incomplete(run_dir)  # until mark_complete, the folder reads as incomplete
     # outputs of the stages about to run are stale: never leave one from an earlier run
     # behind for a later --from-stage to pick up
     for name in STAGES[start:]:
@@ -462,6 +467,7 @@ def _learn(
         (run_dir / "initial_state_prior.json").unlink(missing_ok=True)
     atomic_write_text(run_dir / "domain.pddl", text)
     atomic_write_json(run_dir / "report.json", report)
+    mark_complete(run_dir)
     return LearnResult(run_dir=run_dir, domain_text=text, report=report, artifacts=artifacts)
 
 
