@@ -171,6 +171,39 @@ class DetReplanner:
         return self.agent_model.action_index(name)
 
 
+SCENE_REDRAWS = 1000
+
+
+def sample_scene(task, rng: np.random.Generator, settings: dict | None = None,
+                 info: dict | None = None):
+    """The trial's initial scene: ``task.sample_initial`` redrawn (from the same world
+    stream) while the goal already holds, so every scene needs work, as the paper's do.
+    Without this, 23% of ``cup_with_water`` scenes (no cup holds liquid) and 47% of
+    ``cups_then_blocks`` scenes (both blocks in one drawer) are solved by reporting at once.
+    ``settings["scenes"] = "any"`` keeps the first draw (the earlier behaviour). ``info``
+    receives ``goal_at_start`` (the first draw satisfied the goal) and ``draws``."""
+    info = {} if info is None else info
+    state = task.sample_initial(rng)
+    info["goal_at_start"] = bool(task.goal_holds(state))
+    info["draws"] = 1
+    if (settings or {}).get("scenes", "need-work") == "any":
+        return state
+    for _ in range(SCENE_REDRAWS):
+        if not task.goal_holds(state):
+            return state
+        state = task.sample_initial(rng)
+        info["draws"] += 1
+    raise PopddlError(
+        Diagnostic(
+            "error",
+            "B031",
+            f"task {task.id!r}: no scene out of {SCENE_REDRAWS} draws needs work",
+            expected="a scene where the goal does not hold at the start",
+            found="the goal holds in every draw",
+        )
+    )
+
+
 def s_adapt(settings: dict) -> bool:
     return bool(settings.get("adapt", True))
 
@@ -237,7 +270,8 @@ def run_trial(job, artifacts: dict) -> EpisodeResult:
     load_model = _need("popddl.ground", "load_model")
     task = get_task(job.task.id)
     world_rng = np.random.default_rng(job.world_seed)
-    world = World(task.sample_initial(world_rng), world_rng)
+    drawn: dict = {}
+    world = World(sample_scene(task, world_rng, job.settings, drawn), world_rng)
     scene_obs = world.observe_initial()
     scene = Scene.from_dict(
         {"objects": dict(scene_obs.objects), "visual_state": dict(scene_obs.visual_state)},
@@ -308,6 +342,7 @@ def run_trial(job, artifacts: dict) -> EpisodeResult:
         [st.action for st in trace.steps],
         work=work,
         charged_latency=charged,
+        goal_at_start=drawn["goal_at_start"],
     )
 
 

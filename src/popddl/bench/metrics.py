@@ -190,6 +190,7 @@ class EpisodeResult:
     actions: list[str] = field(default_factory=list)
     work: list[int] = field(default_factory=list)  # search trials / simulations per step
     charged_latency: list[float] = field(default_factory=list)  # seconds charged per step
+    goal_at_start: bool = False  # the scene first drawn already satisfied the goal
 
     @property
     def planning_time_per_step(self) -> float:
@@ -212,6 +213,7 @@ class EpisodeResult:
             "task_progress": self.task_progress,
             "cumulative_reward": self.cumulative_reward,
             "discounted_reward": self.discounted_reward,
+            "goal_at_start": self.goal_at_start,
             "work_per_step": list(self.work),
             "charged_latency_per_step": self.charged_latency_per_step,
             "planning_time_per_step": self.planning_time_per_step,
@@ -254,5 +256,6 @@ def aggregate(results: Sequence[EpisodeResult]) -> dict:
         "observation_calls": obs,
         "se_observation_calls": obs_se,
         "mean_steps": sum(r.steps for r in results) / len(results),
+        "goal_at_start": sum(bool(r.goal_at_start) for r in results),
         "failures": failures,
     }

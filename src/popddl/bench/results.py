@@ -28,6 +28,8 @@ CSV_FIELDS = (
     "median_planning_time",
     "se_observation_calls",
     "mean_steps",
+    "charged_latency_per_step",
+    "goal_at_start",
     "failures",
 )
 

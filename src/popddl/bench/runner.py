@@ -191,6 +191,7 @@ def plan_jobs(config: BenchConfig) -> tuple[list[Method], list[BenchTask], list[
         "D": config.D,
         "rollout_depth": config.rollout_depth,
         "gamma": config.gamma,
+        "scenes": "need-work",  # redraw scenes that satisfy the goal at the start
         **config.extra,
     }
     all_ids = list(resolve_methods(None)) + [m for m in methods if m.needs_llm]

@@ -40,6 +40,14 @@ def _split(values: tuple[str, ...]) -> list[str] | None:
     "rollout depth 20); explicit options override it",
 )
 @click.option("--time-per-move", type=float, default=None, hidden=True)  # deprecated: time:S
+@click.option(
+    "--scenes",
+    default="need-work",
+    show_default=True,
+    type=click.Choice(["need-work", "any"]),
+    help="need-work: redraw scenes where the goal already holds (as in the paper); any: "
+    "keep them (the earlier bench)",
+)
 @click.option("-K", "K", default=500, show_default=True, help="DESPOT scenarios")
 @click.option(
     "--discount",
@@ -89,6 +97,7 @@ def bench(
     budget,
     profile,
     time_per_move,
+    scenes,
     K,
     gamma,
     rollout,
@@ -135,7 +144,7 @@ def bench(
         K=K,
         gamma=gamma if gamma is not None else chosen_profile["gamma"],
         profile=profile,
-        extra={"adapt": not no_adapt, "rollout": rollout},
+        extra={"adapt": not no_adapt, "rollout": rollout, "scenes": scenes},
     )
     if workers is not None:
         config.workers = workers
@@ -236,5 +245,16 @@ def bench(
         if not console.is_terminal:
             console = Console(width=150)  # a piped table should not wrap
         console.print(render_table(rows, labels))
+        click.echo(scenes_note(rows, scenes))
         for p in written:
             click.echo(f"wrote {p}")
+
+
+def scenes_note(rows, scenes: str) -> str:
+    """Per task, how many first-drawn scenes already satisfied the goal."""
+    seen: dict = {}
+    for r in rows:
+        seen.setdefault(r["task"], (r["goal_at_start"], r["trials"]))
+    parts = ", ".join(f"{t} {n}/{k}" for t, (n, k) in seen.items())
+    what = "redrawn so every scene needs work" if scenes == "need-work" else "kept (--scenes any)"
+    return f"scenes whose first draw already satisfied the goal ({what}): {parts}"

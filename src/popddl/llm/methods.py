@@ -78,7 +78,9 @@ class _LLMMethod:
         client = self.client  # M070 before the world is built
         task = get_task(job.task.id)
         world_rng = np.random.default_rng(job.world_seed)
-        world = World(task.sample_initial(world_rng), world_rng)
+        from popddl.bench.episode import sample_scene
+
+        world = World(sample_scene(task, world_rng, job.settings), world_rng)
         scene = world.observe_initial()
         env = TabletopEnvironment(world, task, RewardScheme(), HIDDEN_PREDICATES, scene)
         decide = self._decider(client, job, prepared, task, world, scene, env)
