@@ -16,10 +16,32 @@ measured wall time is reported beside it (``planning_time_per_step``), never mix
 
 from __future__ import annotations
 
-# Filled from benchmarks/calibrate_budget.py (see the module doc); keyed by method, then task.
-AUTO_TRIALS: dict[str, dict[str, int]] = {}
-DECISION_SECONDS: dict[str, dict[str, float]] = {}
-TRIAL_SECONDS: dict[str, dict[str, float]] = {}
+# From ``python benchmarks/calibrate_budget.py --trials 4`` (seed 0, 4 episodes per method
+# and task, budgets cpu:0.15, trials:1 and trials:3, CPU seconds; load average 9 at the
+# start on the shared 2-core AMD EPYC machine: see docs/bench.md). Keyed by method, then task.
+# fmt: off
+AUTO_TRIALS: dict[str, dict[str, int]] = {
+    "po-pddl": {"push_box": 35, "block_in_drawer": 3, "cup_with_water": 6, "cups_then_blocks": 4, "box_cups_blocks": 3},
+    "oracle": {"push_box": 14, "block_in_drawer": 7, "cup_with_water": 18, "cups_then_blocks": 6, "box_cups_blocks": 7},
+    "det-pddl": {"push_box": 820, "block_in_drawer": 990, "cup_with_water": 880, "cups_then_blocks": 800, "box_cups_blocks": 790},
+    "open-pass": {"push_box": 35, "block_in_drawer": 38, "cup_with_water": 38, "cups_then_blocks": 6, "box_cups_blocks": 3},
+    "no-active-obs": {"push_box": 37, "block_in_drawer": 8, "cup_with_water": 3, "cups_then_blocks": 5, "box_cups_blocks": 4},
+}
+DECISION_SECONDS: dict[str, dict[str, float]] = {
+    "po-pddl": {"push_box": 0.0, "block_in_drawer": 0.0, "cup_with_water": 0.0, "cups_then_blocks": 0.0, "box_cups_blocks": 0.0},
+    "oracle": {"push_box": 0.0, "block_in_drawer": 0.01, "cup_with_water": 0.0218, "cups_then_blocks": 0.0138, "box_cups_blocks": 0.0218},
+    "det-pddl": {"push_box": 0.0391, "block_in_drawer": 0.0444, "cup_with_water": 0.0449, "cups_then_blocks": 0.0414, "box_cups_blocks": 0.0424},
+    "open-pass": {"push_box": 0.0, "block_in_drawer": 0.0048, "cup_with_water": 0.006, "cups_then_blocks": 0.0, "box_cups_blocks": 0.0},
+    "no-active-obs": {"push_box": 0.0, "block_in_drawer": 0.0, "cup_with_water": 0.0, "cups_then_blocks": 0.0, "box_cups_blocks": 0.0053},
+}
+TRIAL_SECONDS: dict[str, dict[str, float]] = {
+    "po-pddl": {"push_box": 0.00429, "block_in_drawer": 0.0814, "cup_with_water": 0.0336, "cups_then_blocks": 0.0872, "box_cups_blocks": 0.0603},
+    "oracle": {"push_box": 0.0104, "block_in_drawer": 0.0178, "cup_with_water": 0.00621, "cups_then_blocks": 0.0226, "box_cups_blocks": 0.0189},
+    "det-pddl": {"push_box": 0.000176, "block_in_drawer": 0.000142, "cup_with_water": 0.000195, "cups_then_blocks": 0.000196, "box_cups_blocks": 0.000189},
+    "open-pass": {"push_box": 0.00419, "block_in_drawer": 0.00376, "cup_with_water": 0.00369, "cups_then_blocks": 0.0342, "box_cups_blocks": 0.0673},
+    "no-active-obs": {"push_box": 0.00405, "block_in_drawer": 0.0141, "cup_with_water": 0.0496, "cups_then_blocks": 0.0306, "box_cups_blocks": 0.034},
+}
+# fmt: on
 FALLBACK_TRIALS = 2  # a method or task the calibration did not see
 FALLBACK_TRIAL_SECONDS = 0.05
 # The simulated VLM answers in microseconds and the looking skills' durations already pay
