@@ -134,7 +134,8 @@ def run_adaptation(
     }
     atomic_write_json(out / "adaptation.json", result)
     if runs and matplotlib_available():
-        best = max(runs, key=lambda r: len(r["success_estimates"]))
+        # the run that shows adaptation most: the most failed right-drawer grasps
+        best = max(runs, key=lambda r: (r["right_grasp_failures"], len(r["success_estimates"])))
         write_adaptation_plot(
             out / "adaptation.png",
             list(range(1, len(best["actions"]) + 1)),

@@ -156,7 +156,7 @@ def write_adaptation_plot(
     fig, ax = plt.subplots(figsize=(6, 3.5))
     for name, series in values.items():
         ys = [float("nan") if v is None else v for v in series]  # gaps before the first try
-        ax.plot(range(len(ys)), ys, marker="o", label=name)
+        ax.plot(list(steps)[: len(ys)], ys, marker="o", label=name)
     ax.set_xlabel("execution step")
     ax.set_ylabel("estimated success probability")
     ax.set_ylim(0, 1.05)
