@@ -148,3 +148,55 @@ def test_bench_task_table_agrees_with_the_world():
     for tid, t in TASKS.items():
         world_task = get_task(tid)
         assert (t.number, t.max_steps) == (world_task.number, world_task.step_limit)
+
+
+def test_adaptation_alone_runs_no_trials(toy_bench, tmp_path, monkeypatch, capsys):
+    from popddl.bench import adaptation
+
+    calls = []
+
+    def fake_adaptation(artifacts, out, **kw):
+        calls.append(kw)
+        run = {"trial": 0, "right_grasp_failures": 2, "first_left_grasp_step": None,
+               "success": True}
+        (out / "adaptation.json").write_text("{}")
+        return {"runs": [run]}
+
+    def no_trials(job, artifacts):
+        raise AssertionError("--adaptation alone must not run the table's trials")
+
+    monkeypatch.setattr(adaptation, "run_adaptation", fake_adaptation)
+    monkeypatch.setattr(episode, "run_trial", no_trials)
+    out = tmp_path / "res"
+    assert main(["bench", "--adaptation", "--out", str(out), "--workers", "1"]) == 0
+    err = capsys.readouterr().err
+    assert calls and calls[0]["task_id"] == "block_in_drawer"
+    assert not (out / "results.json").exists() and not (out / "figure.png").exists()
+    assert "never grasped in the left drawer" in err and "step None" not in err
+
+
+def test_adaptation_both_runs_the_table_too(toy_bench, tmp_path, monkeypatch):
+    from popddl.bench import adaptation
+
+    monkeypatch.setattr(adaptation, "run_adaptation", lambda a, out, **kw: {"runs": []})
+    out = tmp_path / "res"
+    assert main(["bench", "--adaptation", "both", "--tasks", "push_box", "--methods", "po-pddl",
+                 "--trials", "2", "--no-figure", "--out", str(out), "--workers", "1"]) == 0
+    assert (out / "results.json").exists()
+
+
+def test_results_json_has_provenance_and_the_full_configuration(toy_bench, tmp_path):
+    out = tmp_path / "res"
+    assert main(["bench", "--tasks", "push_box", "--methods", "po-pddl", "--trials", "2",
+                 "--no-figure", "--out", str(out), "--workers", "1", "--profile", "paper",
+                 "--budget", "trials:auto"]) == 0
+    data = json.loads((out / "results.json").read_text())
+    prov = data["provenance"]
+    assert prov["versions"]["python"] and prov["versions"]["numpy"]
+    assert "commit" in prov["git"] and len(prov["load_average_start"]) == 3
+    assert prov["machine"]["cpu_count"] >= 1 and prov["execution"]["workers"] == 1
+    cfg = data["config"]
+    assert cfg["gamma"] == 0.95 and cfg["profile"] == "paper" and cfg["K"] == 500
+    assert cfg["search"]["budget"] == "trials:auto"
+    assert cfg["search"]["per_method_task"]["po-pddl"]["push_box"] >= 1
+    assert "out" not in cfg and "workers" not in cfg
