@@ -333,7 +333,8 @@ class UsefulActionPlanner:
     def plan(self, belief, rng):
         action = self.despot.plan(belief, rng)
         self.steps += 1
-        self.work.append(int(self.despot.stats.trials))
+        stats = getattr(self.despot, "stats", None)
+        self.work.append(int(getattr(stats, "trials", 0)))
         states = belief.sample(self.samples, rng)
         values = self.despot.root_action_values()
 
