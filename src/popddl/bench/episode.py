@@ -235,8 +235,12 @@ def run_trial(job, artifacts: dict) -> EpisodeResult:
         f"{job.task.id} trial {job.trial}",
     )
     art = artifacts[job.method.domain_variant]
-    domain = parse_file(art["domain"]).domains[0]
-    prior = load_prior(art["prior"]) if art.get("prior") else None
+    # a Dask run ships the parsed domain and prior once (bench.executors.ship_artifacts)
+    if "parsed_domain" in art:
+        domain, prior = art["parsed_domain"], art["parsed_prior"]
+    else:
+        domain = parse_file(art["domain"]).domains[0]
+        prior = load_prior(art["prior"]) if art.get("prior") else None
     gen = generate_problem(domain, scene, task.goal_pddl(world.state), prior)
     with tempfile.TemporaryDirectory() as tmp:
         path = Path(tmp) / "problem.pddl"

@@ -186,7 +186,12 @@ def run_jobs(
     artifacts: dict,
     workers: int,
     on_done: Callable[[EpisodeResult], None] | None = None,
+    executor=None,
 ) -> list[EpisodeResult]:
+    if executor is not None and executor.name != "local":  # bench.executors: Dask
+        from popddl.bench.executors import run_bench_jobs
+
+        return run_bench_jobs(executor, jobs, episode_fn, artifacts, on_done)
     results: list[EpisodeResult] = []
     if workers <= 1 or len(jobs) <= 1:
         for job in jobs:

@@ -47,6 +47,12 @@ def _split(values: tuple[str, ...]) -> list[str] | None:
     "(the earlier policy that reads the scenario's hidden state), random",
 )
 @click.option("--workers", default=None, type=int, help="processes (default: min(2, cores))")
+@click.option("--executor", type=click.Choice(["local", "dask"]), default="local",
+              show_default=True, help="local: this host's process pool; dask: a Dask cluster "
+              "(docs/scale.md)")
+@click.option("--scheduler", default=None, metavar="ADDRESS",
+              help="the Dask scheduler (default: $DASK_SCHEDULER_ADDRESS, else a LocalCluster "
+              "of --workers processes)")
 @click.option("--no-figure", is_flag=True, help="skip the figure")
 @click.option(
     "--no-adapt", is_flag=True, help="plan without online adaptation of effect probabilities"
@@ -69,6 +75,8 @@ def bench(
     gamma,
     rollout,
     workers,
+    executor,
+    scheduler,
     no_figure,
     no_adapt,
     adaptation_run,
@@ -96,6 +104,9 @@ def bench(
     if workers is not None:
         config.workers = max(1, workers)
     chosen, task_list, jobs = plan_jobs(config)  # unknown ids fail here, before any work
+    from popddl.bench.executors import make_executor
+
+    pool = make_executor(executor, config.workers, scheduler)
     out = check_out_dir(out_dir)
     err = Console(stderr=True)
     from popddl.bench.episode import prepare, run_trial
@@ -117,10 +128,13 @@ def bench(
             needed.append(_all["po-pddl"])
         artifacts = prepare(config, out, needed)
         progress.update(prep, completed=1)
-        bar = progress.add_task(f"trials ({config.workers} workers)", total=len(jobs))
-        episodes = run_jobs(
-            jobs, run_trial, artifacts, config.workers, on_done=lambda _r: progress.advance(bar)
-        )
+        with pool:
+            where = f"{config.workers} workers" if executor == "local" else pool.describe()
+            bar = progress.add_task(f"trials ({where})", total=len(jobs))
+            episodes = run_jobs(
+                jobs, run_trial, artifacts, config.workers,
+                on_done=lambda _r: progress.advance(bar), executor=pool,
+            )
     method_ids = [m.id for m in chosen]
     task_ids = [t.id for t in task_list]
     rows = summarize(episodes, method_ids, task_ids)

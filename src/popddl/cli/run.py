@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from functools import partial
 
 import click
 
@@ -146,9 +147,14 @@ def make_planner(model, solver: str, *, gamma: float, time_per_move, trials, dep
               show_default=True)
 @click.option("--json", "as_json", is_flag=True, help="Print the summary as one JSON object.")
 @click.option("--verbose", is_flag=True, help="Print every step.")
+@click.option("--executor", type=click.Choice(["local", "dask"]), default="local",
+              show_default=True, help="local: episodes in this process; dask: spread over a "
+              "Dask cluster, the same episodes (docs/scale.md)")
+@click.option("--scheduler", default=None, metavar="ADDRESS",
+              help="the Dask scheduler (default: $DASK_SCHEDULER_ADDRESS, else a LocalCluster)")
 def run(domain, problem, solver, episodes, seed, time_per_move, trials, gamma, max_steps, D,
         K, rollout_depth, lambda_, xi, upper, rollout, lower, engine, debug, r_max, c, n_init,
-        v_init, horizon, belief, particles, dialect, as_json, verbose):
+        v_init, horizon, belief, particles, dialect, as_json, verbose, executor, scheduler):
     from popddl.solvers.simulate import run_episodes
 
     if time_per_move is not None and trials is not None:
@@ -170,10 +176,15 @@ def run(domain, problem, solver, episodes, seed, time_per_move, trials, gamma, m
     def on_warning(text):
         click.echo(text, err=True)
 
-    summary, _ = run_episodes(model, factory, episodes=episodes, seed=seed, gamma=gamma,
-                              max_steps=max_steps, belief=belief if solver != "exact" else "exact",
-                              particles=particles, on_step=on_step if verbose else None,
-                              on_warning=on_warning)
+    from popddl.bench.executors import make_executor, run_model_episodes
+
+    with make_executor(executor, None, scheduler) as pool:
+        # dask: the same episodes (same seeds), spread over the cluster's workers
+        spread = run_episodes if executor == "local" else partial(run_model_episodes, pool)
+        summary, _ = spread(model, factory, episodes=episodes, seed=seed, gamma=gamma,
+                            max_steps=max_steps, belief=belief if solver != "exact" else "exact",
+                            particles=particles, on_step=on_step if verbose else None,
+                            on_warning=on_warning)
     if as_json:
         click.echo(json.dumps(summary.to_json()))
         return
