@@ -26,6 +26,7 @@ COMMANDS: dict[str, tuple[str, str, str]] = {
     "problem": ("popddl.cli.problem", "problem", "Generate PO-PDDL problems."),
     "execute": ("popddl.cli.execute", "execute", "Plan and act with feedback from a robot."),
     "bench": ("popddl.cli.bench", "bench", "Reproduce the paper's experiment in simulation."),
+    "sweep": ("popddl.cli.sweep", "sweep", "Run a resumable sweep of bench trials (TOML config)."),
     "llm": ("popddl.llm.cli", "llm", "Check the LLM endpoint, read a cache's cost, sample video frames."),
 }
 
