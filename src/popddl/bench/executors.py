@@ -108,6 +108,10 @@ class LocalExecutor:
                         del pending[i]
                         yield i, value
                 if broken:
+                    for fut, i in list(futures.items()):  # finished before the pool broke
+                        if fut.done() and not fut.cancelled() and fut.exception() is None:
+                            del pending[i]
+                            yield i, fut.result()
                     for i in [i for i in pending if attempts[i] >= self.max_attempts]:
                         del pending[i]
                         yield i, WorkerLost(
@@ -158,7 +162,8 @@ class DaskExecutor:
         distributed = _need_distributed()
         if self.address:
             try:
-                self.client = distributed.Client(self.address, timeout="10s")
+                # waits distributed.comm.timeouts.connect (dask config, 30 s by default)
+                self.client = distributed.Client(self.address)
             except (OSError, TimeoutError) as exc:
                 raise PopddlError(
                     Diagnostic(
