@@ -8,7 +8,7 @@ from pathlib import Path
 
 import toy_trials
 
-RUNLOG = "POPDDL_TEST_RUNLOG"  # a file each trial appends "task trial seed" to
+RUNLOG = "POPDDL_TEST_RUNLOG"  # a file each trial appends "task method trial seed K" to
 SLOW = "POPDDL_TEST_SLOW"  # seconds each trial sleeps first
 
 
@@ -16,7 +16,11 @@ def _log(job):
     path = os.environ.get(RUNLOG)
     if path:
         with open(path, "a", encoding="utf-8") as f:
-            f.write(f"{job.task.id} {job.trial} {job.world_seed}\n")
+            f.write(f"{ident(job)}\n")
+
+
+def ident(job) -> str:
+    return f"{job.task.id} {job.method.id} {job.trial} {job.world_seed} {job.settings['K']}"
 
 
 def logged_trial(job, artifacts):
@@ -28,10 +32,11 @@ def logged_trial(job, artifacts):
 
 
 def killer_trial(job, artifacts):
-    """Trial 1 of every cell kills its worker process the first time it runs (a marker file
-    in ``artifacts["markers"]`` remembers), then succeeds when retried elsewhere."""
-    if job.trial == 1:
-        marker = Path(artifacts["markers"]) / f"{job.task.id}-{job.world_seed}-{job.method.id}"
+    """Trial 1 of the oracle's K=50 push_box cells kills its worker process the first time it
+    runs (a marker file in ``artifacts["markers"]`` remembers), then succeeds when retried."""
+    if (job.trial, job.method.id, job.task.id, job.settings["K"]) == (1, "oracle", "push_box",
+                                                                       50):
+        marker = Path(artifacts["markers"]) / ident(job).replace(" ", "-")
         if not marker.exists():
             marker.write_text("killed")
             os.kill(os.getpid(), signal.SIGKILL)

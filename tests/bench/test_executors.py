@@ -111,8 +111,9 @@ def test_artifacts_reach_each_worker_once(tmp_path, scheduler):
     _, _, jobs = plan_jobs(BenchConfig(tasks=["push_box"], methods=["po-pddl"], trials=8))
     with DaskExecutor(scheduler=scheduler) as ex:
         results = run_bench_jobs(ex, jobs, _count_trial, {"counter": CountedArtifacts(str(log))})
+        workers = set(ex.client.run(os.getpid).values())
     assert [r.trial for r in results] == list(range(8))
-    loads = log.read_text().split()
+    loads = [int(p) for p in log.read_text().split() if int(p) in workers]
     # one copy per worker, not one per trial (the local pool would unpickle 8 times)
     assert 1 <= len(loads) <= 2 and len(set(loads)) == len(loads)
 

@@ -10,15 +10,16 @@ yields ``(index, value)`` pairs as items finish, in completion order. Callers so
   item (a fork pool pickles its arguments per task; the bench's artefacts are a few paths).
 * ``dask``: a ``dask.distributed`` client. The scheduler is ``scheduler`` (``--scheduler``),
   else ``$DASK_SCHEDULER_ADDRESS``, else a ``LocalCluster`` of ``workers`` single-threaded
-  worker processes on 127.0.0.1 that the executor starts and stops. ``shared`` is scattered
-  to the workers once (``broadcast=True``); each task carries only a reference to it.
+  worker processes on 127.0.0.1 that the executor starts and stops. ``shared`` reaches each
+  worker once (:meth:`DaskExecutor.share`); each task carries only a reference to it.
 
 **Lost workers.** A worker process that dies mid-trial costs that trial a retry, never a
 wrong or missing result. Dask's scheduler reschedules the tasks of a lost worker by itself
 (``distributed.scheduler.allowed-failures`` times, 3 by default; a task that kills that many
-workers ends as :class:`WorkerLost`). The local pool does the same by hand: a
-``BrokenProcessPool`` starts a new pool and resubmits every unfinished item, each at most
-``max_attempts`` times in all.
+workers ends as :class:`WorkerLost`). The local pool does the same by hand: after a
+``BrokenProcessPool`` the items that had started run again one at a time, each in a pool of
+its own, so the item that kills its worker is known (``max_attempts`` deaths of its own make
+it :class:`WorkerLost`) and the others simply finish; then the rest go on in a new pool.
 
 A trial that raises is the caller's business: the bench and the sweep wrap their trial
 functions so that a failure is an error row, and an exception reaching the executor is
@@ -59,6 +60,10 @@ def _call(fn, item, shared):
     return fn(item, shared)
 
 
+def _identity(x):
+    return x
+
+
 class LocalExecutor:
     name = "local"
 
@@ -88,38 +93,76 @@ class LocalExecutor:
             return
         pending = dict(enumerate(items))
         attempts = dict.fromkeys(pending, 0)
+        suspects: list[int] = []
         while pending:
-            pool = ProcessPoolExecutor(max_workers=self.workers, mp_context=get_context("fork"))
-            try:
-                futures = {}
-                for i, item in pending.items():
+            if suspects:
+                # Items that were running when a worker died, one at a time in a pool of
+                # their own: only the item that kills its worker is charged the attempt.
+                i = suspects.pop(0)
+                yield from self._round({i: pending[i]}, fn, shared, 1, pending, attempts,
+                                       suspects)
+            else:
+                yield from self._round(dict(pending), fn, shared, self.workers, pending,
+                                       attempts, suspects)
+
+    def _round(self, batch, fn, shared, workers, pending, attempts, suspects):
+        """Run ``batch`` in one pool; on a dead worker, the items that had started become
+        ``suspects`` (all items in flight with one worker: then that one is charged)."""
+        ctx = get_context("fork")
+        started = ctx.Array("b", max(batch) + 1, lock=False)
+        pool = ProcessPoolExecutor(max_workers=workers, mp_context=ctx,
+                                   initializer=_track, initargs=(started,))
+        try:
+            futures = {pool.submit(_tracked_call, i, fn, item, shared): i
+                       for i, item in batch.items()}
+            broken = False
+            while futures and not broken:
+                done, _ = wait(futures, return_when=FIRST_COMPLETED)
+                for fut in done:
+                    i = futures.pop(fut)
+                    try:
+                        value = fut.result()
+                    except BrokenProcessPool:
+                        futures[fut] = i
+                        broken = True
+                        continue
+                    del pending[i]
+                    yield i, value
+            if not broken:
+                return
+            lost = []
+            for fut, i in futures.items():
+                if fut.done() and not fut.cancelled() and fut.exception() is None:
+                    del pending[i]  # finished before the pool broke
+                    yield i, fut.result()
+                elif started[i]:
+                    lost.append(i)
+            if len(batch) == 1:  # alone in its pool: this item killed its worker
+                for i in lost:
                     attempts[i] += 1
-                    futures[pool.submit(_call, fn, item, shared)] = i
-                broken = False
-                while futures and not broken:
-                    done, _ = wait(futures, return_when=FIRST_COMPLETED)
-                    for fut in done:
-                        i = futures.pop(fut)
-                        try:
-                            value = fut.result()
-                        except BrokenProcessPool:
-                            broken = True  # a worker died: every unfinished item is retried
-                            continue
+                    if attempts[i] >= self.max_attempts:
                         del pending[i]
-                        yield i, value
-                if broken:
-                    for fut, i in list(futures.items()):  # finished before the pool broke
-                        if fut.done() and not fut.cancelled() and fut.exception() is None:
-                            del pending[i]
-                            yield i, fut.result()
-                    for i in [i for i in pending if attempts[i] >= self.max_attempts]:
-                        del pending[i]
-                        yield i, WorkerLost(
-                            attempts[i],
-                            f"the worker process died {attempts[i]} times running this trial",
-                        )
-            finally:
-                pool.shutdown(wait=True, cancel_futures=True)
+                        yield i, WorkerLost(attempts[i], "the worker process died "
+                                            f"{attempts[i]} times running this trial")
+                    else:
+                        suspects.append(i)
+            else:
+                suspects.extend(lost)
+        finally:
+            pool.shutdown(wait=True, cancel_futures=True)
+
+
+_STARTED = None
+
+
+def _track(started) -> None:
+    global _STARTED
+    _STARTED = started
+
+
+def _tracked_call(i, fn, item, shared):
+    _STARTED[i] = 1
+    return fn(item, shared)
 
 
 def _need_distributed():
@@ -205,11 +248,17 @@ class DaskExecutor:
         if cluster is not None:
             cluster.close()
 
-    def scatter(self, shared: Any):
-        """``shared`` on every worker once; tasks that take the result get the object."""
+    def share(self, shared: Any):
+        """``shared`` as one task result that every trial depends on.
+
+        Each worker gets it once (computed on one worker, copied from peer to peer) and keeps
+        it while the trials run. Unlike ``client.scatter`` data, a task result can be made
+        again: the scheduler keeps the task, so losing every worker that held the object
+        (workers dying one after another) costs a recomputation, not the sweep.
+        """
         self.start()
-        # wrapped in a list, so a dict is one object rather than a dict of futures
-        return self.client.scatter([shared], broadcast=True, hash=False)[0]
+        return self.client.submit(_identity, shared, key=f"popddl-shared-{uuid.uuid4().hex[:8]}",
+                                  pure=False)
 
     def imap_unordered(
         self, fn: Callable[[Any, Any], Any], items: Iterable, shared: Any = None
@@ -218,7 +267,7 @@ class DaskExecutor:
         from distributed.scheduler import KilledWorker
 
         self.start()
-        shared_ref = self.scatter(shared)
+        shared_ref = self.share(shared)
         run = uuid.uuid4().hex[:8]
         futures = {}
         for i, item in enumerate(items):

@@ -126,11 +126,13 @@ def load_spec(path: str | Path) -> SweepSpec:
         data, decode_error = _load_toml(text)
     except Exception as exc:  # tomllib.TOMLDecodeError: "... (at line L, column C)"
         m = re.search(r"\(at line (\d+), column (\d+)\)", str(exc))
+        line, column = (int(m.group(1)), int(m.group(2))) if m else (None, None)
+        if m is None and "end of document" in str(exc):
+            line = text.count("\n") + 1
         raise PopddlError(Diagnostic(
             "error", "S002", "the sweep config is not valid TOML: "
-            + re.sub(r"\s*\(at line \d+, column \d+\)", "", str(exc)),
-            file=str(path), line=int(m.group(1)) if m else None,
-            column=int(m.group(2)) if m else None, expected="TOML")) from None
+            + re.sub(r"\s*\(at (line \d+, column \d+|end of document)\)", "", str(exc)),
+            file=str(path), line=line, column=column, expected="TOML")) from None
     del decode_error
 
     def bad(key, message, expected, found):
