@@ -77,7 +77,7 @@ def _runs(log: Path) -> list[str]:
 
 
 def _ident(record) -> str:
-    e, p = record["episode"], record["params"]
+    e, p = record["result"], record["params"]
     return f"{e['task']} {e['method']} {e['trial']} {e['seed']} {p['K']}"
 
 
@@ -85,7 +85,7 @@ def _strip(records):
     """Trial results keyed by trial, timing fields aside."""
     out = {}
     for r in records:
-        e = {k: v for k, v in r["episode"].items() if not k.startswith("planning_time")}
+        e = {k: v for k, v in r["result"].items() if k != "planning_times"}
         out[r["key"]] = (r["status"], e)
     return out
 
@@ -114,7 +114,7 @@ def test_sweep_writes_one_row_per_cell_with_a_column_per_varied_setting(config, 
     from popddl.bench.runner import BenchConfig, plan_jobs
 
     job = plan_jobs(BenchConfig(tasks=["push_box"], methods=["oracle"], trials=2, seed=4,
-                                time_per_move=None, K=80, D=10, extra={"trials": 30}))[2][1]
+                                budget="trials:30", K=80, D=10))[2][1]
     mine = [e for e in saved["episodes"] if e["params"] == {
         "task": "push_box", "method": "oracle", "seed": 4, "trial": 1, "budget": "trials:30",
         "K": 80, "D": 10, "rollout_depth": 20, "gamma": 0.99, "adapt": True,
@@ -228,7 +228,7 @@ def test_a_trial_that_raises_is_an_error_row_and_the_sweep_goes_on(config, toy, 
     errors = [r for r in records if r["status"] == "error"]
     assert len(records) == TOTAL and len(errors) == 8  # push_box trial 0: 2 methods 2 seeds 2 K
     assert all(r["params"]["task"] == "push_box" and r["params"]["trial"] == 0 for r in errors)
-    assert all(r["episode"]["outcome"] == "error" and r["episode"]["explanation"]
+    assert all(r["result"]["outcome"] == "error" and r["result"]["explanation"]
                == "RuntimeError: the gripper driver fell over" for r in errors)
     assert "8 error rows" in capsys.readouterr().err
     rows = json.loads((out / "results.json").read_text())["rows"]

@@ -111,7 +111,7 @@ class LocalExecutor:
         ctx = get_context("fork")
         started = ctx.Array("b", max(batch) + 1, lock=False)
         pool = ProcessPoolExecutor(max_workers=workers, mp_context=ctx,
-                                   initializer=_track, initargs=(started,))
+                                   initializer=_track, initargs=(started, os.getpid()))
         try:
             futures = {pool.submit(_tracked_call, i, fn, item, shared): i
                        for i, item in batch.items()}
@@ -155,9 +155,12 @@ class LocalExecutor:
 _STARTED = None
 
 
-def _track(started) -> None:
+def _track(started, parent: int) -> None:
+    from popddl.bench.hygiene import worker_initializer
+
     global _STARTED
     _STARTED = started
+    worker_initializer(parent)  # the worker dies with the sweep, even on SIGKILL
 
 
 def _tracked_call(i, fn, item, shared):

@@ -7,7 +7,7 @@
     methods = ["po-pddl", "oracle"]           # default: every offline method
     seeds = 20                                # an int n means seeds 0..n-1, or a list
     trials = 1                                # trials per seed (the bench's trial index)
-    budgets = ["trials:200", "time:0.15"]     # search budget per move
+    budgets = ["trials:auto", "trials:200"]   # search budget per move (docs/bench.md)
     learn_seed = 0                            # demonstrations and learning, once
     executor = "local"                        # or "dask"; --executor overrides
     workers = 2                               # --workers overrides
@@ -49,7 +49,7 @@ import re
 import sys
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 from popddl.bench.metrics import EpisodeResult, aggregate
@@ -73,7 +73,6 @@ PLANNER_KEYS: dict[str, tuple[tuple[type, ...], Callable, str]] = {
     "useful_only": ((bool,), lambda v: True, "true or false"),
     "defer_report": ((bool,), lambda v: True, "true or false"),
 }
-BUDGET_RE = re.compile(r"^(trials|time|cpu):([0-9]*\.?[0-9]+(?:e-?[0-9]+)?)$")
 
 
 def _load_toml(text: str):
@@ -185,11 +184,15 @@ def load_spec(path: str | Path) -> SweepSpec:
         budgets = [budgets]
     if not isinstance(budgets, list) or not budgets:
         bad("budgets", "[sweep] budgets must be a list", 'e.g. ["trials:200"]', budgets)
+    normal = []
     for b in budgets:
-        if not isinstance(b, str) or not BUDGET_RE.match(b) or float(b.split(":")[1]) <= 0:
-            bad("budgets", f"bad budget {b!r}", "trials:N, time:S or cpu:S with N, S > 0", b)
-        if b.startswith("trials:") and not b.split(":")[1].isdigit():
-            bad("budgets", f"bad budget {b!r}", "trials:N with an integer N", b)
+        canonical = normal_budget(b)
+        if canonical is None:
+            bad("budgets", f"bad budget {b!r}", "trials:auto, trials:N, time:S or cpu:S", b)
+        normal.append(canonical)
+    if len(set(normal)) != len(normal):
+        bad("budgets", "[sweep] budgets repeat a budget", "distinct budgets", budgets)
+    budgets = normal
     learn_seed = sw.get("learn_seed", 0)
     if not isinstance(learn_seed, int) or isinstance(learn_seed, bool) or learn_seed < 0:
         bad("learn_seed", "[sweep] learn_seed must be a non-negative integer", ">= 0",
@@ -234,24 +237,27 @@ def _find_section(text: str, name: str) -> int | None:
 
 
 def default_budget() -> str:
-    """The bench's default budget, as a budget string."""
+    """The bench's default budget (``trials:auto``, the calibrated work per move)."""
     from popddl.bench.runner import BenchConfig
 
-    base = BenchConfig()
-    trials = base.extra.get("trials")
-    return f"trials:{trials}" if trials else f"time:{base.time_per_move:g}"
+    return BenchConfig().budget
+
+
+def normal_budget(text) -> str | None:
+    """A budget in its canonical text (``trials:200``, ``time:0.15``), or None if bad."""
+    from popddl.solvers.budget import parse_budget
+
+    if not isinstance(text, str):
+        return None
+    if text.strip().lower() == "trials:auto":
+        return "trials:auto"
+    try:
+        return str(parse_budget(text, "budgets"))
+    except PopddlError:
+        return None
 
 
 # --- trials ---------------------------------------------------------------------------------
-
-
-def budget_settings(budget: str) -> dict:
-    """A budget string as the bench's settings (``trials``, ``time_per_move``, ``clock``)."""
-    kind, amount = budget.split(":")
-    if kind == "trials":
-        return {"trials": int(amount), "time_per_move": None}
-    return {"trials": None, "time_per_move": float(amount),
-            **({"clock": "cpu"} if kind == "cpu" else {})}
 
 
 @dataclass(frozen=True)
@@ -277,16 +283,11 @@ def plan_trials(spec: SweepSpec) -> list[SweepTrial]:
     for budget in spec.budgets:
         for combo in itertools.product(*(spec.planner[k] for k in names)):
             chosen = {**defaults, **dict(zip(names, combo, strict=True))}
-            b = budget_settings(budget)
             extra = {k: v for k, v in chosen.items() if k not in ("K", "D", "rollout_depth",
                                                                  "gamma")}
-            extra["trials"] = b["trials"]
-            if "clock" in b:
-                extra["clock"] = b["clock"]
             for seed in spec.seeds:
                 config = BenchConfig(tasks=spec.tasks, methods=spec.methods, trials=spec.trials,
-                                     seed=seed, time_per_move=b["time_per_move"],
-                                     K=chosen["K"], D=chosen["D"],
+                                     seed=seed, budget=budget, K=chosen["K"], D=chosen["D"],
                                      rollout_depth=chosen["rollout_depth"],
                                      gamma=chosen["gamma"], extra=extra)
                 for job in plan_jobs(config)[2]:
@@ -309,8 +310,7 @@ def _sweep_item(item, artifacts):
     except Exception as exc:  # any failure of one trial is its error row; the sweep goes on
         result = _error_result(job, f"{type(exc).__name__}: {exc}")
         status = "error"
-    return {"key": key, "params": params, "status": status,
-            "episode": result.to_json(), "planning_times": list(result.planning_times),
+    return {"key": key, "params": params, "status": status, "result": asdict(result),
             "elapsed": time.perf_counter() - start}
 
 
@@ -444,8 +444,8 @@ def run_sweep(spec: SweepSpec, out: Path, *, executor_kind: str | None = None,
                     if isinstance(rec, WorkerLost):
                         t = todo[i]
                         rec = {"key": t.key, "params": t.params, "status": "error",
-                               "episode": _error_result(t.job, rec.message).to_json(),
-                               "planning_times": [], "elapsed": 0.0}
+                               "result": asdict(_error_result(t.job, rec.message)),
+                               "elapsed": 0.0}
                     store.append(rec)
                     ran += 1
                     if progress is not None:
@@ -465,15 +465,12 @@ def run_sweep(spec: SweepSpec, out: Path, *, executor_kind: str | None = None,
 
 ROW_METRICS = ("trials", "success_rate", "task_progress", "se_task_progress",
                "cumulative_reward", "se_cumulative_reward", "planning_time_per_step",
-               "observation_calls", "mean_steps", "errors", "failures")
+               "charged_latency_per_step", "work_per_step", "observation_calls",
+               "mean_steps", "goal_at_start", "errors", "failures")
 
 
 def _episode(rec: dict) -> EpisodeResult:
-    e = rec["episode"]
-    return EpisodeResult(e["method"], e["task"], e["trial"], e["seed"], e["outcome"],
-                         e["success"], e["steps"], e["task_progress"], e["cumulative_reward"],
-                         e["discounted_reward"], rec.get("planning_times", []),
-                         e["observation_calls"], e["explanation"], e["achieved"], e["actions"])
+    return EpisodeResult(**rec["result"])
 
 
 def _cell(params: dict, columns: list[str]) -> tuple:
@@ -505,7 +502,7 @@ def write_tables(spec: SweepSpec, out: Path, trials: list[SweepTrial], records: 
         "seeds": spec.seeds,
         "rows": rows,
         "episodes": [{"key": r["key"], "params": r["params"], "status": r["status"],
-                      **r["episode"]} for r in records],
+                      **_episode(r).to_json()} for r in records],
     }
     written = [atomic_write_json(out / "results.json", data)]
     buf = io.StringIO()
@@ -520,11 +517,11 @@ def write_tables(spec: SweepSpec, out: Path, trials: list[SweepTrial], records: 
     buf = io.StringIO()
     ep_head = [*setting_names, "seed", "trial", "status", "outcome", "success", "steps",
                "task_progress", "cumulative_reward", "planning_time_per_step",
-               "observation_calls", "explanation"]
+               "charged_latency_per_step", "observation_calls", "explanation"]
     w = csv.DictWriter(buf, fieldnames=ep_head, lineterminator="\n")
     w.writeheader()
     for r in records:
-        flat = {**r["episode"], **r["params"], "status": r["status"]}
+        flat = {**_episode(r).to_json(), **r["params"], "status": r["status"]}
         w.writerow({k: flat.get(k) for k in ep_head})
     written.append(atomic_write_text(out / "episodes.csv", buf.getvalue()))
     if figure:
