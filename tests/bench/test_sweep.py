@@ -162,6 +162,7 @@ def test_interrupted_sweep_reruns_only_the_missing_trials(config, toy, tmp_path,
             proc.kill()
             proc.wait()
     assert proc.returncode == 130, err.decode()
+    assert "run the same command again to run only the rest" in err.decode()
     stored = _store(out)
     first_runs = _runs(toy)
     assert 5 <= len(stored) < TOTAL

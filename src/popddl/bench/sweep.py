@@ -450,6 +450,12 @@ def run_sweep(spec: SweepSpec, out: Path, *, executor_kind: str | None = None,
                     ran += 1
                     if progress is not None:
                         progress.advance()
+    except KeyboardInterrupt:
+        if progress is not None:
+            progress.stop()
+        log(f"interrupted: {already + ran} of {len(trials)} trials are stored in {store.path}; "
+            "run the same command again to run only the rest")
+        raise
     finally:
         store.close()
         if progress is not None:
