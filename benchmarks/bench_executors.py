@@ -39,6 +39,9 @@ def main(argv=None) -> int:
     ap.add_argument("-K", type=int, default=60)
     ap.add_argument("--noop", type=int, default=200, help="empty trials for the cost per trial")
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--repeat", type=int, default=2,
+                    help="rounds; even rounds run the configurations in reverse order, so a "
+                         "load that rises or falls during the run biases none of them")
     args = ap.parse_args(argv)
 
     from popddl.bench.episode import prepare, run_trial
@@ -68,9 +71,10 @@ def main(argv=None) -> int:
 
     reference = None
     ok = True
-    rates: dict = {}
-    for kind in ("local", "dask"):
-        for workers in (1, 2):
+    runs: dict = {}
+    order = [(kind, workers) for kind in ("local", "dask") for workers in (1, 2)]
+    for rnd in range(args.repeat):
+        for kind, workers in order if rnd % 2 == 0 else order[::-1]:
             t0 = time.perf_counter()
             ex = make_executor(kind, workers)
             with ex:
@@ -85,16 +89,23 @@ def main(argv=None) -> int:
                 t = time.perf_counter()
                 run_jobs(noop_jobs, _noop, artifacts, workers, executor=ex)
                 cost = (time.perf_counter() - t) / len(noop_jobs)
-            rates[(kind, workers)] = (rate, cost)
-            print(f"{kind:<10} {workers:>7} {start:>8.2f} {rate:>9.2f} {cost * 1000:>14.2f}",
-                  flush=True)
+            runs.setdefault((kind, workers), []).append((rate, cost))
+            load = os.getloadavg()[0]
+            print(f"{kind:<10} {workers:>7} {start:>8.2f} {rate:>9.2f} {cost * 1000:>14.2f}"
+                  f"   (round {rnd + 1}, load {load:.1f})", flush=True)
             got = strip(results)
             if reference is None:
                 reference = got
             elif got != reference:
                 ok = False
-                print(f"  MISMATCH: {kind} with {workers} workers differs from local 1",
+                print(f"  MISMATCH: {kind} with {workers} workers differs from the first run",
                       flush=True)
+    rates = {k: (sum(r for r, _ in v) / len(v), sum(c for _, c in v) / len(v))
+             for k, v in runs.items()}
+    print()
+    print("means over rounds:")
+    for (kind, workers), (rate, cost) in rates.items():
+        print(f"{kind:<10} {workers:>7} {'':>8} {rate:>9.2f} {cost * 1000:>14.2f}")
     print()
     for kind in ("local", "dask"):
         r1, r2 = rates[(kind, 1)][0], rates[(kind, 2)][0]

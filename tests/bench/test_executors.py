@@ -125,8 +125,8 @@ def test_local_executor_runs_in_process_with_one_worker():
 
 
 def _run(*extra):
-    return ["run", str(TIGER / "domain.pddl"), str(TIGER / "problem.pddl"), "--trials", "60",
-            "--episodes", "6", "--seed", "11", "--json", *extra]
+    return ["run", str(TIGER / "domain.pddl"), str(TIGER / "problem.pddl"), "--budget",
+            "trials:60", "--episodes", "6", "--seed", "11", "--json", *extra]
 
 
 def test_run_on_dask_plays_the_same_episodes(tmp_path, scheduler, capsys):
