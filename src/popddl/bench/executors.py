@@ -32,7 +32,7 @@ import logging
 import os
 import uuid
 from collections.abc import Callable, Iterable, Iterator
-from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from concurrent.futures import FIRST_COMPLETED, CancelledError, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass
 from multiprocessing import get_context
@@ -285,8 +285,20 @@ class DaskExecutor:
                     if isinstance(exc, KilledWorker):
                         yield i, WorkerLost(0, f"the trial's worker died every time: {exc}")
                         continue
+                    if "deserialization of the task graph" in str(exc):
+                        raise PopddlError(Diagnostic(
+                            "error", "X006", "the Dask scheduler cannot load popddl's trials",
+                            expected="the scheduler and every worker in the client's Python "
+                            "environment, with popddl installed (docs/scale.md)",
+                            found=str(exc.__cause__ or exc).splitlines()[0])) from None
                     fut.result()  # re-raises the trial's own exception here
-                value = fut.result()
+                try:
+                    value = fut.result()
+                except (CancelledError, OSError, TimeoutError) as exc:  # the cluster went away
+                    raise PopddlError(Diagnostic(
+                        "error", "X005", f"lost the Dask cluster at {self.address}",
+                        breadcrumb=(f"item {i}",), expected="a scheduler that stays up",
+                        found=f"{type(exc).__name__}: {exc}")) from None
                 fut.release()
                 yield i, value
         finally:
