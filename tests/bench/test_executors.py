@@ -169,15 +169,17 @@ def test_unreachable_scheduler_is_a_clear_error(tmp_path, capsys):
     assert "cannot reach the Dask scheduler at tcp://127.0.0.1:9" in capsys.readouterr().err
 
 
+@pytest.mark.slow
 def test_tabletop_bench_on_dask_gives_the_pools_results_json(tmp_path, scheduler, capsys,
                                                              monkeypatch):
-    """The real trial (world, perception, problem generation, DESPOT) with a trial budget:
-    results.json agrees with the local pool's in everything but the measured fields."""
+    """The real trial (demonstrations, learning, world, perception, problem generation,
+    DESPOT) with a trial budget: results.json agrees with the local pool's in everything but
+    the measured fields."""
     from popddl.bench.results import comparable
 
     monkeypatch.delenv("DASK_SCHEDULER_ADDRESS", raising=False)
-    args = ["bench", "--tasks", "push_box,cup_with_water", "--methods", "oracle", "--trials",
-            "2", "--seed", "5", "-K", "60", "--budget", "trials:4", "--no-figure"]
+    args = ["bench", "--tasks", "push_box,cup_with_water", "--methods", "po-pddl,oracle",
+            "--trials", "2", "--seed", "5", "-K", "60", "--budget", "trials:4", "--no-figure"]
     assert main([*args, "--workers", "2", "--out", str(tmp_path / "pool")]) == 0
     assert main([*args, "--executor", "dask", "--scheduler", scheduler,
                  "--out", str(tmp_path / "dask")]) == 0
@@ -185,6 +187,8 @@ def test_tabletop_bench_on_dask_gives_the_pools_results_json(tmp_path, scheduler
     pool, dask = (json.loads((tmp_path / d / "results.json").read_text())
                   for d in ("pool", "dask"))
     assert comparable(pool) == comparable(dask)
-    assert len(pool["episodes"]) == 4 and all(e["outcome"] != "error" for e in pool["episodes"])
+    # po-pddl plans with the learned domain and prior, shipped to the workers parsed
+    assert len(pool["episodes"]) == 8 and all(e["outcome"] != "error" for e in pool["episodes"])
+    assert {e["method"] for e in dask["episodes"]} == {"po-pddl", "oracle"}
     assert dask["provenance"]["execution"]["executor"] == "dask"
     assert "planning_time_per_step" in dask["episodes"][0]  # stripped above, but measured
