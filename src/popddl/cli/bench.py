@@ -70,6 +70,12 @@ def _split(values: tuple[str, ...]) -> list[str] | None:
 )
 @click.option("--workers", default=None, type=count(1, MAX_WORKERS),
               help="processes, at least 1 (default: min(2, cores))")
+@click.option("--executor", type=click.Choice(["local", "dask"]), default="local",
+              show_default=True, help="local: this host's process pool; dask: a Dask cluster "
+              "(docs/scale.md)")
+@click.option("--scheduler", default=None, metavar="ADDRESS",
+              help="the Dask scheduler (default: $DASK_SCHEDULER_ADDRESS, else a LocalCluster "
+              "of --workers processes)")
 @click.option("--no-figure", is_flag=True, help="skip the figure")
 @click.option(
     "--no-adapt", is_flag=True, help="plan without online adaptation of effect probabilities"
@@ -106,6 +112,8 @@ def bench(
     gamma,
     rollout,
     workers,
+    executor,
+    scheduler,
     no_figure,
     no_adapt,
     adaptation_run,
@@ -161,13 +169,16 @@ def bench(
         ) from None
     table = adaptation_run != "only"
     chosen, task_list, jobs = plan_jobs(config)  # unknown ids fail here, before any work
+    from popddl.bench.executors import make_executor
+
+    pool = make_executor(executor, config.workers, scheduler)
     out = check_out_dir(out_dir)
     err = Console(stderr=True)
     from popddl.bench.episode import prepare, run_trial
     from popddl.bench.provenance import finish, provenance
 
     started = provenance()  # the machine and its load before any work
-    started["execution"] = {"workers": config.workers, "out": str(out)}
+    started["execution"] = {"workers": config.workers, "out": str(out), "executor": executor}
     t_start = time.perf_counter()
     with Progress(
         TextColumn("{task.description}"),
@@ -190,10 +201,13 @@ def bench(
         progress.update(prep, completed=1)
         episodes = []
         if table:
-            bar = progress.add_task(f"trials ({config.workers} workers)", total=len(jobs))
-            episodes = run_jobs(
-                jobs, run_trial, artifacts, config.workers, on_done=lambda _r: progress.advance(bar)
-            )
+            with pool:
+                where = f"{config.workers} workers" if executor == "local" else pool.describe()
+                bar = progress.add_task(f"trials ({where})", total=len(jobs))
+                episodes = run_jobs(
+                    jobs, run_trial, artifacts, config.workers,
+                    on_done=lambda _r: progress.advance(bar), executor=pool,
+                )
     written = []
     rows: list = []
     labels: dict = {}

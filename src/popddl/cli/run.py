@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from functools import partial
 
 import click
 
@@ -168,11 +169,16 @@ def make_planner(model, solver: str, *, gamma: float, time_per_move, trials, dep
 @show_states_option
 @click.option("--progress/--no-progress", default=None,
               help="Show progress on stderr (default: when stderr is a terminal).")
+@click.option("--executor", type=click.Choice(["local", "dask"]), default="local",
+              show_default=True, help="local: episodes in this process; dask: spread over a "
+              "Dask cluster, the same episodes (docs/scale.md)")
+@click.option("--scheduler", default=None, metavar="ADDRESS",
+              help="the Dask scheduler (default: $DASK_SCHEDULER_ADDRESS, else a LocalCluster)")
 @click.pass_context
 def run(ctx, domain, problem, solver, episodes, seed, budget, time_per_move, trials, gamma,
         max_steps, K, D, rollout_depth, lambda_, xi, upper, rollout, lower, engine, debug, r_max,
         c, n_init, v_init, horizon, belief, particles, dialect, as_json, verbose, show_states,
-        progress):
+        progress, executor, scheduler):
     from popddl.belief.display import describe
     from popddl.cli.execute import _budget
     from popddl.solvers.simulate import run_episodes
@@ -215,11 +221,15 @@ def run(ctx, domain, problem, solver, episodes, seed, budget, time_per_move, tri
         def on_warning(text):
             bar.echo(text, err=True)
 
-        summary, _ = run_episodes(model, factory, episodes=episodes, seed=seed, gamma=gamma,
-                                  max_steps=max_steps,
-                                  belief=belief if solver != "exact" else "exact",
-                                  particles=particles, on_step=on_step,
-                                  on_warning=on_warning)
+        from popddl.bench.executors import make_executor, run_model_episodes
+
+        with make_executor(executor, None, scheduler) as pool:
+            # dask: the same episodes (same seeds), spread over the cluster's workers
+            spread = run_episodes if executor == "local" else partial(run_model_episodes, pool)
+            summary, _ = spread(model, factory, episodes=episodes, seed=seed, gamma=gamma,
+                                max_steps=max_steps,
+                                belief=belief if solver != "exact" else "exact",
+                                particles=particles, on_step=on_step, on_warning=on_warning)
     if as_json:
         click.echo(json.dumps({"config": config, **summary.to_json()}))
         return
