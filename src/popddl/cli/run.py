@@ -9,14 +9,24 @@ import click
 from popddl.diagnostics import Diagnostic, PopddlError
 
 
-def _load(domain: str, problem: str, dialect: str):
+def _load(domain: str, problem: str, dialect: str, fmt: str = "auto"):
     try:
-        from popddl.ground import load_model
+        from popddl.interop import load_any
     except ImportError as exc:  # the grounder is another part; say so instead of a traceback
         raise PopddlError(Diagnostic(
             "error", "R000", "the grounder (popddl.ground.load_model) is not available",
             file=domain, expected="an installed popddl.ground", found=str(exc))) from None
-    return load_model(domain, problem, dialect=dialect)
+    return load_any(domain, problem, fmt=fmt, dialect=dialect)
+
+
+def _file_discount(model, gamma: float, given: bool) -> float:
+    """A .pomdp/.pomdpx model carries its discount: it applies unless --discount is given."""
+    return gamma if given or getattr(model, "discount", None) is None else model.discount
+
+
+FORMAT_OPTION = click.option(
+    "--format", "fmt", type=click.Choice(["auto", "pddl", "pomdp", "pomdpx"]), default="auto",
+    show_default=True, help="Input format (auto: .pomdp / .pomdpx by extension, else PDDL).")
 
 
 def _tabular(model, engine: str):
@@ -100,7 +110,7 @@ def make_planner(model, solver: str, *, gamma: float, time_per_move, trials, dep
 
 @click.command(help="Simulate episodes with a planner, the model acting as the environment.")
 @click.argument("domain", type=click.Path(exists=True, dir_okay=False))
-@click.argument("problem", type=click.Path(exists=True, dir_okay=False))
+@click.argument("problem", type=click.Path(exists=True, dir_okay=False), required=False)
 @click.option("--solver", type=click.Choice(["despot", "pomcp", "exact"]), default="despot",
               show_default=True)
 @click.option("--episodes", type=click.IntRange(min=1), default=10, show_default=True)
@@ -146,16 +156,19 @@ def make_planner(model, solver: str, *, gamma: float, time_per_move, trials, dep
               show_default=True)
 @click.option("--json", "as_json", is_flag=True, help="Print the summary as one JSON object.")
 @click.option("--verbose", is_flag=True, help="Print every step.")
-def run(domain, problem, solver, episodes, seed, time_per_move, trials, gamma, max_steps, D,
-        K, rollout_depth, lambda_, xi, upper, rollout, lower, engine, debug, r_max, c, n_init,
-        v_init, horizon, belief, particles, dialect, as_json, verbose):
+@FORMAT_OPTION
+@click.pass_context
+def run(ctx, domain, problem, solver, episodes, seed, time_per_move, trials, gamma, max_steps,
+        D, K, rollout_depth, lambda_, xi, upper, rollout, lower, engine, debug, r_max, c, n_init,
+        v_init, horizon, belief, particles, dialect, as_json, verbose, fmt):
     from popddl.solvers.simulate import run_episodes
 
     if time_per_move is not None and trials is not None:
         raise click.UsageError("give --time-per-move or --trials, not both")
     if time_per_move is None and trials is None:
         time_per_move = 1.0
-    model = _load(domain, problem, dialect)
+    model = _load(domain, problem, dialect, fmt)
+    gamma = _file_discount(model, gamma, _given(ctx, "gamma"))
     factory = make_planner(model, solver, gamma=gamma, time_per_move=time_per_move,
                            trials=trials, depth=D, scenarios=K, rollout_depth=rollout_depth,
                            lambda_=lambda_, xi=xi, upper=upper, rollout=rollout, r_max=r_max,
@@ -189,21 +202,73 @@ def run(domain, problem, solver, episodes, seed, time_per_move, trials, gamma, m
         click.echo(f"belief warnings: {summary.warnings}")
 
 
+def _given(ctx, name: str) -> bool:
+    return ctx.get_parameter_source(name) is not click.core.ParameterSource.DEFAULT
+
+
+def _horizon(text: str) -> int | None:
+    if text.lower() in ("inf", "infinite"):
+        return None
+    try:
+        h = int(text)
+    except ValueError:
+        raise click.BadParameter(f"expected a positive integer or inf, found {text!r}",
+                                 param_hint="--horizon") from None
+    if h < 1:
+        raise click.BadParameter(f"expected a positive integer or inf, found {h}",
+                                 param_hint="--horizon")
+    return h
+
+
 @click.command(help="Solve a small model exactly: the optimal value of the initial belief.")
 @click.argument("domain", type=click.Path(exists=True, dir_okay=False))
-@click.argument("problem", type=click.Path(exists=True, dir_okay=False))
+@click.argument("problem", type=click.Path(exists=True, dir_okay=False), required=False)
 @click.option("--exact", is_flag=True, required=True,
-              help="Finite-horizon value iteration over reachable beliefs (the only method).")
-@click.option("--horizon", type=click.IntRange(min=1), default=90, show_default=True)
+              help="Finite-horizon value iteration over reachable beliefs, or with --horizon "
+                   "inf (the default for .pomdp/.pomdpx files) HSVI to a proven tolerance.")
+@click.option("--horizon", "horizon_text", default=None,
+              help="Steps, or inf for the infinite discounted horizon  [default: 90 for "
+                   "PDDL, inf for .pomdp/.pomdpx]")
 @click.option("--discount", "gamma", type=click.FloatRange(0, 1, min_open=True), default=0.95,
-              show_default=True)
+              show_default=True, help="Discount (a .pomdp/.pomdpx file's own by default).")
+@click.option("--tolerance", type=click.FloatRange(0, min_open=True), default=1e-3,
+              show_default=True, help="Infinite horizon: stop when upper - lower <= this.")
+@click.option("--max-seconds", type=click.FloatRange(0, min_open=True), default=600.0,
+              show_default=True, help="Infinite horizon: give up (bounds still printed).")
 @click.option("--dialect", type=click.Choice(["auto", "popddl", "ppddl"]), default="auto",
               show_default=True)
 @click.option("--json", "as_json", is_flag=True)
-def solve(domain, problem, exact, horizon, gamma, dialect, as_json):
-    from popddl.solvers.exact import ExactSolver
+@FORMAT_OPTION
+@click.pass_context
+def solve(ctx, domain, problem, exact, horizon_text, gamma, tolerance, max_seconds, dialect,
+          as_json, fmt):
+    from popddl.interop import detect_format
+    from popddl.solvers.exact import ExactSolver, HSVISolver
 
-    model = _load(domain, problem, dialect)
+    model = _load(domain, problem, dialect, fmt)
+    gamma = _file_discount(model, gamma, _given(ctx, "gamma"))
+    flat_file = detect_format(domain, fmt) != "pddl"
+    horizon = _horizon(horizon_text) if horizon_text is not None else (None if flat_file else 90)
+    if horizon is None:
+        sol = HSVISolver(model, gamma, tolerance, max_seconds=max_seconds).solve()
+        if as_json:
+            click.echo(json.dumps({"value": sol.value, "lower": sol.lower, "upper": sol.upper,
+                                   "gap": sol.gap, "tolerance": tolerance,
+                                   "converged": sol.converged, "horizon": "inf",
+                                   "discount": gamma, "states": sol.states,
+                                   "alpha_vectors": sol.alpha_vectors,
+                                   "seconds": round(sol.seconds, 3)}))
+        else:
+            click.echo(f"optimal value of the initial belief: {sol.value:.6f} (infinite "
+                       f"horizon, discount {gamma:g}, {sol.states} states)")
+            verdict = "<=" if sol.converged else "> (not converged: --max-seconds reached)"
+            click.echo(f"proven bounds: {sol.lower:.6f} <= V*(b0) <= {sol.upper:.6f}, gap "
+                       f"{sol.gap:.3g} {verdict} tolerance {tolerance:g} ({sol.alpha_vectors} "
+                       f"alpha vectors, {sol.upper_points} upper-bound points, "
+                       f"{sol.seconds:.2f} s)")
+        if not sol.converged:
+            raise click.exceptions.Exit(1)
+        return
     solution = ExactSolver(model, horizon=horizon, gamma=gamma).solve()
     if as_json:
         click.echo(json.dumps({"value": float(solution.value), "horizon": horizon,
