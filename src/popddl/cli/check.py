@@ -125,11 +125,14 @@ class _Invalid(click.ClickException):
     show_default=True,
     help="How to read the files (auto: by clear signs, see docs).",
 )
-def check(domain_path, problem_path, as_json, dialect) -> None:
+@click.option("--format", "fmt", type=click.Choice(["auto", "pddl", "pomdp", "pomdpx"]),
+              default="auto", show_default=True,
+              help="Input format (auto: .pomdp / .pomdpx by extension, else PDDL).")
+def check(domain_path, problem_path, as_json, dialect, fmt) -> None:
     """Parse and check a PO-PDDL (or PPDDL) domain, and a problem if given."""
-    from popddl.lang.check import analyze
+    from popddl.interop import analyze_any
 
-    domain, problem, diags = analyze(domain_path, problem_path, dialect=dialect)
+    domain, problem, diags = analyze_any(domain_path, problem_path, fmt, dialect)
     diags = list(diags)
     summary = _summary(domain, problem, dialect)
     if problem is not None and not has_errors(diags):

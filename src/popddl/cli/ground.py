@@ -17,12 +17,17 @@ from popddl.ground.dump import STAGES
 @click.option("--dialect", type=click.Choice(["auto", "po-pddl", "ppddl"]), default="auto",
               show_default=True)
 @click.option("--json", "as_json", is_flag=True, help="Print one JSON object.")
-def ground(domain: str, problem: str | None, stage: str, dialect: str, as_json: bool) -> None:
+@click.option("--format", "fmt", type=click.Choice(["auto", "pddl", "pomdp", "pomdpx"]),
+              default="auto", show_default=True,
+              help="Input format (auto: .pomdp / .pomdpx by extension, else PDDL).")
+def ground(domain: str, problem: str | None, stage: str, dialect: str, as_json: bool,
+           fmt: str) -> None:
     """Ground DOMAIN (and PROBLEM, or a problem in the domain file) and print STAGE."""
-    from popddl.ground import compile_model, load_task
+    from popddl.ground import compile_model
     from popddl.ground.dump import dump_stage, format_text
+    from popddl.interop import load_task_any
 
-    task = load_task(domain, problem, dialect=dialect)
+    task = load_task_any(domain, problem, fmt, dialect)
     model = compile_model(task)
     data = dump_stage(task, stage, model)
     sizes = {

@@ -66,4 +66,49 @@ def as_pddl(domain: str, problem: str | None = None, fmt: str = "auto"):
     from popddl.interop.pddl_out import to_pddl
 
     spec = read_factored(domain, fmt)
-    return to_pddl(spec)
+    d, p, warnings = to_pddl(spec)
+    return d, p, [*spec.diagnostics, *warnings]
+
+
+def analyze_any(domain: str, problem: str | None = None, fmt: str = "auto",
+                dialect: str = "auto"):
+    """``popddl check``'s reader: like :func:`popddl.lang.check.analyze` (never raises for
+    bad input), a ``.pomdp``/``.pomdpx`` file read and checked as its PO-PDDL form."""
+    from popddl.diagnostics import PopddlError
+    from popddl.lang.check import analyze, check
+
+    try:
+        if not is_pomdp_file(domain, problem, fmt):
+            return analyze(domain, problem, dialect=dialect)
+        spec = read_factored(domain, fmt)
+        from popddl.interop.pddl_out import to_pddl
+
+        d, p, warnings = to_pddl(spec)
+    except PopddlError as exc:
+        return None, None, list(exc.diagnostics)
+    return d, p, [*spec.diagnostics, *warnings, *check(d, p)]
+
+
+def load_task_any(domain: str, problem: str | None = None, fmt: str = "auto",
+                  dialect: str = "auto", config=None):
+    """``popddl ground``'s loader: the ground task of PDDL files or of a ``.pomdp``/``.pomdpx``
+    file's PO-PDDL form."""
+    from popddl.ground import load_task
+
+    if not is_pomdp_file(domain, problem, fmt):
+        return load_task(domain, problem, dialect, config)
+    import time
+
+    from popddl.diagnostics import PopddlError, has_errors
+    from popddl.ground import ground
+    from popddl.lang.check import check
+
+    t0 = time.perf_counter()
+    d, p, warnings = as_pddl(domain, None, fmt)
+    diags = check(d, p)
+    if has_errors(diags):
+        raise PopddlError(diags)
+    task = ground(d, p, config)
+    task.timings = {"read+check": time.perf_counter() - t0, **task.timings}
+    task.diagnostics = [*warnings, *diags, *task.diagnostics]
+    return task
