@@ -26,6 +26,7 @@ COMMANDS: dict[str, tuple[str, str, str]] = {
     "problem": ("popddl.cli.problem", "problem", "Generate PO-PDDL problems."),
     "execute": ("popddl.cli.execute", "execute", "Plan and act with feedback from a robot."),
     "bench": ("popddl.cli.bench", "bench", "Reproduce the paper's experiment in simulation."),
+    "convert": ("popddl.cli.convert", "convert", "Convert between PO-PDDL, .pomdp and POMDPX."),
     "llm": ("popddl.llm.cli", "llm", "Check the LLM endpoint, read a cache's cost, sample video frames."),
 }
 

@@ -86,6 +86,7 @@ def analyze_any(domain: str, problem: str | None = None, fmt: str = "auto",
         d, p, warnings = to_pddl(spec)
     except PopddlError as exc:
         return None, None, list(exc.diagnostics)
+    warnings = [w for w in warnings if w.code != "F061"]  # the discount is kept here
     return d, p, [*spec.diagnostics, *warnings, *check(d, p)]
 
 
@@ -110,5 +111,6 @@ def load_task_any(domain: str, problem: str | None = None, fmt: str = "auto",
         raise PopddlError(diags)
     task = ground(d, p, config)
     task.timings = {"read+check": time.perf_counter() - t0, **task.timings}
+    warnings = [w for w in warnings if w.code != "F061"]
     task.diagnostics = [*warnings, *diags, *task.diagnostics]
     return task
