@@ -29,14 +29,16 @@ def source_spec(inputs: list[str], target: str, fmt: str, dialect: str, gamma: f
             spec.discount = gamma
         return spec, list(spec.diagnostics)
     from popddl.ground import load_model
-    from popddl.interop.from_model import factored_spec, flat_spec
+    from popddl.interop.from_model import factored_spec, flat_model
 
     model = load_model(domain, problem, dialect=dialect)
     g = 0.95 if gamma is None else gamma
     name = Path(problem or domain).stem
-    make = factored_spec if target == "pomdpx" else flat_spec
-    spec = make(model, g, limit=limit, source=problem or domain, name=name)
-    notes = list(spec.diagnostics)
+    if target == "pomdpx":
+        spec = factored_spec(model, g, limit=limit, source=problem or domain, name=name)
+    else:
+        spec = flat_model(model, g, limit=limit, source=problem or domain, name=name)
+    notes = list(spec.diagnostics if target == "pomdpx" else spec.spec.diagnostics)
     if gamma is None:
         notes.append(Diagnostic("warning", "F062", "PO-PDDL has no discount; 0.95 written "
                                 "(give --discount)", file=domain))
@@ -76,7 +78,8 @@ def convert(inputs: list[str], target: str, out: str, fmt: str = "auto",
         from popddl.interop.pomdp import write_pomdp_text
 
         spec, warnings = source_spec(inputs, target, fmt, dialect, gamma, limit)
-        flat = flatten(spec)
+        flat = spec if src_kind == "pddl" else flatten(spec)
+        spec = flat.spec
         if len(spec.states) > 1 or any(v.observed for v in spec.states):
             warnings.append(Diagnostic(
                 "warning", "F063", f"{len(spec.states)} state variables flattened into "

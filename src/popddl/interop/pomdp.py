@@ -602,13 +602,27 @@ def write_pomdp_text(flat, *, discount: float | None = None, values: str | None 
     b0 = flat.b0
     out.append("start: " + " ".join(_num(p) for p in b0))
     out.append("")
-    T = flat.dense_transitions()
+    sparse = S > 100
     for a in range(A):
+        if sparse:
+            for s in range(S):
+                for j in np.flatnonzero(flat.prob[a, s] > 0):
+                    out.append(f"T: {actions[a]} : {states[s]} : "
+                               f"{states[int(flat.nxt[a, s, j])]} {_num(flat.prob[a, s, j])}")
+            continue
+        T = np.zeros((S, S))
+        np.add.at(T, (np.repeat(np.arange(S), flat.nxt.shape[2]), flat.nxt[a].reshape(-1)),
+                  flat.prob[a].reshape(-1))
         out.append(f"T: {actions[a]}")
         for s in range(S):
-            out.append(" ".join(_num(p) for p in T[a, s]))
+            out.append(" ".join(_num(p) for p in T[s]))
         out.append("")
     for a in range(A):
+        if sparse:
+            for s, o in zip(*np.nonzero(flat.Z[a] > 0), strict=True):
+                out.append(f"O: {actions[a]} : {states[s]} : {observations[o]} "
+                           f"{_num(flat.Z[a, s, o])}")
+            continue
         out.append(f"O: {actions[a]}")
         for s in range(S):
             out.append(" ".join(_num(p) for p in flat.Z[a, s]))
