@@ -67,6 +67,46 @@ def _reward_effect(r: float) -> ast.RewardEffect:
     return ast.RewardEffect("increase", "total-reward", float(r))
 
 
+def _move(state_lit, i: int, cur: int, k: int) -> ast.Effect:
+    if k == cur:
+        return ast.AndEffect(())
+    return ast.AndEffect((ast.Not(state_lit(i, cur)), state_lit(i, k)))
+
+
+def _interval_choice(rows, state_lit, i: int) -> ast.Probabilistic:
+    """One ``probabilistic`` shared by every row of a variable (inverse-CDF coupling).
+
+    Rows with different guards are exclusive, so instead of one independent choice per row
+    (whose joint outcome table would be the product of the rows' supports), one uniform
+    draw is cut at every row's cumulative breakpoints; branch ``j`` moves each row to the
+    successor whose interval holds the ``j``-th piece. Each row keeps its distribution
+    exactly and the action has at most the sum of the supports as outcomes.
+    """
+    cuts = {1.0}
+    cums = []
+    for _, _, row in rows:
+        c = np.cumsum(row)
+        c[-1] = 1.0
+        cums.append(c)
+        cuts.update(float(x) for x in c if 0.0 < x < 1.0)
+    edges = np.array(sorted(cuts))
+    lows = np.concatenate([[0.0], edges[:-1]])
+    branches = []
+    for lo, hi in zip(lows, edges, strict=True):
+        if hi - lo <= 0:
+            continue
+        mid = 0.5 * (lo + hi)
+        effects = []
+        for (cond, cur, row), c in zip(rows, cums, strict=True):
+            k = int(np.searchsorted(c, mid))
+            k = min(k, len(row) - 1)
+            eff = _move(state_lit, i, cur, k)
+            if k != cur:
+                effects.append(ast.When(cond, eff))
+        branches.append(ast.Branch(float(hi - lo), ast.AndEffect(tuple(effects))))
+    return ast.Probabilistic(tuple(branches))
+
+
 def to_pddl(m: FactoredPOMDP, name: str | None = None):
     """``(domain, problem, warnings)`` for ``m``."""
     warn: list[Diagnostic] = []
@@ -134,6 +174,7 @@ def to_pddl(m: FactoredPOMDP, name: str | None = None):
             refs = [p for p in t.parents if p[0] == "s"]
             if ("s", i) not in refs:
                 refs = [("s", i), *refs]
+            stochastic = []  # (guard, current value, row) of rows with several successors
             for combo in itertools.product(*(range(m.states[r[1]].size) for r in refs)):
                 at = dict(zip(refs, combo, strict=True))
                 idx = tuple(a if p[0] == "a" else at[p] for p in t.parents)
@@ -141,20 +182,22 @@ def to_pddl(m: FactoredPOMDP, name: str | None = None):
                 cur = at[("s", i)]
                 if row[cur] >= 1.0 - 1e-15 and np.all(np.delete(row, cur) <= 0):
                     continue
-                branches = []
-                for k in np.flatnonzero(row > 0):
-                    if k == cur:
-                        eff: ast.Effect = ast.AndEffect(())
-                    else:
-                        eff = ast.AndEffect((ast.Not(state_lit(i, cur)), state_lit(i, int(k))))
-                    branches.append(ast.Branch(float(row[k]), eff))
-                body = branches[0].effect if len(branches) == 1 else ast.Probabilistic(
-                    tuple(branches))
                 # the values this part may add are false in its guard: the guards of two
                 # parts that add and delete one atom then visibly exclude each other
                 excl = [ast.Not(state_lit(i, int(k))) for k in np.flatnonzero(row > 0)
                         if k != cur]
-                parts.append(ast.When(_conj(guard(refs, combo) + excl), body))
+                cond = _conj(guard(refs, combo) + excl)
+                if np.count_nonzero(row > 0) == 1:
+                    parts.append(ast.When(cond, _move(state_lit, i, cur, int(np.argmax(row)))))
+                else:
+                    stochastic.append((cond, cur, row))
+            if len(stochastic) == 1:
+                cond, cur, row = stochastic[0]
+                branches = tuple(ast.Branch(float(row[k]), _move(state_lit, i, cur, int(k)))
+                                 for k in np.flatnonzero(row > 0))
+                parts.append(ast.When(cond, ast.Probabilistic(branches)))
+            elif stochastic:
+                parts.append(_interval_choice(stochastic, state_lit, i))
         for t in rewards:
             refs = [p for p in t.parents if p[0] == "s"]
             for combo in itertools.product(*(range(m.states[r[1]].size) for r in refs)):
