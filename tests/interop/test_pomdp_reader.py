@@ -130,32 +130,30 @@ def test_symbolic_and_numeric_tiger_agree():
 # The infinite-horizon value of Tiger, computed here independently
 
 
-def _tiger_value_independent(gamma=0.95, acc=0.85, iters=600) -> float:
-    """Exact alpha-vector value iteration on the one-dimensional Tiger belief p = P(right),
-    pruned to the upper envelope of lines; written from the problem statement alone."""
+def _tiger_value_independent(gamma=0.95, acc=0.85, iters=400) -> float:
+    """Alpha-vector value iteration on the one-dimensional Tiger belief p = P(right), each
+    set (rounded to 1e-7) pruned to the lines highest at some of 2001 points of [0, 1];
+    written from the problem statement alone (nothing from popddl)."""
     # actions: listen, open-left, open-right; states: left, right
     R = np.array([[-1.0, -1.0], [-100.0, 10.0], [10.0, -100.0]])
     hear = np.array([[acc, 1 - acc], [1 - acc, acc]])  # [state, obs]
 
-    def prune(vecs):
-        vecs = np.unique(np.round(vecs, 12), axis=0)
-        grid = np.linspace(0, 1, 2001)
+    grid = np.linspace(0.0, 1.0, 2001)
+
+    def envelope(vecs):
+        # line: value(p) = (1 - p) v0 + p v1; keep the lines that are highest somewhere
+        vecs = np.unique(np.round(vecs, 7), axis=0)
         vals = np.outer(1 - grid, vecs[:, 0]) + np.outer(grid, vecs[:, 1])
         return vecs[np.unique(np.argmax(vals, axis=1))]
 
     gam = np.zeros((1, 2))
     for _ in range(iters):
-        new = []
-        # listen: the state stays, an observation picks one vector each
-        per_obs = [hear[:, o][None, :] * gam for o in range(2)]  # g(s) = Z(o|s) alpha(s)
-        for i in range(len(gam)):
-            for j in range(len(gam)):
-                new.append(R[0] + gamma * (per_obs[0][i] + per_obs[1][j]))
-        # opening resets to 1/2 - 1/2 and the observation is uninformative
-        for a in (1, 2):
-            for i in range(len(gam)):
-                new.append(R[a] + gamma * np.full(2, gam[i].mean()))
-        gam = prune(np.array(new))
+        g0 = hear[:, 0][None, :] * gam  # Z(o | s) alpha(s), listening keeps the state
+        g1 = hear[:, 1][None, :] * gam
+        listen = R[0] + gamma * (g0[:, None, :] + g1[None, :, :]).reshape(-1, 2)
+        # opening resets the tiger to 1/2 - 1/2 and the observation says nothing
+        opens = [R[a] + gamma * gam.mean(axis=1, keepdims=True) for a in (1, 2)]
+        gam = envelope(np.vstack([listen, *opens]))
     return float(np.max(gam @ np.array([0.5, 0.5])))
 
 
