@@ -281,7 +281,9 @@ class FlatModel:
     ``Z (A, S, O)``: observation probabilities in the successor. The initial observation
     (``INIT``) is the extra id ``O`` ("none") with probability 1: neither file format has
     one. Rewards are expectations over the observation given the successor (equal in
-    value to an observation-dependent reward). Nothing is terminal; every action applies.
+    value to an observation-dependent reward). Every action applies. A state that every
+    action keeps with reward 0 is terminal (absorbing and worthless anyway: the values are
+    those of the file; the formats have no other notion of termination).
     """
 
     def __init__(self, spec: FactoredPOMDP, nxt, prob, rew, Z, b0, digits):
@@ -301,6 +303,11 @@ class FlatModel:
         self.zcum[:, :, -1] = 1.0
         self.none_observation = self.num_observations
         self._obs_names: list[str] | None = None
+        # absorbing states that pay nothing whatever the action: terminal (same values; the
+        # planners and the episode runner stop there, as DESPOT's POMDPX reader does)
+        S = self.num_states
+        stay = np.all((nxt == np.arange(S)[None, :, None]) | (prob == 0), axis=(0, 2))
+        self.terminal = stay & np.all(np.where(prob > 0, rew, 0.0) == 0, axis=(0, 2))
 
     # names -----------------------------------------------------------------------------
     @property
@@ -360,7 +367,7 @@ class FlatModel:
         return np.ones((len(states), self.num_actions), dtype=bool)
 
     def is_terminal(self, states) -> np.ndarray:
-        return np.zeros(len(states), dtype=bool)
+        return self.terminal[self._ids(states)]
 
     def successors(self, states, action: int):
         ids = self._ids(states)
@@ -383,8 +390,8 @@ class FlatModel:
         nid = self.nxt[action, ids][rows, col]
         obs = self._sample_obs(nid, action, u[:, 1])
         nxt = nid.astype(np.uint64).reshape(-1, 1)
-        return StepBatch(nxt, self.rew[action, ids][rows, col], obs,
-                         np.zeros(len(ids), dtype=bool), col.astype(np.int32))
+        return StepBatch(nxt, self.rew[action, ids][rows, col], obs, self.terminal[nid],
+                         col.astype(np.int32))
 
     def observe(self, states, action: int, seeds) -> np.ndarray:
         return self._sample_obs(self._ids(states), action, uniforms(seeds, 2)[:, 1])

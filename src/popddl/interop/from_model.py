@@ -320,13 +320,30 @@ def factored_spec(model, gamma: float, limit: int = 20_000, source: str | None =
     R2[(slice(None), *cells)] = np.sum(e.prob * e.rew, axis=2)
     b0 = np.zeros(sizes)
     b0[cells] = e.b0
+    initial = _belief_factors(b0, e, source)
     return FactoredPOMDP(
         name=name, discount=gamma, states=variables, actions=_action_names(model),
         observations=[Variable("obs", e.observation_names())],
         transitions=transitions, observation_tables=[obs_table],
         rewards=[Table([("a", 0), *(("s", i) for i in range(len(sizes)))], R2)],
-        initial=[(list(range(len(sizes))), b0)], source=source, fmt="po-pddl",
-        diagnostics=e.warnings)
+        initial=initial, source=source, fmt="po-pddl", diagnostics=e.warnings)
+
+
+def _belief_factors(b0: np.ndarray, e: _Enum, source) -> list:
+    """One factor per variable when b0 is the product of its marginals (what DESPOT's
+    reader accepts), else one joint factor."""
+    n = b0.ndim
+    margs = [b0.sum(axis=tuple(j for j in range(n) if j != k)) for k in range(n)]
+    prod = margs[0]
+    for mg in margs[1:]:
+        prod = np.multiply.outer(prod, mg)
+    if np.allclose(prod, b0, atol=1e-12):
+        return [([k], mg) for k, mg in enumerate(margs)]
+    e.warnings.append(Diagnostic(
+        "warning", "F078", "the initial belief does not factor over the state variables; "
+        "written as one joint table (DESPOT's reader accepts only one variable per table)",
+        file=source))
+    return [(list(range(n)), b0)]
 
 
 def _flat_as_spec(e: _Enum, model, gamma, source, name) -> FactoredPOMDP:
