@@ -10,6 +10,9 @@ state variable per mutex group: the robot's cell, eight rocks, "exited"), then
 * ours: ``popddl run FILE.pomdpx --solver despot --time-per-move T`` (the file read by
   ``popddl.interop.pomdpx``, flattened to a tabular model, DESPOT on the compiled kernel),
   episodes seeded 0 .. N-1 through ``--seed``;
+* ours again in this process with the budget counted in CPU seconds (``time.process_time``),
+  which is how the C++ DESPOT counts ``-t`` (``clock()``): on a loaded machine the
+  wall-clock budget of ``popddl run`` buys a fraction of that CPU time;
 * C++: ``despot_pomdpx -m FILE.pomdpx -t T --runs N -r SEED`` (DESPOT's own POMDPX reader,
   its default bounds for POMDPX models), K = 500 and depth 90 on both sides.
 
@@ -60,6 +63,36 @@ def ours(path: Path, episodes: int, tpm: float) -> dict:
     return out
 
 
+def ours_cpu(path: Path, episodes: int, tpm: float) -> dict:
+    """Our DESPOT in this process with the per-move budget counted in CPU seconds, as the
+    C++ DESPOT counts its ``-t`` (``clock()``): on a loaded machine a wall-clock budget
+    gives ours a fraction of the CPU the C++ side gets."""
+    import types
+
+    sys.path.insert(0, str(ROOT / "src"))
+    from popddl.cli.run import make_planner
+    from popddl.interop import load_any
+    from popddl.solvers import tabular
+    from popddl.solvers.simulate import run_episodes
+
+    t0 = time.perf_counter()
+    model = load_any(str(path))
+    factory = make_planner(model, "despot", gamma=0.95, time_per_move=tpm, trials=None,
+                           depth=90, scenarios=500, rollout_depth=20, lambda_=0.0, xi=0.95,
+                           upper="mdp", rollout="blind", r_max=None, c=10.0, horizon=90,
+                           seed=0)
+    saved = tabular.time
+    tabular.time = types.SimpleNamespace(perf_counter=time.process_time)  # CPU-s budget
+    try:
+        summary, _ = run_episodes(model, factory, episodes=episodes, seed=0, gamma=0.95,
+                                  max_steps=90)
+    finally:
+        tabular.time = saved
+    out = summary.to_json()
+    out["wall_s"] = time.perf_counter() - t0
+    return out
+
+
 def cpp(binary: str, path: Path, episodes: int, tpm: float, seed: int = 1) -> dict:
     t0 = time.perf_counter()
     res = sh([binary, "-m", str(path), "-t", str(tpm), "--runs", str(episodes), "-r",
@@ -86,7 +119,8 @@ def main(argv=None) -> int:
     path = make_file(Path(args.out))
     print(f"file: {path} ({path.stat().st_size / 1e6:.2f} MB)")
     print(f"load average before: {os.getloadavg()[0]:.2f}")
-    rows = [("popddl DESPOT (POMDPX import)", ours(path, args.episodes, args.time_per_move))]
+    rows = [("popddl run (wall-clock budget)", ours(path, args.episodes, args.time_per_move)),
+            ("popddl DESPOT (CPU-s budget)", ours_cpu(path, args.episodes, args.time_per_move))]
     if Path(args.despot).exists():
         rows.append(("C++ despot_pomdpx", cpp(args.despot, path, args.episodes,
                                               args.time_per_move)))
