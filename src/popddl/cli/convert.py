@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import click
 
+from popddl.cli.options import DISCOUNT, count, dialect_option
+
 
 @click.command("convert")
 @click.argument("inputs", nargs=-1, required=True, type=click.Path(exists=True, dir_okay=False))
@@ -15,11 +17,10 @@ import click
 @click.option("--format", "fmt", type=click.Choice(["auto", "pddl", "pomdp", "pomdpx"]),
               default="auto", show_default=True,
               help="Input format (auto: .pomdp / .pomdpx by extension, else PDDL).")
-@click.option("--dialect", type=click.Choice(["auto", "po-pddl", "ppddl"]), default="auto",
-              show_default=True)
-@click.option("--discount", "gamma", type=click.FloatRange(0, 1), default=None,
+@dialect_option
+@click.option("--discount", "gamma", type=DISCOUNT, default=None,
               help="Discount to write (default: the input's, 0.95 for PDDL).")
-@click.option("--max-states", type=click.IntRange(min=1), default=20_000, show_default=True,
+@click.option("--max-states", type=count(1, 10_000_000), default=20_000, show_default=True,
               help="PDDL input: most reachable states to enumerate.")
 def convert(inputs, target, out, fmt, dialect, gamma, max_states) -> None:
     """Convert a .pomdp / .pomdpx file or a PO-PDDL DOMAIN PROBLEM to another format."""
