@@ -305,7 +305,9 @@ def run_trials(max_trials, vi, vf, qi, qf, pool_id, pool_s, cnt, seeds, nxt, cum
     """
     path = np.empty(D + 2, dtype=np.int64)
     for _ in range(max_trials):
-        if vf[0, V_UPPER] - vf[0, V_LOWER] <= epsilon:
+        # a closed gap ends the search only once the root is expanded: the action is then
+        # chosen among the actions applicable at the root (an unexpanded root has none)
+        if vi[0, V_FIRST_Q] >= 0 and vf[0, V_UPPER] - vf[0, V_LOWER] <= epsilon:
             return 1
         cur = 0
         plen = 1

@@ -285,6 +285,7 @@ class TabularDespot(_KernelUser):
                 rate = max(int(cnt[K_.C_TRIALS]) - n0, 1) / max(now - c0, 1e-6)
                 chunk = int(min(max(1, 0.5 * (deadline - now) * rate), 2 * chunk, 1 << 16))
         self.vi, self.vf, self.qi, self.qf, self.cnt = vi, vf, qi, qf, cnt
+        self.pool_s = pool_s
         self.stats = SearchStats(
             trials=int(cnt[K_.C_TRIALS]),
             expansions=int(cnt[K_.C_EXPANSIONS]), vnodes=int(cnt[K_.C_NV]),
@@ -332,6 +333,7 @@ class TabularPomcp(_KernelUser):
         t0 = time.perf_counter()
         A = tab.nxt.shape[1]
         particles = tab.ids(belief.sample(cfg.particles, rng)).astype(np.int64)
+        self._root_allowed = tab.app[particles].any(axis=0)
         base = draw_seeds(rng, 1)[0]  # a uint64 scalar, so numba types it as one
         cap = 1 << 12
         vN = np.zeros(cap, dtype=np.int64)
@@ -400,7 +402,13 @@ class TabularPomcp(_KernelUser):
         if first < 0:
             return 0
         n = self.qN[first:first + A]
-        return int(np.argmax(np.where(n > self.config.n_init, self.qV[first:first + A], -np.inf)))
+        allowed = getattr(self, "_root_allowed", None)
+        if allowed is None or not allowed.any():
+            allowed = np.ones(A, dtype=bool)
+        tried = (n > self.config.n_init) & allowed
+        if not tried.any():  # nothing simulated: an action applicable at the root, never 0
+            return int(np.flatnonzero(allowed)[0])
+        return int(np.argmax(np.where(tried, self.qV[first:first + A], -np.inf)))
 
 
 def _resize(arr: np.ndarray, n: int, fill) -> np.ndarray:
