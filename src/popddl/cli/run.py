@@ -19,22 +19,42 @@ def _load(domain: str, problem: str, dialect: str):
     return load_model(domain, problem, dialect=dialect)
 
 
+ENGINES = ("auto", "factored", "tabular", "numpy")
+# --belief auto with the factored engine: exact up to this b0 support, particles above
+FACTORED_EXACT_LIMIT = 4096
+
+
+def resolve_engine(model, engine: str, solver: str = "despot") -> str:
+    """``--engine``: ``kernel`` is the old name of ``tabular``; ``auto`` counts the reachable
+    states with a cap and a 1 s limit (:func:`popddl.solvers.factored.choose_engine`) and
+    takes ``tabular`` only when that count finishes, else ``factored`` (DESPOT on a compiled
+    model) or ``numpy``."""
+    if engine == "kernel":
+        engine = "tabular"
+    if engine == "auto":
+        from popddl.solvers.factored import choose_engine
+
+        engine = choose_engine(model)
+        if engine == "factored" and solver == "pomcp":
+            engine = "numpy"  # no factored POMCP kernel yet
+    if engine == "factored" and not (hasattr(model, "_pre") and hasattr(model, "part_start")):
+        raise PopddlError(Diagnostic("error", "R016", "--engine factored needs a compiled model",
+                                     expected="a model loaded from PO-PDDL files",
+                                     found=type(model).__name__))
+    if engine == "tabular" and not hasattr(model, "successors"):
+        raise PopddlError(Diagnostic("error", "R016", "--engine tabular needs an enumerable model",
+                                     expected="a model with successors()",
+                                     found=type(model).__name__))
+    return engine
+
+
 def _tabular(model, engine: str):
-    """The tabular form for the compiled kernels, or None for the numpy planners."""
-    if engine == "numpy" or not hasattr(model, "successors"):
-        if engine == "kernel":
-            raise PopddlError(Diagnostic("error", "R016", "--engine kernel needs an enumerable model",
-                                         expected="a model with successors()",
-                                         found=type(model).__name__))
+    """The tabular form for the compiled kernels, or None for the other engines."""
+    if engine != "tabular":
         return None
     from popddl.solvers.tabular import TabularModel
 
-    try:
-        return TabularModel.build(model, limit=2_000_000 if engine == "kernel" else 500_000)
-    except PopddlError:
-        if engine == "kernel":
-            raise
-        return None
+    return TabularModel.build(model, limit=2_000_000)
 
 
 def make_planner(model, solver: str, *, gamma: float, time_per_move, trials, depth: int,
@@ -44,9 +64,13 @@ def make_planner(model, solver: str, *, gamma: float, time_per_move, trials, dep
                  n_init: int = 0, v_init: float = 0.0):
     """A planner factory for :func:`popddl.solvers.simulate.run_episodes`.
 
-    ``engine``: ``kernel`` runs DESPOT / POMCP in :mod:`popddl.solvers.kernels` on the
-    model's tabular form (enumerable models with at most 2 million reachable states),
-    ``numpy`` the array planners on the protocol, ``auto`` the kernel when it fits.
+    ``engine``: ``tabular`` (old name ``kernel``) runs DESPOT / POMCP in
+    :mod:`popddl.solvers.kernels` on the model's tabular form (enumerable models with at
+    most 2 million reachable states), ``factored`` DESPOT on packed states
+    (:mod:`popddl.solvers.factored`, nothing enumerated), ``numpy`` the array planners on
+    the protocol, ``auto`` as :func:`resolve_engine`. ``upper``: ``auto`` (``mdp`` on the
+    tabular and numpy engines, ``relaxed`` on the factored one), ``mdp``, ``relaxed``
+    (factored only) or ``trivial``.
     """
     import numpy as np
 
@@ -67,6 +91,16 @@ def make_planner(model, solver: str, *, gamma: float, time_per_move, trials, dep
     else:
         b0 = model.initial_belief().sample(256, np.random.default_rng(seed))
         policy = BlindPolicy.best(model, b0, gamma, rollout_depth, np.random.default_rng(seed))
+    engine = resolve_engine(model, engine, solver)
+    if upper == "auto":
+        upper = "relaxed" if engine == "factored" else "mdp"
+    if engine == "factored":
+        return _factored_planner(model, solver, policy, gamma=gamma, time_per_move=time_per_move,
+                                 trials=trials, depth=depth, scenarios=scenarios,
+                                 rollout_depth=rollout_depth, lambda_=lambda_, xi=xi,
+                                 upper=upper, r_max=r_max, debug=debug, lower=lower)
+    if upper == "relaxed":
+        raise click.UsageError("--upper relaxed needs --engine factored")
     tab = _tabular(model, engine)
     if solver == "pomcp":
         from popddl.solvers.pomcp import Pomcp, PomcpConfig
@@ -98,6 +132,26 @@ def make_planner(model, solver: str, *, gamma: float, time_per_move, trials, dep
     return lambda: Despot(model, cfg, bound, policy)
 
 
+def _factored_planner(model, solver, policy, *, gamma, time_per_move, trials, depth, scenarios,
+                      rollout_depth, lambda_, xi, upper, r_max, debug, lower):
+    from popddl.solvers.despot import DespotConfig
+    from popddl.solvers.factored import FactoredArrays, FactoredDespot
+
+    if solver == "pomcp":
+        raise click.UsageError("--engine factored runs DESPOT only (no factored POMCP yet); "
+                               "use --engine numpy or tabular for POMCP")
+    if upper == "mdp":
+        raise click.UsageError("--upper mdp enumerates the states; with --engine factored use "
+                               "--upper relaxed or trivial")
+    if lower != "rollout":
+        raise click.UsageError("--lower expected needs the tabular engine")
+    cfg = DespotConfig(K=scenarios, D=depth, rollout_depth=rollout_depth, lambda_=lambda_,
+                       xi=xi, gamma=gamma, time_per_move=time_per_move, trials=trials,
+                       debug=debug)
+    arrays = FactoredArrays(model)
+    return lambda: FactoredDespot(model, cfg, policy, upper=upper, r_max=r_max, arrays=arrays)
+
+
 @click.command(help="Simulate episodes with a planner, the model acting as the environment.")
 @click.argument("domain", type=click.Path(exists=True, dir_okay=False))
 @click.argument("problem", type=click.Path(exists=True, dir_okay=False))
@@ -118,17 +172,26 @@ def make_planner(model, solver: str, *, gamma: float, time_per_move, trials, dep
 @click.option("--rollout-depth", type=click.IntRange(min=0), default=20, show_default=True)
 @click.option("--lambda", "lambda_", type=float, default=0.0, show_default=True)
 @click.option("--xi", type=float, default=0.95, show_default=True)
-@click.option("--upper", type=click.Choice(["mdp", "trivial"]), default="mdp",
-              show_default=True)
+@click.option("--upper", type=click.Choice(["auto", "mdp", "relaxed", "trivial"]), default="auto",
+              show_default=True,
+              help="DESPOT upper bound; auto: mdp on the tabular/numpy engines, relaxed on "
+                   "the factored one.")
 @click.option("--rollout", type=click.Choice(["blind", "random"]), default="blind",
               show_default=True, help="Default policy: best blind action or random.")
 @click.option("--lower", type=click.Choice(["rollout", "expected"]), default="rollout",
               show_default=True,
               help="DESPOT ℓ0: rollouts on the scenario streams, or the default policy's "
-                   "expected value (kernel engine only).")
-@click.option("--engine", type=click.Choice(["auto", "kernel", "numpy"]), default="auto",
+                   "expected value (tabular engine only).")
+@click.option("--engine", type=click.Choice([*ENGINES, "kernel"]), default="auto",
+              show_default=True, metavar="[auto|factored|tabular|numpy]",
+              help="tabular: compiled search on the enumerated model; factored: compiled "
+                   "DESPOT on packed states (nothing enumerated); numpy: array planners; "
+                   "auto: tabular when a capped count of the reachable states finishes "
+                   "within 1 s, else factored.")
+@click.option("--true-state", type=click.Choice(["belief", "init"]), default="belief",
               show_default=True,
-              help="kernel: compiled search on the tabular model; numpy: array planners.")
+              help="Each episode's hidden start state: drawn from :init-belief with the "
+                   "episode's seeded Generator, or the problem's :init.")
 @click.option("--debug", is_flag=True, help="DESPOT: fail on a lower > upper bound violation.")
 @click.option("--r-max", type=float, default=None, help="Reward bound for --upper trivial.")
 @click.option("--c", "c", type=float, default=10.0, show_default=True,
@@ -147,8 +210,8 @@ def make_planner(model, solver: str, *, gamma: float, time_per_move, trials, dep
 @click.option("--json", "as_json", is_flag=True, help="Print the summary as one JSON object.")
 @click.option("--verbose", is_flag=True, help="Print every step.")
 def run(domain, problem, solver, episodes, seed, time_per_move, trials, gamma, max_steps, D,
-        K, rollout_depth, lambda_, xi, upper, rollout, lower, engine, debug, r_max, c, n_init,
-        v_init, horizon, belief, particles, dialect, as_json, verbose):
+        K, rollout_depth, lambda_, xi, upper, rollout, lower, engine, true_state, debug, r_max,
+        c, n_init, v_init, horizon, belief, particles, dialect, as_json, verbose):
     from popddl.solvers.simulate import run_episodes
 
     if time_per_move is not None and trials is not None:
@@ -156,6 +219,12 @@ def run(domain, problem, solver, episodes, seed, time_per_move, trials, gamma, m
     if time_per_move is None and trials is None:
         time_per_move = 1.0
     model = _load(domain, problem, dialect)
+    if solver != "exact":
+        engine = resolve_engine(model, engine, solver)
+        if engine == "factored" and belief == "auto":
+            size = getattr(model.initial_belief(), "support_size", None)
+            if size is not None and size() > FACTORED_EXACT_LIMIT:
+                belief = "particle"
     factory = make_planner(model, solver, gamma=gamma, time_per_move=time_per_move,
                            trials=trials, depth=D, scenarios=K, rollout_depth=rollout_depth,
                            lambda_=lambda_, xi=xi, upper=upper, rollout=rollout, r_max=r_max,
@@ -173,7 +242,7 @@ def run(domain, problem, solver, episodes, seed, time_per_move, trials, gamma, m
     summary, _ = run_episodes(model, factory, episodes=episodes, seed=seed, gamma=gamma,
                               max_steps=max_steps, belief=belief if solver != "exact" else "exact",
                               particles=particles, on_step=on_step if verbose else None,
-                              on_warning=on_warning)
+                              on_warning=on_warning, true_state=true_state)
     if as_json:
         click.echo(json.dumps(summary.to_json()))
         return

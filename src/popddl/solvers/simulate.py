@@ -1,7 +1,9 @@
 """The episode runner: a planner acting in a model that is also its own environment.
 
-The true state starts at the model's ``true_initial_state`` (the problem's ``:init``) or
-is drawn from b0; each step the planner picks an action for the current belief, the model
+The true state of each episode is drawn from b0 (the problem's ``:init-belief``) with the
+episode's environment Generator (``true_state="belief"``, the default), or is the model's
+``true_initial_state`` (the problem's ``:init``; ``true_state="init"``); each step the
+planner picks an action for the current belief, the model
 samples the true successor, reward and observation, and the belief is updated with the
 action and observation only (the runner never shows the planner the state). An episode
 ends when the true successor is terminal (the goal) or after ``max_steps``.
@@ -93,10 +95,9 @@ def initial_belief(model, kind: str = "auto", particles: int = 2000,
 def run_episode(model, planner, belief, *, gamma: float, max_steps: int,
                 env_rng: np.random.Generator, plan_rng: np.random.Generator,
                 belief_rng: np.random.Generator, episode: int = 0,
-                on_step: Callable[[StepTrace], None] | None = None) -> EpisodeResult:
-    true_init = getattr(model, "true_initial_state", None)
-    state = (np.asarray(true_init(env_rng), dtype=np.uint64).reshape(1, -1) if true_init
-             else model.initial_belief().sample(1, env_rng))
+                on_step: Callable[[StepTrace], None] | None = None,
+                true_state: str = "belief") -> EpisodeResult:
+    state = true_start_state(model, true_state, env_rng)
     result = EpisodeResult(0.0, 0.0, 0)
     # the initial observation (``:last-action init``) conditions b0 before the first plan
     o0 = int(model.observe(state, INIT, draw_seeds(env_rng, 1))[0])
@@ -135,6 +136,21 @@ def run_episode(model, planner, belief, *, gamma: float, max_steps: int,
     return result
 
 
+TRUE_STATES = ("belief", "init")
+
+
+def true_start_state(model, true_state: str, rng: np.random.Generator) -> np.ndarray:
+    """``(1, state_words)``: the episode's hidden start state. ``"belief"`` draws it from
+    b0 with ``rng``; ``"init"`` takes the model's ``true_initial_state`` (the problem's
+    ``:init``; a model without one falls back to a draw from b0)."""
+    if true_state not in TRUE_STATES:
+        raise ValueError(f"true_state must be one of {', '.join(TRUE_STATES)}, not {true_state!r}")
+    true_init = getattr(model, "true_initial_state", None) if true_state == "init" else None
+    if true_init is not None:
+        return np.asarray(true_init(rng), dtype=np.uint64).reshape(1, -1)
+    return np.asarray(model.initial_belief().sample(1, rng), dtype=np.uint64).reshape(1, -1)
+
+
 def _note(result: EpisodeResult, belief) -> str | None:
     recovery = getattr(belief, "recovery", None)
     if recovery is None:
@@ -146,7 +162,8 @@ def _note(result: EpisodeResult, belief) -> str | None:
 def run_episodes(model, make_planner: Callable[[], object], *, episodes: int, seed: int,
                  gamma: float, max_steps: int, belief: str = "auto", particles: int = 2000,
                  on_step: Callable[[StepTrace], None] | None = None,
-                 on_warning: Callable[[str], None] | None = None) -> tuple[Summary, list[EpisodeResult]]:
+                 on_warning: Callable[[str], None] | None = None,
+                 true_state: str = "belief") -> tuple[Summary, list[EpisodeResult]]:
     planner = make_planner()
     warmup = getattr(planner, "warmup", None)
     if warmup is not None:  # compile kernels before the clock starts on the first move
@@ -156,7 +173,8 @@ def run_episodes(model, make_planner: Callable[[], object], *, episodes: int, se
         env_rng, plan_rng, belief_rng = (np.random.default_rng(s) for s in child.spawn(3))
         b0 = initial_belief(model, belief, particles, belief_rng)
         r = run_episode(model, planner, b0, gamma=gamma, max_steps=max_steps, env_rng=env_rng,
-                        plan_rng=plan_rng, belief_rng=belief_rng, episode=i, on_step=on_step)
+                        plan_rng=plan_rng, belief_rng=belief_rng, episode=i, on_step=on_step,
+                        true_state=true_state)
         if on_warning is not None:
             for w in r.warnings:
                 on_warning(f"episode {i}: warning[R101]: {w}")

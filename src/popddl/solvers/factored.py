@@ -1,0 +1,510 @@
+"""DESPOT on the factored model: packed states, bounds without enumeration, engine choice.
+
+``FactoredDespot(model, config, ...)`` has the interface of
+:class:`popddl.solvers.despot.Despot` (``plan(belief, rng)``, ``stats``, ``warmup``) and
+searches with :mod:`popddl.solvers.factored_kernels` on a
+:class:`popddl.model.compiled.CompiledModel`'s arrays: scenario states are rows of
+``uint64`` words, memory grows with scenarios and tree nodes only, and nothing enumerates
+the state space.
+
+Bounds (per scenario, discounted from the scenario's depth; see ``docs/planning.md``):
+
+- lower: the default policy's return on the scenario's streams (a blind action or uniform
+  over the applicable actions: both use only what the agent knows, so the value is that of
+  an executable policy);
+- upper ``"relaxed"``: a delete relaxation of the model (every outcome possible, deletes and
+  adds both only *grow* the sets of atoms that can be true and can be false) from the union
+  of the node's root scenarios; m_t, the largest reward any transition can earn at step t in
+  the relaxation (goal reward included once the goal is relaxed-reachable), bounds the
+  reward of step t of every scenario, and the best prefix sum max_T Σ_{t<T} γ^t m_{d+t}
+  bounds the return from depth d (an episode may end at any step). Admissible for every
+  scenario, not only in expectation;
+- upper ``"trivial"``: the same with every action applicable from the start, i.e. the
+  largest one-step reward r_max on every remaining step (or ``r_max`` given).
+
+``choose_engine(model)`` is ``--engine auto``: a breadth-first count of the reachable
+states with a cap and a wall-clock limit decides between the tabular kernel and this one.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from popddl.model.random import draw_seeds
+from popddl.solvers import factored_kernels as FK
+from popddl.solvers.despot import DespotConfig, SearchStats
+from popddl.solvers.policies import BlindPolicy, RandomPolicy
+
+
+class FactoredArrays:
+    """The compiled model's arrays in the layout the factored kernels read."""
+
+    def __init__(self, model):
+        self.model = model
+        W = model.state_words
+        A = model.num_actions
+        self.W, self.A = W, A
+        pre = model._pre
+        self.pre_pos = np.ascontiguousarray(pre.pos, dtype=np.uint64)
+        self.pre_neg = np.ascontiguousarray(pre.neg, dtype=np.uint64)
+        pre_start = np.append(np.asarray(model._pre_start, dtype=np.int64), pre.pos.shape[0])
+        if not np.array_equal(pre_start[1:-1], np.asarray(model._pre_end[:-1], dtype=np.int64)):
+            raise ValueError("precondition clauses are not contiguous per action")
+        pc = model._part_cond
+        part_cstart = np.append(np.asarray(pc.starts, dtype=np.int64), pc.pos.shape[0])
+        out_start = np.asarray(model.out_start, dtype=np.int64)
+        part_start = np.asarray(model.part_start, dtype=np.int64)
+        self.tr_i = (pre_start, out_start, part_start,
+                     np.asarray(model.part_outcome, dtype=np.int64), part_cstart,
+                     _key_atoms(pc.pos, part_cstart))
+        self.tr_f = (np.asarray(model._out_cum, dtype=np.float64),
+                     np.asarray(model.out_reward, dtype=np.float64),
+                     np.asarray(model.part_reward, dtype=np.float64),
+                     np.array([model.goal_reward, model.inapplicable_reward], dtype=np.float64))
+        u = np.uint64
+
+        def rows(x):
+            x = np.ascontiguousarray(x, dtype=u)
+            return x.reshape(-1, W) if x.size else np.zeros((0, W), dtype=u)
+
+        self.tr_u = (rows(model.out_add), rows(model.out_del), rows(model.part_add),
+                     rows(model.part_del), rows(pc.pos), rows(pc.neg))
+        if model._goal is not None:
+            self.goal_pos, self.goal_neg = rows(model._goal.pos), rows(model._goal.neg)
+        else:
+            self.goal_pos = self.goal_neg = np.zeros((0, W), dtype=u)
+        self._observation_arrays(model)
+
+    def _observation_arrays(self, model) -> None:
+        Wo = model.obs_words
+        ctxs = model._contexts[:-1]  # the last context is the initial observation's
+        B = max([c.cum.shape[1] for c in ctxs if len(c.rules)] + [1])
+        ctx_start = [0]
+        cstart = [0]
+        pos, neg, cum, rep, val = [], [], [], [], []
+        for c in ctxs:
+            m = len(c.rules)
+            if m:
+                block = c.cond
+                ends = np.append(block.starts[1:], block.pos.shape[0])
+                for j in range(m):
+                    cstart.append(cstart[-1] + int(ends[j] - block.starts[j]))
+                pos.append(block.pos)
+                neg.append(block.neg)
+                cc = np.full((m, B), 2.0)
+                cc[:, :c.cum.shape[1]] = c.cum
+                cum.append(cc)
+                rr = np.zeros((m, B, Wo), dtype=np.uint64)
+                vv = np.zeros((m, B, Wo), dtype=np.uint64)
+                rr[:, :c.rep.shape[1]] = c.rep
+                vv[:, :c.val.shape[1]] = c.val
+                rep.append(rr)
+                val.append(vv)
+            ctx_start.append(ctx_start[-1] + m)
+        W = self.W
+
+        def cat(parts, shape, dtype):
+            return (np.ascontiguousarray(np.concatenate(parts), dtype=dtype) if parts
+                    else np.zeros(shape, dtype=dtype))
+
+        self.ob_i = (np.asarray(model.action_schema, dtype=np.int64),
+                     np.asarray(ctx_start, dtype=np.int64), np.asarray(cstart, dtype=np.int64),
+                     np.array([model._nothing], dtype=np.int64),
+                     _key_atoms(cat(pos, (0, W), np.uint64), np.asarray(cstart, dtype=np.int64)))
+        self.ob_f = cat(cum, (0, B), np.float64)
+        self.ob_u = (cat(pos, (0, W), np.uint64), cat(neg, (0, W), np.uint64),
+                     cat(rep, (0, B, Wo), np.uint64), cat(val, (0, B, Wo), np.uint64))
+        self.obs_words = Wo
+
+    def kernel_args(self):
+        return (self.tr_i, self.tr_f, self.tr_u, self.ob_i, self.ob_f, self.ob_u, self.pre_pos,
+                self.pre_neg, self.goal_pos, self.goal_neg)
+
+    def step(self, states, actions, seeds, compiled: bool = True):
+        """Batch step through the kernel: (next states, rewards, observation keys, terminal)."""
+        mod = FK if compiled and FK.COMPILED else FK.twin()
+        s = np.ascontiguousarray(states, dtype=np.uint64).reshape(-1, self.W)
+        n = s.shape[0]
+        out = np.zeros_like(s)
+        rew = np.zeros(n)
+        keys = np.zeros(n, dtype=np.int64)
+        term = np.zeros(n, dtype=np.bool_)
+        with np.errstate(over="ignore"):
+            mod.step_batch(s, np.asarray(actions, dtype=np.int64).reshape(-1),
+                           np.asarray(seeds, dtype=np.uint64).reshape(-1), out, rew, keys, term,
+                           np.zeros(self.W, dtype=np.uint64), np.zeros(self.obs_words, np.uint64),
+                           np.zeros(self.obs_words, np.uint64), *self.kernel_args())
+        return out, rew, keys, term
+
+    # ------------------------------------------------------------------ bounds
+    def _outcome_rewards(self, P: np.ndarray | None, N: np.ndarray | None) -> np.ndarray:
+        """Per outcome: its reward plus every positive conditional part whose guard can hold
+        in the relaxed sets (all parts when ``P`` is None); parts with disjoint guards are
+        still summed (no invariant says they exclude each other), so this is loose when an
+        outcome has many rewarding parts."""
+        part_start, part_outcome = self.tr_i[2], self.tr_i[3]
+        out_start = self.tr_i[1]
+        _, out_reward, part_reward, _ = self.tr_f
+        r = out_reward.copy()
+        held = self._relaxed_parts(P, N) & (part_reward > 0)
+        if held.any():
+            owner = np.repeat(np.arange(self.A), np.diff(part_start))
+            glob = out_start[owner] + part_outcome
+            np.add.at(r, glob[held], part_reward[held])
+        return r
+
+    def _always_terminal(self) -> np.ndarray:
+        """Per outcome: its effects make the goal true whatever the state (the outcome's
+        add mask holds every positive atom and its delete mask every negative atom of one
+        goal clause, and no conditional part of the outcome undoes one of them)."""
+        cached = getattr(self, "_always", None)
+        if cached is not None:
+            return cached
+        out_start, part_start, part_outcome = self.tr_i[1], self.tr_i[2], self.tr_i[3]
+        out_add, out_del, part_add, part_del = self.tr_u[:4]
+        n_out = len(self.tr_f[0])
+        always = np.zeros(n_out, dtype=bool)
+        if len(self.goal_pos):
+            gp, gn = self.goal_pos, self.goal_neg
+            sat = (((out_add[:, None, :] & gp[None]) == gp[None])
+                   & ((out_del[:, None, :] & gn[None]) == gn[None])).all(axis=2)
+            owner = np.repeat(np.arange(self.A), np.diff(part_start))
+            glob = out_start[owner] + part_outcome
+            for q in range(len(gp)):
+                undo = np.zeros(n_out, dtype=bool)
+                bad = ((part_del & gp[q]) != 0).any(axis=1) | ((part_add & gn[q]) != 0).any(axis=1)
+                undo[glob[bad]] = True
+                always |= sat[:, q] & ~undo & ~(gp[q] & gn[q]).any()
+        self._always = always
+        return always
+
+    def _relaxed_parts(self, P, N):
+        part_cstart = self.tr_i[4]
+        npart = len(part_cstart) - 1
+        if P is None:
+            return np.ones(npart, dtype=bool)
+        ppos, pneg = self.tr_u[4], self.tr_u[5]
+        ok = _relaxed_clauses(ppos, pneg, P, N)
+        return _any_in_ranges(ok, part_cstart)
+
+    def r_max(self) -> float:
+        """The largest one-step reward of any transition (no enumeration)."""
+        gr, inapp = self.tr_f[3]
+        r = self._outcome_rewards(None, None)
+        return float(max(np.max(r, initial=-np.inf) + max(gr, 0.0), inapp))
+
+    def relaxed_rewards(self, states: np.ndarray, layers: int) -> tuple[np.ndarray, np.ndarray]:
+        """(m, g) for steps t < ``layers`` in the delete relaxation from ``states``: m_t
+        bounds the reward of a step t that does not end the episode, g_t that of any step
+        t (goal reward included once the goal can hold at layer t + 1)."""
+        W = self.W
+        nat = len(self.model.atom_names)
+        atom_mask = np.zeros(W, dtype=np.uint64)
+        for w in range(W):
+            bits = min(64, max(0, nat - 64 * w))
+            atom_mask[w] = np.uint64((1 << bits) - 1) if bits < 64 else np.uint64(0xFFFFFFFFFFFFFFFF)
+        s = np.asarray(states, dtype=np.uint64).reshape(-1, W)
+        P = np.bitwise_or.reduce(s, axis=0)
+        N = np.bitwise_or.reduce(~s & atom_mask, axis=0)
+        pre_start, out_start, part_start = self.tr_i[:3]
+        out_add, out_del, part_add, part_del, _, _ = self.tr_u
+        gr, inapp = self.tr_f[3]
+        always = self._always_terminal()
+        out_owner = np.repeat(np.arange(self.A), np.diff(out_start))
+        part_owner = np.repeat(np.arange(self.A), np.diff(part_start))
+        m = np.empty(layers)
+        g = np.empty(layers)
+        t = 0
+        while t < layers:
+            app = _any_in_ranges(_relaxed_clauses(self.pre_pos, self.pre_neg, P, N), pre_start)
+            rew = self._outcome_rewards(P, N)
+            held = self._relaxed_parts(P, N) & app[part_owner]
+            live = app[out_owner]
+            nP = P | np.bitwise_or.reduce(out_add[live], axis=0) if live.any() else P.copy()
+            nN = N | np.bitwise_or.reduce(out_del[live], axis=0) if live.any() else N.copy()
+            if held.any():
+                nP |= np.bitwise_or.reduce(part_add[held], axis=0)
+                nN |= np.bitwise_or.reduce(part_del[held], axis=0)
+            goal = bool(len(self.goal_pos)) and bool(
+                _relaxed_clauses(self.goal_pos, self.goal_neg, nP, nN).any())
+            m[t] = max(np.max(rew[live & ~always], initial=-np.inf), inapp)
+            g[t] = max(m[t], np.max(rew[live], initial=-np.inf) + (max(gr, 0.0) if goal else 0.0))
+            t += 1
+            if np.array_equal(nP, P) and np.array_equal(nN, N):
+                m[t:], g[t:] = m[t - 1], g[t - 1]  # fixpoint: every later layer is the same
+                break
+            P, N = nP, nN
+        return m, g
+
+
+def _key_atoms(pos: np.ndarray, cstart: np.ndarray) -> np.ndarray:
+    """Per DNF (clauses ``cstart[i]:cstart[i+1]``): an atom every clause requires true, or
+    -1; the kernels test that one bit before the whole DNF."""
+    n = len(cstart) - 1
+    out = np.full(n, -1, dtype=np.int64)
+    for i in range(n):
+        c0, c1 = cstart[i], cstart[i + 1]
+        if c1 <= c0:
+            continue
+        common = np.bitwise_and.reduce(pos[c0:c1], axis=0)
+        nz = np.flatnonzero(common)
+        if len(nz):
+            w = int(nz[0])
+            x = int(common[w])
+            out[i] = 64 * w + ((x & -x).bit_length() - 1)
+    return out
+
+
+def _relaxed_clauses(pos, neg, P, N) -> np.ndarray:
+    """Clause q can hold in the relaxation: its positive atoms can be true, its negative
+    atoms can be false (a clause needing one atom both true and false never holds)."""
+    if len(pos) == 0:
+        return np.zeros(0, dtype=bool)
+    return (((pos & P) == pos) & ((neg & N) == neg)).all(axis=1) & ~(pos & neg).any(axis=1)
+
+
+def _any_in_ranges(ok: np.ndarray, starts: np.ndarray) -> np.ndarray:
+    n = len(starts) - 1
+    out = np.zeros(n, dtype=bool)
+    if len(ok) == 0:
+        return out
+    c = np.concatenate([[0], np.cumsum(ok)])
+    return c[starts[1:]] - c[starts[:-1]] > 0
+
+
+def prefix_bound(m: np.ndarray, gamma: float, D: int, g: np.ndarray | None = None) -> np.ndarray:
+    """``ub[d]`` for d = 0..D+1: the best return of L = D - d steps when step t earns at
+    most m[d + t] while the episode goes on and at most g[d + t] on its last step:
+    max over T <= L of Σ_{t<T} γ^t m[d+t] (+ γ^T g[d+T] when T < L); 0 for T = 0."""
+    g = m if g is None else g
+    idx = np.minimum(np.arange(D + 1), len(m) - 1)
+    mm, gg = np.asarray(m)[idx], np.asarray(g)[idx]
+    ub = np.zeros(D + 2)
+    for d in range(D + 1):
+        L = D - d
+        if L <= 0:
+            continue
+        disc = gamma ** np.arange(L)
+        run = np.concatenate([[0.0], np.cumsum(disc * mm[d:d + L])])  # S_T, T = 0..L
+        last = run[:L] + disc * np.maximum(gg[d:d + L], mm[d:d + L])  # end at step T
+        ub[d] = max(0.0, run.max(), last.max())
+    return ub
+
+
+def trivial_bound(r_max: float, gamma: float, D: int) -> np.ndarray:
+    return prefix_bound(np.full(D + 1, float(r_max)), gamma, D)
+
+
+class FactoredDespot:
+    """DESPOT on packed states (:mod:`popddl.solvers.factored_kernels`).
+
+    ``upper``: ``"relaxed"`` (default) or ``"trivial"`` (with ``r_max``, computed from the
+    model's reward tables when omitted); ``policy``: :class:`BlindPolicy` or
+    :class:`RandomPolicy`. ``compiled=False`` forces the interpreted twin."""
+
+    def __init__(self, model, config: DespotConfig, policy=None, upper: str = "relaxed",
+                 r_max: float | None = None, compiled: bool | None = None,
+                 arrays: FactoredArrays | None = None):
+        self.model = model
+        self.config = config
+        self.arrays = arrays if arrays is not None else FactoredArrays(model)
+        policy = policy if policy is not None else RandomPolicy()
+        if isinstance(policy, BlindPolicy):
+            self.policy_code = policy.action
+        elif isinstance(policy, RandomPolicy):
+            self.policy_code = -1
+        else:
+            raise TypeError("FactoredDespot supports BlindPolicy and RandomPolicy rollouts")
+        if upper not in ("relaxed", "trivial"):
+            raise ValueError("upper must be 'relaxed' or 'trivial'")
+        self.upper = upper
+        self.r_max = self.arrays.r_max() if r_max is None else float(r_max)
+        compiled = FK.COMPILED if compiled is None else compiled
+        if compiled and not FK.COMPILED:
+            raise RuntimeError("compiled=True needs numba (the 'fast' extra)")
+        self.compiled = compiled
+        self._mod = FK if compiled else FK.twin()
+        self._ub_cache: dict = {}
+        self._trivial = trivial_bound(self.r_max, config.gamma, config.D)
+        self._caps = None
+        self.stats = SearchStats()
+
+    def _bound(self, root_x: np.ndarray) -> np.ndarray:
+        if self.upper == "trivial" or len(root_x) == 0:
+            return self._trivial
+        W = self.arrays.W
+        P = np.bitwise_or.reduce(root_x, axis=0)
+        N = np.bitwise_or.reduce(~root_x, axis=0)
+        key = P.tobytes() + N.tobytes()
+        ub = self._ub_cache.get(key)
+        if ub is None:
+            m, g = self.arrays.relaxed_rewards(root_x.reshape(-1, W), self.config.D + 1)
+            ub = np.minimum(prefix_bound(m, self.config.gamma, self.config.D, g), self._trivial)
+            if len(self._ub_cache) > 4096:
+                self._ub_cache.clear()
+            self._ub_cache[key] = ub
+        return ub
+
+    def _call(self, name, *args):
+        with np.errstate(over="ignore"):
+            return getattr(self._mod, name)(*args)
+
+    def plan(self, belief, rng: np.random.Generator) -> int:
+        cfg, arr = self.config, self.arrays
+        t0 = time.perf_counter()
+        W, A = arr.W, arr.A
+        states = np.ascontiguousarray(belief.sample(cfg.K, rng), dtype=np.uint64)
+        seeds = draw_seeds(rng, (cfg.K, cfg.D + 1))
+        live = ~self.model.is_terminal(states)
+        root_ids = np.flatnonzero(live).astype(np.int64)
+        root_x = np.ascontiguousarray(states[live])
+        ub = self._bound(root_x)
+        cap_v, cap_pool = self._caps or (max(1 << 12, 16 * A), max(1 << 14, 16 * cfg.K))
+        vi = np.zeros((cap_v, 5), dtype=np.int64)
+        vf = np.zeros((cap_v, 3))
+        qi = np.zeros((cap_v, 3), dtype=np.int64)
+        qf = np.zeros((cap_v, 3))
+        pool_id = np.zeros(cap_pool, dtype=np.int64)
+        pool_x = np.zeros((cap_pool, W), dtype=np.uint64)
+        cnt = np.zeros(6, dtype=np.int64)
+        K = cfg.K
+        scr_x = np.zeros((max(K, 1), W), dtype=np.uint64)
+        scr_r = np.zeros(max(K, 1))
+        scr_o = np.zeros(max(K, 1), dtype=np.int64)
+        scr_t = np.zeros(max(K, 1), dtype=np.int64)
+        order = np.zeros(max(K, 1), dtype=np.int64)
+        buf = np.zeros((3, W), dtype=np.uint64)
+        rep = np.zeros(arr.obs_words, dtype=np.uint64)
+        val = np.zeros(arr.obs_words, dtype=np.uint64)
+        margs = arr.kernel_args()
+        discounts = cfg.gamma ** np.arange(cfg.D + 2, dtype=np.float64)
+        self._call("init_root", vi, vf, pool_id, pool_x, cnt, seeds, root_ids, root_x, buf, rep,
+                   val, *margs, ub, self.policy_code, K, cfg.D, cfg.rollout_depth, cfg.gamma,
+                   cfg.lambda_)
+        deadline = None if cfg.time_per_move is None else t0 + cfg.time_per_move
+        chunk = 1
+        while True:
+            todo = chunk
+            if cfg.trials is not None:
+                todo = min(todo, cfg.trials - int(cnt[FK.C_TRIALS]))
+            c0, n0 = time.perf_counter(), int(cnt[FK.C_TRIALS])
+            status = self._call("run_trials", todo, vi, vf, qi, qf, pool_id, pool_x, cnt, seeds,
+                                scr_x, scr_r, scr_o, scr_t, order, buf, rep, val, *margs, ub,
+                                self.policy_code, K, cfg.D, cfg.rollout_depth, cfg.gamma,
+                                cfg.lambda_, cfg.xi, cfg.epsilon, discounts, cfg.debug)
+            if status == 3:
+                raise AssertionError("DESPOT bound violation (is the upper bound sound per "
+                                     "scenario?)")
+            if status == 2:
+                if deadline is not None and time.perf_counter() >= deadline \
+                        and vi[0, FK.V_FIRST_Q] >= 0:
+                    break
+                if cnt[FK.C_NV] + A * K >= len(vi) or cnt[FK.C_NQ] + A >= len(qi):
+                    vi, vf, qi, qf = _grow(vi), _grow(vf), _grow(qi), _grow(qf)
+                if cnt[FK.C_NPOOL] + A * K >= len(pool_id):
+                    pool_id, pool_x = _grow(pool_id), _grow(pool_x)
+                continue
+            if status == 1:
+                break
+            if cfg.trials is not None and cnt[FK.C_TRIALS] >= cfg.trials:
+                break
+            if deadline is None and cfg.trials is None:
+                break
+            if deadline is not None:
+                now = time.perf_counter()
+                if now >= deadline:
+                    break
+                rate = max(int(cnt[FK.C_TRIALS]) - n0, 1) / max(now - c0, 1e-6)
+                chunk = int(min(max(1, 0.5 * (deadline - now) * rate), 2 * chunk, 1 << 16))
+        self._caps = (len(vi), len(pool_id))  # the next search starts at this size
+        self.vi, self.vf, self.qi, self.qf, self.cnt = vi, vf, qi, qf, cnt
+        self.pool_x, self.pool_id = pool_x, pool_id
+        self.ub = ub
+        self.stats = SearchStats(
+            trials=int(cnt[FK.C_TRIALS]), expansions=int(cnt[FK.C_EXPANSIONS]),
+            vnodes=int(cnt[FK.C_NV]), qnodes=int(cnt[FK.C_NQ]),
+            seconds=time.perf_counter() - t0, root_lower=float(vf[0, FK.V_LOWER]),
+            root_upper=float(vf[0, FK.V_UPPER]))
+        return self.best_action()
+
+    def best_action(self) -> int:
+        first, nq = int(self.vi[0, FK.V_FIRST_Q]), int(self.vi[0, FK.V_NQ])
+        if first < 0 or nq == 0:
+            return self.policy_code if self.policy_code >= 0 else 0
+        q = first + int(np.argmax(self.qf[first:first + nq, FK.Q_LOWER]))
+        return int(self.qi[q, FK.Q_ACTION])
+
+    def warmup(self, belief=None) -> None:
+        """Compile the kernels now (a one-trial search from b0 samples), so no move pays."""
+        from dataclasses import replace
+
+        from popddl.belief.particle import ParticleBelief
+
+        if belief is None:
+            belief = ParticleBelief.initial(self.model, 64, np.random.default_rng(0))
+        saved, saved_stats, saved_caps = self.config, self.stats, self._caps
+        self.config = replace(saved, trials=1, time_per_move=None)
+        try:
+            self.plan(belief, np.random.default_rng(0))
+        finally:
+            self.config, self.stats, self._caps = saved, saved_stats, saved_caps
+
+
+def _grow(arr: np.ndarray) -> np.ndarray:
+    out = np.zeros((2 * arr.shape[0], *arr.shape[1:]), dtype=arr.dtype)
+    out[:arr.shape[0]] = arr
+    return out
+
+
+# ---------------------------------------------------------------------------------------
+# --engine auto
+
+
+def bounded_reachable_count(model, cap: int = 100_000, seconds: float = 1.0) -> int | None:
+    """The number of states reachable from b0, or None when it exceeds ``cap`` or the count
+    takes longer than ``seconds`` (checked after every batched successor call, so it stops
+    within about one call of the limit). Never enumerates a b0 larger than ``cap``."""
+    from popddl.solvers.bounds import StateIndex, _unique_rows
+
+    t0 = time.perf_counter()
+    b0 = model.initial_belief()
+    size = getattr(b0, "support_size", None)
+    if size is not None and size() > cap:
+        return None
+    try:
+        frontier, _ = b0.enumerate(cap)
+    except Exception:  # any refusal to enumerate means "too large"
+        return None
+    seen = _unique_rows(frontier)
+    frontier = seen
+    while len(frontier):
+        live = frontier[~model.is_terminal(frontier)]
+        succ = []
+        for a in range(model.num_actions):
+            if len(live) == 0:
+                break
+            nxt, probs, _ = model.successors(live, a)
+            succ.append(nxt.reshape(-1, nxt.shape[-1])[probs.reshape(-1) > 0])
+            if time.perf_counter() - t0 > seconds:
+                return None
+        if not succ:
+            break
+        cand = _unique_rows(np.concatenate(succ))
+        new = cand[StateIndex(seen).lookup(cand) < 0]
+        if len(seen) + len(new) > cap:
+            return None
+        seen = np.concatenate([seen, new])
+        frontier = new
+        if time.perf_counter() - t0 > seconds:
+            return None
+    return len(seen)
+
+
+def choose_engine(model, cap: int = 100_000, seconds: float = 1.0) -> str:
+    """``tabular`` when the reachable states count within ``cap`` and ``seconds``, else
+    ``factored`` (a compiled model) or ``numpy`` (any other model)."""
+    if hasattr(model, "successors") and bounded_reachable_count(model, cap, seconds) is not None:
+        return "tabular"
+    return "factored" if hasattr(model, "_pre") and hasattr(model, "part_start") else "numpy"

@@ -1,0 +1,522 @@
+"""DESPOT on the factored (compiled) model: packed states, nothing enumerated.
+
+The functions here step states written as rows of ``uint64`` words straight from the arrays
+of :class:`popddl.model.compiled.CompiledModel` (gathered by
+:class:`popddl.solvers.factored.FactoredArrays`): precondition clauses, outcome CDFs,
+add/delete masks, conditional parts with their guards, rewards, the goal (terminal) test
+and the observation rules with their branch CDFs. Memory grows with scenarios and tree
+nodes only: a belief node keeps its scenarios' rows in a pool, never a state table.
+
+With numba (the ``fast`` extra) every function is compiled with ``numba.njit``; without it
+the same source runs interpreted, and ``twin()`` gives that interpreted copy even when numba
+is present (the tests compare the two: same tree, same bounds, same action).
+
+Sampling is the compiled model's own (``CompiledModel.step``): draw 0 of a scenario's seed
+picks the outcome, draw ``1 + j`` the branch of observation rule ``j`` of the action's
+context, so :func:`step_state` returns exactly ``model.step``'s successor, reward and
+terminal flag (a test checks it), and an observation *key* that is equal for equal
+observations (a 64-bit hash of the reported/true masks; 0 for the empty observation).
+The search is the one of :mod:`popddl.solvers.kernels` (see :mod:`popddl.solvers.despot`)
+with rows in place of state ids.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import sys
+
+import numpy as np
+
+try:  # numba is optional: the twin is the same code, interpreted
+    import numba
+
+    HAVE_NUMBA = True
+except ImportError:  # pragma: no cover - exercised by the test that hides numba
+    numba = None
+    HAVE_NUMBA = False
+
+_FORCE_TWIN = globals().get("_FORCE_TWIN", False)
+COMPILED = HAVE_NUMBA and not _FORCE_TWIN
+
+
+def _jit(fn):
+    return numba.njit(cache=True, nogil=True)(fn) if COMPILED else fn
+
+
+def _jit_inline(fn):
+    """Small helpers on the per-step path, inlined into their callers by numba."""
+    return numba.njit(cache=True, nogil=True, inline="always")(fn) if COMPILED else fn
+
+
+_twin_module = None
+
+
+def twin():
+    """The pure-Python twin of this module (the same source, nothing compiled)."""
+    global _twin_module
+    if not COMPILED:
+        return sys.modules[__name__]
+    if _twin_module is None:
+        spec = importlib.util.spec_from_file_location(__name__ + "_twin", __file__)
+        module = importlib.util.module_from_spec(spec)
+        module.__dict__["_FORCE_TWIN"] = True
+        spec.loader.exec_module(module)
+        _twin_module = module
+    return _twin_module
+
+
+# node fields, as in popddl.solvers.kernels
+V_DEPTH, V_FIRST_Q, V_NQ, V_START, V_COUNT = 0, 1, 2, 3, 4
+V_LOWER, V_UPPER, V_DEFAULT = 0, 1, 2
+Q_ACTION, Q_FIRST_V, Q_NV = 0, 1, 2
+Q_REWARD, Q_LOWER, Q_UPPER = 0, 1, 2
+C_NV, C_NQ, C_NPOOL, C_EXPANSIONS, C_TRIALS, C_VIOLATIONS = 0, 1, 2, 3, 4, 5
+POLICY_DRAW = 64  # the rollout policy's draw index (popddl.solvers.policies)
+
+
+@_jit_inline
+def uniform(seed, j):
+    z = np.uint64(seed) + np.uint64(j + 1) * np.uint64(0x9E3779B97F4A7C15)
+    z = (z ^ (z >> np.uint64(30))) * np.uint64(0xBF58476D1CE4E5B9)
+    z = (z ^ (z >> np.uint64(27))) * np.uint64(0x94D049BB133111EB)
+    z = z ^ (z >> np.uint64(31))
+    return float(z >> np.uint64(11)) * (1.0 / 9007199254740992.0)
+
+
+@_jit_inline
+def clause_holds(s, pos, neg, q):
+    for w in range(s.shape[0]):
+        if (s[w] & pos[q, w]) != pos[q, w] or (s[w] & neg[q, w]) != np.uint64(0):
+            return False
+    return True
+
+
+@_jit_inline
+def dnf_holds(s, pos, neg, c0, c1):
+    for q in range(c0, c1):  # noqa: SIM110 - a plain loop, for numba
+        if clause_holds(s, pos, neg, q):
+            return True
+    return False
+
+
+@_jit_inline
+def applicable(s, a, pre_pos, pre_neg, pre_start):
+    return dnf_holds(s, pre_pos, pre_neg, pre_start[a], pre_start[a + 1])
+
+
+@_jit_inline
+def is_terminal(s, goal_pos, goal_neg):
+    return goal_pos.shape[0] > 0 and dnf_holds(s, goal_pos, goal_neg, 0, goal_pos.shape[0])
+
+
+@_jit_inline
+def step_state(s, a, seed, out, addb, rep, val, tr_i, tr_f, tr_u, ob_i, ob_f, ob_u, pre_pos,
+               pre_neg, goal_pos, goal_neg, want_obs=True):
+    """Step row ``s`` under action ``a`` with ``seed``; the successor goes to ``out``
+    (``addb``: one row of scratch; ``out`` must not be ``s``).
+
+    Returns (reward, observation key, terminal); the key is 0 without ``want_obs``
+    (rollouts never look at observations). ``tr_i``: int64 tables (pre_start,
+    out_start, part_start, part_outcome, part_cstart, part_key); ``tr_f``: (out_cum, out_reward,
+    part_reward, [goal_reward, inapplicable_reward]); ``tr_u``: (out_add, out_del, part_add,
+    part_del, part_pos, part_neg), packed in tuples so the signatures stay short."""
+    pre_start, out_start, part_start, part_outcome, part_cstart, part_key = tr_i
+    out_cum, out_reward, part_reward, scal = tr_f
+    out_add, out_del, part_add, part_del, part_pos, part_neg = tr_u
+    W = s.shape[0]
+    ok = dnf_holds(s, pre_pos, pre_neg, pre_start[a], pre_start[a + 1])
+    if not ok:
+        for w in range(W):
+            out[w] = s[w]
+        reward = scal[1]
+    else:
+        o0 = out_start[a]
+        n_out = out_start[a + 1] - o0
+        k = 0
+        if n_out > 1:
+            u = uniform(seed, 0)
+            k = n_out - 1
+            for j in range(n_out):
+                if u < out_cum[o0 + j]:
+                    k = j
+                    break
+        o = o0 + k
+        reward = out_reward[o]
+        for w in range(W):
+            out[w] = out_del[o, w]  # the delete mask first, then the successor
+            addb[w] = out_add[o, w]
+        for p in range(part_start[a], part_start[a + 1]):
+            if part_outcome[p] != k:
+                continue
+            key = part_key[p]  # an atom every clause of the guard needs: test it first
+            if key >= 0 and ((s[key >> 6] >> np.uint64(key & 63)) & np.uint64(1)) == np.uint64(0):
+                continue
+            if dnf_holds(s, part_pos, part_neg, part_cstart[p], part_cstart[p + 1]):
+                reward += part_reward[p]
+                for w in range(W):
+                    out[w] |= part_del[p, w]
+                    addb[w] |= part_add[p, w]
+        for w in range(W):  # every delete before every add
+            out[w] = (s[w] & ~out[w]) | addb[w]
+    term = is_terminal(out, goal_pos, goal_neg)
+    if ok and term:
+        reward += scal[0]
+    if not want_obs:
+        return reward, np.int64(0), term
+    key = observe_key(out, a, seed, rep, val, ob_i, ob_f, ob_u)
+    return reward, key, term
+
+
+@_jit_inline
+def observe_key(s, a, seed, rep, val, ob_i, ob_f, ob_u):
+    """The observation of successor ``s`` after ``a`` as a 64-bit key (0: empty)."""
+    ctx_of, ctx_start, rule_cstart, nothing, rule_key = ob_i
+    rule_cum = ob_f
+    rule_pos, rule_neg, rule_rep, rule_val = ob_u
+    Wo = rep.shape[0]
+    for w in range(Wo):
+        rep[w] = np.uint64(0)
+        val[w] = np.uint64(0)
+    c = ctx_of[a]
+    r0, r1 = ctx_start[c], ctx_start[c + 1]
+    B = rule_cum.shape[1]
+    any_set = False
+    for r in range(r0, r1):
+        key = rule_key[r]
+        if key >= 0 and ((s[key >> 6] >> np.uint64(key & 63)) & np.uint64(1)) == np.uint64(0):
+            continue
+        if not dnf_holds(s, rule_pos, rule_neg, rule_cstart[r], rule_cstart[r + 1]):
+            continue
+        u = uniform(seed, 1 + r - r0)
+        b = 0
+        for j in range(B):
+            if u >= rule_cum[r, j]:
+                b = j + 1
+        if b >= B:
+            b = B - 1
+        for w in range(Wo):
+            rep[w] |= rule_rep[r, b, w]
+            val[w] |= rule_val[r, b, w]
+        any_set = True
+    if not any_set:
+        return np.int64(0)
+    if nothing[0] >= 0:
+        nw = nothing[0] >> 6
+        nbit = np.uint64(1) << np.uint64(nothing[0] & 63)
+        if val[nw] & nbit:
+            other = False
+            for w in range(Wo):
+                x = val[w]
+                if w == nw:
+                    x = x & ~nbit
+                if x != np.uint64(0):
+                    other = True
+                    break
+            if other:
+                rep[nw] &= ~nbit
+                val[nw] &= ~nbit
+    h = np.uint64(0x243F6A8885A308D3)
+    empty = True
+    for w in range(Wo):
+        for x in (rep[w], val[w]):
+            if x != np.uint64(0):
+                empty = False
+            z = h ^ (x + np.uint64(0x9E3779B97F4A7C15))
+            z = (z ^ (z >> np.uint64(30))) * np.uint64(0xBF58476D1CE4E5B9)
+            z = (z ^ (z >> np.uint64(27))) * np.uint64(0x94D049BB133111EB)
+            h = z ^ (z >> np.uint64(31))
+    if empty:
+        return np.int64(0)
+    key = np.int64(h >> np.uint64(1))
+    return key if key != 0 else np.int64(1)
+
+
+@_jit_inline
+def policy_action(s, policy, seed, A, pre_pos, pre_neg, pre_start):
+    """policy >= 0: that action (blind); -1: uniform over the actions applicable in s."""
+    if policy >= 0:
+        return policy
+    n = 0
+    for a in range(A):
+        if applicable(s, a, pre_pos, pre_neg, pre_start):
+            n += 1
+    u = uniform(seed, POLICY_DRAW)
+    if n == 0:
+        return min(int(u * A), A - 1)
+    pick = min(int(u * n), n - 1)
+    for a in range(A):
+        if applicable(s, a, pre_pos, pre_neg, pre_start):
+            if pick == 0:
+                return a
+            pick -= 1
+    return A - 1
+
+
+@_jit
+def rollout(s0, seeds_row, start, steps, gamma, policy, buf, rep, val, tr_i, tr_f, tr_u,
+            ob_i, ob_f, ob_u, pre_pos, pre_neg, goal_pos, goal_neg):
+    """Discounted return of the default policy from row ``s0`` on the scenario's streams."""
+    W = s0.shape[0]
+    A = tr_i[0].shape[0] - 1
+    cur = buf[0]
+    nxt = buf[1]
+    for w in range(W):
+        cur[w] = s0[w]
+    value = 0.0
+    disc = 1.0
+    if steps <= 0 or is_terminal(cur, goal_pos, goal_neg):
+        return value
+    for t in range(steps):
+        seed = seeds_row[start + t]
+        a = policy_action(cur, policy, seed, A, pre_pos, pre_neg, tr_i[0])
+        r, _, term = step_state(cur, a, seed, nxt, buf[2], rep, val, tr_i, tr_f, tr_u, ob_i,
+                                ob_f, ob_u, pre_pos, pre_neg, goal_pos, goal_neg, False)
+        value += disc * r
+        disc *= gamma
+        for w in range(W):
+            cur[w] = nxt[w]
+        if term:
+            break
+    return value
+
+
+@_jit
+def expand(node, vi, vf, qi, qf, pool_id, pool_x, cnt, seeds, scr_x, scr_r, scr_o, scr_t,
+           order_buf, buf, rep, val, tr_i, tr_f, tr_u, ob_i, ob_f, ob_u, pre_pos, pre_neg,
+           goal_pos, goal_neg, ub, policy, K, D, R, gamma, lam, discounts):
+    """Expand belief node ``node``; False when the arrays are too small (caller grows them).
+
+    Only actions applicable in at least one of the node's scenarios get an action node
+    (every action when none is)."""
+    A = tr_i[0].shape[0] - 1
+    pre_start = tr_i[0]
+    depth = vi[node, V_DEPTH]
+    start = vi[node, V_START]
+    n = vi[node, V_COUNT]
+    nv, nq, npool = cnt[C_NV], cnt[C_NQ], cnt[C_NPOOL]
+    allowed = np.zeros(A, dtype=np.bool_)
+    n_allowed = 0
+    for a in range(A):
+        for i in range(n):
+            if applicable(pool_x[start + i], a, pre_pos, pre_neg, pre_start):
+                allowed[a] = True
+                n_allowed += 1
+                break
+    if n_allowed == 0:
+        allowed[:] = True
+        n_allowed = A
+    if nq + n_allowed > qi.shape[0] or nv + n_allowed * n > vi.shape[0] \
+            or npool + n_allowed * n > pool_id.shape[0]:
+        return False
+    vi[node, V_FIRST_Q] = nq
+    scale = discounts[depth] / K
+    child_scale = discounts[depth + 1] / K
+    steps = min(R, D - depth - 1)
+    nqa = 0
+    for a in range(A):
+        if not allowed[a]:
+            continue
+        q = nq + nqa
+        nqa += 1
+        qi[q, Q_ACTION] = a
+        qi[q, Q_FIRST_V] = nv
+        qi[q, Q_NV] = 0
+        total_r = 0.0
+        nlive = 0
+        for i in range(n):
+            pid = pool_id[start + i]
+            r, o, term = step_state(pool_x[start + i], a, seeds[pid, depth], scr_x[nlive],
+                                    buf[2], rep, val, tr_i, tr_f, tr_u, ob_i, ob_f, ob_u, pre_pos,
+                                    pre_neg, goal_pos, goal_neg)
+            total_r += r
+            if not term:  # terminal successors leave the tree (they earn nothing more)
+                scr_o[nlive] = o
+                scr_t[nlive] = pid
+                nlive += 1
+        qf[q, Q_REWARD] = scale * total_r
+        if nlive == 0:
+            qf[q, Q_LOWER] = qf[q, Q_REWARD] - lam
+            qf[q, Q_UPPER] = qf[q, Q_REWARD] - lam
+            continue
+        same = True
+        for i in range(1, nlive):
+            if scr_o[i] != scr_o[0]:
+                same = False
+                break
+        if same:
+            for i in range(nlive):
+                order_buf[i] = i
+        else:
+            order_buf[:nlive] = np.argsort(scr_o[:nlive], kind="mergesort")
+        lower_sum = 0.0
+        upper_sum = 0.0
+        j = 0
+        while j < nlive:
+            o = scr_o[order_buf[j]]
+            c = nv
+            nv += 1
+            qi[q, Q_NV] += 1
+            vi[c, V_DEPTH] = depth + 1
+            vi[c, V_FIRST_Q] = -1
+            vi[c, V_NQ] = 0
+            vi[c, V_START] = npool
+            lo = 0.0
+            cnt_c = 0
+            while j < nlive and scr_o[order_buf[j]] == o:
+                i = order_buf[j]
+                pid = scr_t[i]
+                pool_id[npool] = pid
+                pool_x[npool] = scr_x[i]
+                lo += rollout(scr_x[i], seeds[pid], depth + 1, steps, gamma, policy, buf, rep,
+                              val, tr_i, tr_f, tr_u, ob_i, ob_f, ob_u, pre_pos, pre_neg,
+                              goal_pos, goal_neg)
+                npool += 1
+                cnt_c += 1
+                j += 1
+            vi[c, V_COUNT] = cnt_c
+            lo *= child_scale
+            up = ub[depth + 1] * cnt_c * child_scale
+            vf[c, V_DEFAULT] = lo
+            vf[c, V_LOWER] = lo
+            if depth + 1 >= D:
+                vf[c, V_UPPER] = lo
+            else:
+                vf[c, V_UPPER] = max(lo, up - lam)
+            lower_sum += vf[c, V_LOWER]
+            upper_sum += vf[c, V_UPPER]
+        qf[q, Q_LOWER] = qf[q, Q_REWARD] - lam + lower_sum
+        qf[q, Q_UPPER] = qf[q, Q_REWARD] - lam + upper_sum
+    vi[node, V_NQ] = nqa
+    cnt[C_NV], cnt[C_NQ], cnt[C_NPOOL] = nv, nq + nqa, npool
+    cnt[C_EXPANSIONS] += 1
+    return True
+
+
+@_jit
+def backup(node, vi, vf, qi, qf, cnt, lam):
+    first = vi[node, V_FIRST_Q]
+    nqa = vi[node, V_NQ]
+    if first >= 0 and nqa > 0:
+        best_lo = -np.inf
+        best_up = -np.inf
+        for q in range(first, first + nqa):
+            fv = qi[q, Q_FIRST_V]
+            nvq = qi[q, Q_NV]
+            if nvq > 0:
+                lo = 0.0
+                up = 0.0
+                for c in range(fv, fv + nvq):
+                    lo += vf[c, V_LOWER]
+                    up += vf[c, V_UPPER]
+                qf[q, Q_LOWER] = qf[q, Q_REWARD] - lam + lo
+                qf[q, Q_UPPER] = qf[q, Q_REWARD] - lam + up
+            best_lo = max(best_lo, qf[q, Q_LOWER])
+            best_up = max(best_up, qf[q, Q_UPPER])
+        default = vf[node, V_DEFAULT]
+        vf[node, V_LOWER] = max(vf[node, V_LOWER], max(default, best_lo))
+        vf[node, V_UPPER] = min(vf[node, V_UPPER], max(default, best_up))
+    if vf[node, V_LOWER] > vf[node, V_UPPER]:
+        if vf[node, V_LOWER] > vf[node, V_UPPER] + 1e-9:
+            cnt[C_VIOLATIONS] += 1
+        vf[node, V_UPPER] = vf[node, V_LOWER]
+
+
+@_jit
+def run_trials(max_trials, vi, vf, qi, qf, pool_id, pool_x, cnt, seeds, scr_x, scr_r, scr_o,
+               scr_t, order_buf, buf, rep, val, tr_i, tr_f, tr_u, ob_i, ob_f, ob_u, pre_pos,
+               pre_neg, goal_pos, goal_neg, ub, policy, K, D, R, gamma, lam, xi, epsilon,
+               discounts, debug):
+    """Up to ``max_trials`` trials from node 0. Returns 0 (budget used), 1 (root gap
+    closed, root expanded), 2 (arrays full: grow and call again), 3 (bound violation with
+    ``debug``)."""
+    path = np.empty(D + 2, dtype=np.int64)
+    for _ in range(max_trials):
+        if vi[0, V_FIRST_Q] >= 0 and vf[0, V_UPPER] - vf[0, V_LOWER] <= epsilon:
+            return 1
+        cur = 0
+        plen = 1
+        path[0] = 0
+        full = False
+        while True:
+            if vi[cur, V_FIRST_Q] < 0:
+                if vi[cur, V_DEPTH] >= D:
+                    break
+                if not expand(cur, vi, vf, qi, qf, pool_id, pool_x, cnt, seeds, scr_x, scr_r,
+                              scr_o, scr_t, order_buf, buf, rep, val, tr_i, tr_f, tr_u, ob_i,
+                              ob_f, ob_u, pre_pos, pre_neg, goal_pos, goal_neg, ub, policy, K,
+                              D, R, gamma, lam, discounts):
+                    full = True
+                    break
+            first = vi[cur, V_FIRST_Q]
+            nqa = vi[cur, V_NQ]
+            if nqa == 0:
+                break
+            qstar = first
+            for q in range(first + 1, first + nqa):
+                if qf[q, Q_UPPER] > qf[qstar, Q_UPPER]:
+                    qstar = q
+            nvq = qi[qstar, Q_NV]
+            if nvq == 0:
+                break
+            gap_root = vf[0, V_UPPER] - vf[0, V_LOWER]
+            fv = qi[qstar, Q_FIRST_V]
+            best = fv
+            best_weu = -np.inf
+            for c in range(fv, fv + nvq):
+                weu = vf[c, V_UPPER] - vf[c, V_LOWER] - xi * (vi[c, V_COUNT] / K) * gap_root
+                if weu > best_weu:
+                    best_weu = weu
+                    best = c
+            cur = best
+            path[plen] = cur
+            plen += 1
+            if vi[cur, V_DEPTH] >= D or best_weu <= 0:
+                break
+        for i in range(plen - 1, -1, -1):
+            backup(path[i], vi, vf, qi, qf, cnt, lam)
+        if debug and cnt[C_VIOLATIONS] > 0:
+            cnt[C_TRIALS] += 1
+            return 3
+        if full:
+            return 2
+        cnt[C_TRIALS] += 1
+    return 0
+
+
+@_jit
+def init_root(vi, vf, pool_id, pool_x, cnt, seeds, root_ids, root_x, buf, rep, val, tr_i,
+              tr_f, tr_u, ob_i, ob_f, ob_u, pre_pos, pre_neg, goal_pos, goal_neg, ub, policy,
+              K, D, R, gamma, lam):
+    n = root_ids.shape[0]
+    lo = 0.0
+    for i in range(n):
+        pool_id[i] = root_ids[i]
+        pool_x[i] = root_x[i]
+        lo += rollout(root_x[i], seeds[root_ids[i]], 0, min(R, D), gamma, policy, buf, rep,
+                      val, tr_i, tr_f, tr_u, ob_i, ob_f, ob_u, pre_pos, pre_neg, goal_pos,
+                      goal_neg)
+    up = ub[0] * n
+    vi[0, V_DEPTH] = 0
+    vi[0, V_FIRST_Q] = -1
+    vi[0, V_NQ] = 0
+    vi[0, V_START] = 0
+    vi[0, V_COUNT] = n
+    vf[0, V_DEFAULT] = lo / K
+    vf[0, V_LOWER] = lo / K
+    vf[0, V_UPPER] = max(lo / K, up / K - lam)
+    cnt[C_NV] = 1
+    cnt[C_NQ] = 0
+    cnt[C_NPOOL] = n
+
+
+@_jit
+def step_batch(states, actions, seeds, out, rewards, keys, terms, addb, rep, val, tr_i, tr_f,
+               tr_u, ob_i, ob_f, ob_u, pre_pos, pre_neg, goal_pos, goal_neg):
+    """:func:`step_state` over a batch (one action and seed per row); for tests and the
+    interpreted comparisons."""
+    for i in range(states.shape[0]):
+        r, o, t = step_state(states[i], actions[i], seeds[i], out[i], addb, rep, val, tr_i,
+                             tr_f, tr_u, ob_i, ob_f, ob_u, pre_pos, pre_neg, goal_pos, goal_neg)
+        rewards[i] = r
+        keys[i] = o
+        terms[i] = t

@@ -1,0 +1,174 @@
+"""The factored DESPOT kernels: against the compiled model's own step, against their
+interpreted twin, against the tabular kernel where the sampling agrees; engine choice and
+the episodes' true start state."""
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from popddl.belief import ExactBelief
+from popddl.model.random import draw_seeds
+from popddl.solvers import factored_kernels as FK
+from popddl.solvers.despot import DespotConfig
+from popddl.solvers.factored import (
+    FactoredArrays,
+    FactoredDespot,
+    bounded_reachable_count,
+    choose_engine,
+    prefix_bound,
+)
+from popddl.solvers.policies import BlindPolicy
+from popddl.solvers.simulate import true_start_state
+from popddl.solvers.tabular import TabularDespot, TabularModel
+
+ground = pytest.importorskip("popddl.ground")
+ROOT = Path(__file__).resolve().parents[2]
+TIGER = (str(ROOT / "examples/tiger/domain.pddl"), str(ROOT / "examples/tiger/problem.pddl"))
+COMPILED = [False, True] if FK.COMPILED else [False]
+
+
+@pytest.fixture(scope="module")
+def tiger():
+    return ground.load_model(*TIGER)
+
+
+@pytest.fixture(scope="module")
+def rocksample(tmp_path_factory):
+    out = tmp_path_factory.mktemp("rs")
+    subprocess.run([sys.executable, str(ROOT / "examples/rocksample/generate.py"), "4", "3",
+                    "--out", str(out)], check=True, capture_output=True)
+    return ground.load_model(str(out / "domain.pddl"), str(out / "problem.pddl"))
+
+
+def _walk(model, n, steps, rng):
+    """States reached by random actions from b0 (the kernels must agree on all of them)."""
+    s = model.initial_belief().sample(n, rng)
+    seen = [s]
+    for _ in range(steps):
+        a = int(rng.integers(model.num_actions))
+        b = model.step(s, a, draw_seeds(rng, n))
+        s = np.where(b.terminal[:, None], s, b.next_states)
+        seen.append(s)
+    return np.concatenate(seen)
+
+
+@pytest.mark.parametrize("which", ["tiger", "rocksample"])
+@pytest.mark.parametrize("compiled", COMPILED)
+def test_kernel_step_is_the_compiled_models_step(request, which, compiled):
+    model = request.getfixturevalue(which)
+    arr = FactoredArrays(model)
+    rng = np.random.default_rng(3)
+    states = _walk(model, 20, 4, rng)
+    actions = rng.integers(0, model.num_actions, len(states))
+    seeds = draw_seeds(rng, len(states))
+    nxt, rew, keys, term = arr.step(states, actions, seeds, compiled=compiled)
+    for a in np.unique(actions):
+        sel = np.flatnonzero(actions == a)
+        b = model.step(states[sel], int(a), seeds[sel])
+        assert np.array_equal(b.next_states, nxt[sel])
+        assert np.allclose(b.rewards, rew[sel])
+        assert np.array_equal(b.terminal, term[sel])
+        # equal observations exactly when equal keys
+        same_obs = b.observations[:, None] == b.observations[None, :]
+        assert np.array_equal(same_obs, keys[sel][:, None] == keys[sel][None, :])
+
+
+def _search(model, policy, compiled, upper="relaxed", **kw):
+    cfg = DespotConfig(**{"K": 12, "D": 5, "rollout_depth": 3, "time_per_move": None,
+                          "trials": 6, **kw})
+    d = FactoredDespot(model, cfg, policy, upper=upper, compiled=compiled)
+    a = d.plan(ExactBelief.initial(model), np.random.default_rng(7))
+    n = d.stats.vnodes
+    return d, (a, d.stats.trials, d.stats.expansions, n, d.stats.qnodes,
+               d.vf[:n].round(12).tolist(), d.qf[:d.stats.qnodes].round(12).tolist())
+
+
+@pytest.mark.skipif(not FK.COMPILED, reason="numba (the 'fast' extra) not installed")
+@pytest.mark.parametrize("which,action", [("tiger", "listen"), ("rocksample", "east")])
+@pytest.mark.parametrize("upper", ["relaxed", "trivial"])
+def test_factored_despot_equals_its_twin(request, which, action, upper):
+    model = request.getfixturevalue(which)
+    policy = BlindPolicy(model.action_index(action))
+    _, fast = _search(model, policy, True, upper)
+    _, slow = _search(model, policy, False, upper)
+    assert fast == slow
+
+
+@pytest.mark.parametrize("which,action", [("tiger", "listen"), ("rocksample", "east")])
+def test_factored_root_agrees_with_the_tabular_kernel(request, which, action):
+    """Same scenarios and streams: the default policy's value at b0 and every root action's
+    immediate reward do not depend on how observations are sampled, so they agree."""
+    model = request.getfixturevalue(which)
+    policy = BlindPolicy(model.action_index(action))
+    cfg = DespotConfig(K=30, D=8, rollout_depth=5, time_per_move=None, trials=1)
+    fd = FactoredDespot(model, cfg, policy)
+    td = TabularDespot(model, cfg, TabularModel.build(model), None, policy)
+    b0 = ExactBelief.initial(model)
+    fd.plan(b0, np.random.default_rng(11))
+    td.plan(b0, np.random.default_rng(11))
+    assert fd.vf[0, FK.V_DEFAULT] == pytest.approx(td.vf[0, 2], abs=1e-9)
+
+    def root(d):
+        first, nq = int(d.vi[0, 1]), int(d.vi[0, 2])
+        return sorted((int(d.qi[q, 0]), round(float(d.qf[q, 0]), 9))
+                      for q in range(first, first + nq))
+
+    assert root(fd) == root(td)
+
+
+def test_bounds_hold_on_the_tiger(tiger):
+    """Tiger: opening a door ends the episode, so the relaxed bound is one +10, and it is
+    never below what the search finds (debug raises on ℓ > μ)."""
+    arr = FactoredArrays(tiger)
+    assert arr.r_max() == pytest.approx(10.0)
+    d, _ = _search(tiger, BlindPolicy(tiger.action_index("listen")), FK.COMPILED, debug=True,
+                   trials=20)
+    assert d.ub[0] == pytest.approx(10.0)
+    assert d.stats.root_lower <= d.stats.root_upper + 1e-9
+
+
+def test_prefix_bound_allows_stopping_early():
+    m = np.array([-1.0, -1.0, 5.0, 5.0])
+    ub = prefix_bound(m, 1.0, 3)
+    assert ub[0] == pytest.approx(3.0)  # -1 - 1 + 5
+    assert ub[3] == 0.0 and ub[2] == pytest.approx(5.0)
+    ub = prefix_bound(np.full(4, -1.0), 0.9, 3, g=np.full(4, 10.0))
+    assert ub[0] == pytest.approx(10.0)  # the first step may end the episode with +10
+
+
+def test_engine_auto_counts_with_a_cap_and_a_clock(tiger, rocksample):
+    assert bounded_reachable_count(tiger) == TabularModel.build(tiger).num_states
+    assert choose_engine(tiger) == "tabular"
+    assert bounded_reachable_count(rocksample, cap=10) is None
+    assert choose_engine(rocksample, cap=10) == "factored"
+    assert choose_engine(rocksample, seconds=0.0) == "factored"
+
+
+def test_true_state_init_or_belief(rocksample):
+    init = {true_start_state(rocksample, "init", np.random.default_rng(k)).tobytes()
+            for k in range(10)}
+    assert len(init) == 1  # :init states the rock qualities
+    drawn = np.concatenate([true_start_state(rocksample, "belief", np.random.default_rng(k))
+                            for k in range(10)])
+    assert len({row.tobytes() for row in drawn}) > 1
+    assert (rocksample.initial_belief().probability(drawn) > 0).all()
+    with pytest.raises(ValueError, match="true_state"):
+        true_start_state(rocksample, "prior", np.random.default_rng(0))
+
+
+def test_cli_engine_and_true_state(capsys):
+    from popddl.cli import main
+
+    args = ["run", *TIGER, "--episodes", "2", "--trials", "5", "--seed", "2", "--json"]
+    assert main([*args, "--engine", "factored", "--true-state", "init"]) == 0
+    data = json.loads(capsys.readouterr().out)
+    assert data["episodes"] == 2
+    assert main([*args, "--engine", "kernel"]) == 0  # the old name of tabular
+    capsys.readouterr()
+    assert main([*args, "--engine", "factored", "--upper", "mdp"]) == 2
+    assert "--upper mdp" in capsys.readouterr().err
+    assert main([*args, "--engine", "tabular", "--upper", "relaxed"]) == 2
