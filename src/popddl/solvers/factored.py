@@ -329,6 +329,7 @@ class FactoredDespot:
         self._ub_cache: dict = {}
         self._trivial = trivial_bound(self.r_max, config.gamma, config.D)
         self._caps = None
+        self.kernel_seconds = 0.0
         self.stats = SearchStats()
 
     def _bound(self, root_x: np.ndarray) -> np.ndarray:
@@ -348,12 +349,16 @@ class FactoredDespot:
         return ub
 
     def _call(self, name, *args):
+        t0 = time.perf_counter()
         with np.errstate(over="ignore"):
-            return getattr(self._mod, name)(*args)
+            out = getattr(self._mod, name)(*args)
+        self.kernel_seconds += time.perf_counter() - t0
+        return out
 
     def plan(self, belief, rng: np.random.Generator) -> int:
         cfg, arr = self.config, self.arrays
         t0 = time.perf_counter()
+        self.kernel_seconds = 0.0  # time inside the kernels; the rest is the fixed cost
         W, A = arr.W, arr.A
         states = np.ascontiguousarray(belief.sample(cfg.K, rng), dtype=np.uint64)
         seeds = draw_seeds(rng, (cfg.K, cfg.D + 1))

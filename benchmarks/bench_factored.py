@@ -1,0 +1,285 @@
+"""Factored DESPOT (``popddl run --engine factored``) beside the tabular kernel and the C++
+DESPOT built from source (``--cpp-dir``, default /work/ext/despot-src/build; skipped with a
+notice when its binaries are missing).
+
+Sections (``--only`` to pick some; every figure is printed, nothing is asserted):
+
+- ``rocksample``: RockSample(N, K) (``--size``, ``--number``) at ``--time-per-move`` over
+  ``--episodes`` episodes: ours through the command line (true states drawn from the
+  initial belief, as the C++ does) and the C++ ``despot_rock_sample`` with each
+  ``--cpp-bounds`` setting, in the same run. Mean discounted return +- s.e., the first
+  action's latency from the command's start (loading included) and the peak resident
+  memory of each process. The two sides place the rocks differently for sizes other than
+  (7, 8) and (11, 11) (each its own seeded layout).
+- ``small``: Tiger and RockSample(7, 8): factored against tabular DESPOT returns at a trial
+  budget (same settings, same seeds).
+- ``throughput``: one search from b0, DESPOT expansions per CPU-second, factored against
+  tabular, and the fixed cost of a one-trial ``plan()``.
+- ``growth``: per RockSample size, fluent atoms, load time, the time of one ``plan()`` at a
+  trial budget and the process's peak memory, factored against tabular (tabular only where
+  ``--engine auto`` would pick it).
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import re
+import resource
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+GEN = ROOT / "examples" / "rocksample" / "generate.py"
+
+
+def generate(n: int, k: int, out: Path) -> tuple[str, str]:
+    if not (out / "problem.pddl").exists():
+        subprocess.run([sys.executable, str(GEN), str(n), str(k), "--out", str(out)], check=True,
+                       capture_output=True)
+    return str(out / "domain.pddl"), str(out / "problem.pddl")
+
+
+def timed_process(cmd: list[str], marker: str | None = None) -> dict:
+    """Run ``cmd``; wall time, the time until a stdout line contains ``marker``, peak RSS."""
+    t0 = time.perf_counter()
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    first = None
+    lines = []
+    for line in proc.stdout:
+        if marker and first is None and marker in line:
+            first = time.perf_counter() - t0
+        lines.append(line)
+    _, status, usage = os.wait4(proc.pid, 0)
+    proc.returncode = os.waitstatus_to_exitcode(status)
+    return {"wall": time.perf_counter() - t0, "first": first, "rss_mb": usage.ru_maxrss / 1024,
+            "cpu": usage.ru_utime + usage.ru_stime, "out": "".join(lines), "code": proc.returncode}
+
+
+def ours_rocksample(args, dom, prob) -> dict:
+    cmd = [sys.executable, "-c", "import sys; from popddl.cli import entry; sys.exit(entry())",
+           "run", dom, prob, "--engine", "factored",
+           "--time-per-move", str(args.time_per_move), "--episodes", str(args.episodes),
+           "--seed", str(args.seed), "--depth", "90", "--max-steps", "90",
+           "--true-state", "belief", "--verbose", "--upper", args.ours_upper]
+    if args.ours_upper == "trivial":
+        cmd += ["--r-max", "10"]
+    r = timed_process(cmd, marker="episode 0 step 1:")
+    m = re.search(r"mean discounted return \(gamma [\d.]+\): ([-\d.]+) \+- ([-\d.]+)", r["out"])
+    steps = re.search(r"mean steps: ([\d.]+)", r["out"])
+    t = re.search(r"planning time per step: median ([\d.]+) ms, max ([\d.]+) ms", r["out"])
+    r.update(ret=float(m.group(1)) if m else None, se=float(m.group(2)) if m else None,
+             steps=float(steps.group(1)) if steps else None,
+             plan_ms=(float(t.group(1)), float(t.group(2))) if t else None)
+    if not m:
+        r["tail"] = r["out"][-2000:]
+    return r
+
+
+def cpp_rocksample(args, bound: str) -> dict:
+    exe = Path(args.cpp_dir) / "examples" / "cpp_models" / "rock_sample" / "despot_rock_sample"
+    if not exe.exists():
+        return {"missing": str(exe)}
+    cmd = [str(exe), "--size", str(args.size), "--number", str(args.number), "-t",
+           str(args.time_per_move), "--runs", str(args.episodes), "-r", str(args.seed), "-u",
+           bound, "--silence"]
+    r = timed_process(cmd, marker="Round 0 Step 1")
+    m = re.search(r"Average total discounted reward \(stderr\) = ([-\d.]+) \(([-\d.naif]+)\)",
+                  r["out"])
+    r.update(ret=float(m.group(1)) if m else None, se=m.group(2) if m else None)
+    if not m:
+        r["tail"] = r["out"][-1500:]
+    return r
+
+
+def section_rocksample(args, tmp: Path) -> None:
+    dom, prob = generate(args.size, args.number, tmp / f"rs{args.size}_{args.number}")
+    print(f"## RockSample({args.size},{args.number}), {args.time_per_move} s/move, "
+          f"{args.episodes} episodes, seed {args.seed}; load {os.getloadavg()[0]:.1f}")
+    rows = [("popddl factored, upper " + args.ours_upper, ours_rocksample(args, dom, prob))]
+    for b in args.cpp_bounds.split(","):
+        rows.append((f"C++ DESPOT -u {b}", cpp_rocksample(args, b)))
+    print("| planner | mean discounted return | first action (s) | wall (s) | CPU (s) | "
+          "peak RSS (MB) |")
+    print("| --- | --- | --- | --- | --- | --- |")
+    for name, r in rows:
+        if "missing" in r:
+            print(f"| {name} | not run: {r['missing']} missing | | | | |")
+            continue
+        ret = f"{r['ret']:.2f} +- {r['se']}" if r.get("ret") is not None else "(no summary)"
+        first = f"{r['first']:.1f}" if r.get("first") is not None else "-"
+        print(f"| {name} | {ret} | {first} | {r['wall']:.1f} | {r['cpu']:.1f} | "
+              f"{r['rss_mb']:.0f} |")
+        if r.get("plan_ms"):
+            print(f"  (planning time per step: median {r['plan_ms'][0]} ms, max "
+                  f"{r['plan_ms'][1]} ms; mean steps {r['steps']})")
+        if r.get("tail"):
+            print("  output tail:", r["tail"].replace("\n", " | ")[-600:])
+    print(f"(load average after: {os.getloadavg()[0]:.1f})\n")
+
+
+def _models(tmp: Path):
+    from popddl.ground import load_model
+
+    return {"tiger": (load_model(str(ROOT / "examples/tiger/domain.pddl"),
+                                 str(ROOT / "examples/tiger/problem.pddl")), "listen"),
+            "rs78": (load_model(*generate(7, 8, tmp / "rs7_8")), "east")}
+
+
+def section_small(args, tmp: Path) -> None:
+    from popddl.solvers.bounds import MDPUpperBound
+    from popddl.solvers.despot import DespotConfig
+    from popddl.solvers.factored import FactoredDespot
+    from popddl.solvers.policies import BlindPolicy
+    from popddl.solvers.simulate import run_episodes
+    from popddl.solvers.tabular import TabularDespot, TabularModel
+
+    print(f"## Returns: factored against tabular DESPOT ({args.small_episodes} episodes, "
+          f"{args.trials} trials/move, K 500, D 90, rollout 20; load "
+          f"{os.getloadavg()[0]:.1f})")
+    print("| problem | tabular (MDP bound) | factored (relaxed bound) | factored (trivial) |")
+    print("| --- | --- | --- | --- |")
+    for name, (m, act) in _models(tmp).items():
+        cfg = DespotConfig(K=500, D=90, rollout_depth=20, time_per_move=None, trials=args.trials)
+        pol = BlindPolicy(m.action_index(act))
+        tab = TabularModel.build(m)
+        ub = MDPUpperBound(m, cfg.gamma, cfg.D).values(tab.index.states, cfg.D)
+        cells = []
+        r_max = 10.0 if name == "rs78" else None
+        for planner in (TabularDespot(m, cfg, tab, ub, pol),
+                        FactoredDespot(m, cfg, pol, upper="relaxed"),
+                        FactoredDespot(m, cfg, pol, upper="trivial", r_max=r_max)):
+            s, _ = run_episodes(m, lambda p=planner: p, episodes=args.small_episodes,
+                                seed=args.seed, gamma=0.95, max_steps=90)
+            cells.append(f"{s.mean_discounted_return:.2f} +- {s.se_discounted_return:.2f} "
+                         f"({s.planning_time_per_step['median'] * 1e3:.1f} ms/step)")
+        print(f"| {name} | " + " | ".join(cells) + " |")
+    print()
+
+
+def section_throughput(args, tmp: Path) -> None:
+    import numpy as np
+
+    from popddl.belief import ExactBelief
+    from popddl.solvers.bounds import MDPUpperBound
+    from popddl.solvers.despot import DespotConfig
+    from popddl.solvers.factored import FactoredDespot
+    from popddl.solvers.policies import BlindPolicy
+    from popddl.solvers.tabular import TabularDespot, TabularModel
+
+    print(f"## Throughput, one {args.search_seconds} s search from b0 (K 500, D 90, rollout "
+          f"20), per CPU-second; load {os.getloadavg()[0]:.1f}")
+    print("| problem | factored exp/CPU-s | tabular exp/CPU-s | factored plan() fixed cost "
+          "(wall time outside the kernels, K 500, median of 20) |")
+    print("| --- | --- | --- | --- |")
+    for name, (m, act) in _models(tmp).items():
+        pol = BlindPolicy(m.action_index(act))
+        cfg = DespotConfig(K=500, D=90, rollout_depth=20, time_per_move=args.search_seconds,
+                           trials=None)
+        b0 = ExactBelief.initial(m)
+        fd = FactoredDespot(m, cfg, pol)
+        fd.warmup()
+        tab = TabularModel.build(m)
+        td = TabularDespot(m, cfg, tab, MDPUpperBound(m, 0.95, 90).values(tab.index.states, 90),
+                           pol)
+        td.warmup()
+        rates = []
+        for p in (fd, td):
+            c0 = time.process_time()
+            p.plan(b0, np.random.default_rng(1))
+            rates.append(p.stats.expansions / max(time.process_time() - c0, 1e-9))
+        one = DespotConfig(K=500, D=90, rollout_depth=0, time_per_move=None, trials=1)
+        f1 = FactoredDespot(m, one, pol)
+        f1.warmup()
+        costs = []
+        for i in range(20):
+            t0 = time.perf_counter()
+            f1.plan(b0, np.random.default_rng(i))
+            costs.append(time.perf_counter() - t0 - f1.kernel_seconds)
+        print(f"| {name} | {rates[0]:,.0f} | {rates[1]:,.0f} | "
+              f"{np.median(costs) * 1e3:.2f} ms |")
+    print()
+
+
+def section_growth(args, tmp: Path) -> None:
+    print(f"## Cost growth with the model ({args.trials} trials from b0, K 500, D 90; one "
+          f"process per cell; load {os.getloadavg()[0]:.1f})")
+    print("| problem | fluent atoms | engine | load (s) | plan() (s) | peak RSS (MB) |")
+    print("| --- | --- | --- | --- | --- | --- |")
+    sizes = [tuple(int(x) for x in s.split(",")) for s in args.growth.split(";")]
+    for n, k in sizes:
+        dom, prob = generate(n, k, tmp / f"rs{n}_{k}")
+        for engine in ("factored", "tabular"):
+            code = GROWTH_CHILD.format(dom=dom, prob=prob, engine=engine, trials=args.trials)
+            r = timed_process([sys.executable, "-c", code])
+            m = re.search(r"ATOMS (\d+) LOAD ([\d.]+) PLAN ([\d.]+|skipped)", r["out"])
+            if not m:
+                print(f"| RS({n},{k}) | | {engine} | failed: "
+                      f"{r['out'][-300:].strip()!r} | | |")
+                continue
+            print(f"| RS({n},{k}) | {m.group(1)} | {engine} | {float(m.group(2)):.1f} | "
+                  f"{m.group(3)} | {r['rss_mb']:.0f} |")
+    print()
+
+
+GROWTH_CHILD = """
+import time, numpy as np
+t0 = time.perf_counter()
+from popddl.ground import load_model
+m = load_model({dom!r}, {prob!r})
+load = time.perf_counter() - t0
+from popddl.solvers.despot import DespotConfig
+from popddl.solvers.policies import BlindPolicy
+from popddl.solvers.factored import choose_engine
+from popddl.belief import ParticleBelief
+cfg = DespotConfig(K=500, D=90, rollout_depth=20, time_per_move=None, trials={trials})
+pol = BlindPolicy(m.action_index("east"))
+b = ParticleBelief.initial(m, 2000, np.random.default_rng(0))
+if {engine!r} == "tabular":
+    if choose_engine(m) != "tabular":
+        print("ATOMS", len(m.atom_names), "LOAD", round(load, 2), "PLAN skipped")
+        raise SystemExit(0)
+    from popddl.solvers.tabular import TabularDespot, TabularModel
+    from popddl.solvers.bounds import MDPUpperBound
+    tab = TabularModel.build(m)
+    p = TabularDespot(m, cfg, tab, MDPUpperBound(m, 0.95, 90).values(tab.index.states, 90), pol)
+else:
+    from popddl.solvers.factored import FactoredDespot
+    p = FactoredDespot(m, cfg, pol)
+p.warmup()
+t1 = time.perf_counter()
+p.plan(b, np.random.default_rng(1))
+print("ATOMS", len(m.atom_names), "LOAD", round(load, 2), "PLAN", round(time.perf_counter() - t1, 3))
+"""
+
+SECTIONS = {"rocksample": section_rocksample, "small": section_small,
+            "throughput": section_throughput, "growth": section_growth}
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--only", default="small,throughput,growth,rocksample")
+    ap.add_argument("--size", type=int, default=15)
+    ap.add_argument("--number", type=int, default=15)
+    ap.add_argument("--time-per-move", type=float, default=1.0)
+    ap.add_argument("--episodes", type=int, default=20)
+    ap.add_argument("--small-episodes", type=int, default=20)
+    ap.add_argument("--trials", type=int, default=100)
+    ap.add_argument("--search-seconds", type=float, default=2.0)
+    ap.add_argument("--seed", type=int, default=1)
+    ap.add_argument("--ours-upper", choices=["relaxed", "trivial"], default="relaxed")
+    ap.add_argument("--cpp-dir", default="/work/ext/despot-src/build")
+    ap.add_argument("--cpp-bounds", default="APPROX,MDP")
+    ap.add_argument("--growth", default="7,8;11,11;15,15")
+    args = ap.parse_args()
+    resource.setrlimit(resource.RLIMIT_CORE, (0, 0))
+    with tempfile.TemporaryDirectory() as d:
+        for name in args.only.split(","):
+            SECTIONS[name](args, Path(d))
+
+
+if __name__ == "__main__":
+    main()
