@@ -17,6 +17,7 @@ from popddl.solvers.despot import DespotConfig
 from popddl.solvers.factored import (
     FactoredArrays,
     FactoredDespot,
+    FactoredPomcp,
     bounded_reachable_count,
     choose_engine,
     prefix_bound,
@@ -98,6 +99,27 @@ def test_factored_despot_equals_its_twin(request, which, action, upper):
     assert fast == slow
 
 
+@pytest.mark.skipif(not FK.COMPILED, reason="numba (the 'fast' extra) not installed")
+@pytest.mark.parametrize("n_init", [0, 1])
+@pytest.mark.parametrize("which", ["tiger", "rocksample"])
+def test_factored_pomcp_equals_its_twin(request, which, n_init):
+    from popddl.solvers.pomcp import PomcpConfig
+
+    model = request.getfixturevalue(which)
+    out = []
+    for compiled in (True, False):
+        p = FactoredPomcp(model, PomcpConfig(trials=60, time_per_move=None, depth=8, c=20,
+                                             particles=50, n_init=n_init, v_init=-1.0),
+                          None, compiled=compiled)
+        a = p.plan(ExactBelief.initial(model), np.random.default_rng(5))
+        nq = int(p.vfirst.max()) + model.num_actions
+        out.append((a, p.stats.simulations, p.stats.nodes, p.qN[:nq].tolist(),
+                    np.round(p.qV[:nq], 9).tolist()))
+    assert out[0] == out[1]
+    assert model.applicable(ExactBelief.initial(model).sample(50, np.random.default_rng(0)))[
+        :, out[0][0]].any()
+
+
 @pytest.mark.parametrize("which,action", [("tiger", "listen"), ("rocksample", "east")])
 def test_factored_root_agrees_with_the_tabular_kernel(request, which, action):
     """Same scenarios and streams: the default policy's value at b0 and every root action's
@@ -169,6 +191,8 @@ def test_cli_engine_and_true_state(capsys):
     assert data["episodes"] == 2
     assert main([*args, "--engine", "kernel"]) == 0  # the old name of tabular
     capsys.readouterr()
+    assert main([*args, "--engine", "factored", "--solver", "pomcp"]) == 0
+    assert json.loads(capsys.readouterr().out)["episodes"] == 2
     assert main([*args, "--engine", "factored", "--upper", "mdp"]) == 2
     assert "--upper mdp" in capsys.readouterr().err
     assert main([*args, "--engine", "tabular", "--upper", "relaxed"]) == 2

@@ -35,8 +35,6 @@ def resolve_engine(model, engine: str, solver: str = "despot") -> str:
         from popddl.solvers.factored import choose_engine
 
         engine = choose_engine(model)
-        if engine == "factored" and solver == "pomcp":
-            engine = "numpy"  # no factored POMCP kernel yet
     if engine == "factored" and not (hasattr(model, "_pre") and hasattr(model, "part_start")):
         raise PopddlError(Diagnostic("error", "R016", "--engine factored needs a compiled model",
                                      expected="a model loaded from PO-PDDL files",
@@ -98,7 +96,8 @@ def make_planner(model, solver: str, *, gamma: float, time_per_move, trials, dep
         return _factored_planner(model, solver, policy, gamma=gamma, time_per_move=time_per_move,
                                  trials=trials, depth=depth, scenarios=scenarios,
                                  rollout_depth=rollout_depth, lambda_=lambda_, xi=xi,
-                                 upper=upper, r_max=r_max, debug=debug, lower=lower)
+                                 upper=upper, r_max=r_max, debug=debug, lower=lower, c=c,
+                                 n_init=n_init, v_init=v_init)
     if upper == "relaxed":
         raise click.UsageError("--upper relaxed needs --engine factored")
     tab = _tabular(model, engine)
@@ -133,13 +132,18 @@ def make_planner(model, solver: str, *, gamma: float, time_per_move, trials, dep
 
 
 def _factored_planner(model, solver, policy, *, gamma, time_per_move, trials, depth, scenarios,
-                      rollout_depth, lambda_, xi, upper, r_max, debug, lower):
+                      rollout_depth, lambda_, xi, upper, r_max, debug, lower, c=10.0,
+                      n_init=0, v_init=0.0):
     from popddl.solvers.despot import DespotConfig
-    from popddl.solvers.factored import FactoredArrays, FactoredDespot
+    from popddl.solvers.factored import FactoredArrays, FactoredDespot, FactoredPomcp
 
+    arrays = FactoredArrays(model)
     if solver == "pomcp":
-        raise click.UsageError("--engine factored runs DESPOT only (no factored POMCP yet); "
-                               "use --engine numpy or tabular for POMCP")
+        from popddl.solvers.pomcp import PomcpConfig
+
+        pcfg = PomcpConfig(c=c, depth=depth, gamma=gamma, time_per_move=time_per_move,
+                           trials=trials, n_init=n_init, v_init=v_init)
+        return lambda: FactoredPomcp(model, pcfg, policy, arrays=arrays)
     if upper == "mdp":
         raise click.UsageError("--upper mdp enumerates the states; with --engine factored use "
                                "--upper relaxed or trivial")
@@ -148,7 +152,6 @@ def _factored_planner(model, solver, policy, *, gamma, time_per_move, trials, de
     cfg = DespotConfig(K=scenarios, D=depth, rollout_depth=rollout_depth, lambda_=lambda_,
                        xi=xi, gamma=gamma, time_per_move=time_per_move, trials=trials,
                        debug=debug)
-    arrays = FactoredArrays(model)
     return lambda: FactoredDespot(model, cfg, policy, upper=upper, r_max=r_max, arrays=arrays)
 
 

@@ -513,3 +513,126 @@ def choose_engine(model, cap: int = 100_000, seconds: float = 1.0) -> str:
     if hasattr(model, "successors") and bounded_reachable_count(model, cap, seconds) is not None:
         return "tabular"
     return "factored" if hasattr(model, "_pre") and hasattr(model, "part_start") else "numpy"
+
+
+class FactoredPomcp:
+    """POMCP on packed states (:mod:`popddl.solvers.factored_kernels`), the interface of
+    :class:`popddl.solvers.pomcp.Pomcp`; the simulation streams are those of
+    :class:`popddl.solvers.tabular.TabularPomcp` (one base seed per decision)."""
+
+    def __init__(self, model, config, policy=None, compiled: bool | None = None,
+                 arrays: FactoredArrays | None = None):
+        from popddl.solvers.pomcp import PomcpStats
+
+        self.model = model
+        self.config = config
+        self.arrays = arrays if arrays is not None else FactoredArrays(model)
+        policy = policy if policy is not None else RandomPolicy()
+        if isinstance(policy, BlindPolicy):
+            self.policy_code = policy.action
+        elif isinstance(policy, RandomPolicy):
+            self.policy_code = -1
+        else:
+            raise TypeError("FactoredPomcp supports BlindPolicy and RandomPolicy rollouts")
+        compiled = FK.COMPILED if compiled is None else compiled
+        if compiled and not FK.COMPILED:
+            raise RuntimeError("compiled=True needs numba (the 'fast' extra)")
+        self.compiled = compiled
+        self._mod = FK if compiled else FK.twin()
+        self.stats = PomcpStats()
+
+    def plan(self, belief, rng: np.random.Generator) -> int:
+        from popddl.solvers.pomcp import PomcpStats
+
+        cfg, arr = self.config, self.arrays
+        t0 = time.perf_counter()
+        A, W = arr.A, arr.W
+        particles = np.ascontiguousarray(belief.sample(cfg.particles, rng), dtype=np.uint64)
+        self._root_allowed = self.model.applicable(particles).any(axis=0)
+        base = draw_seeds(rng, 1)[0]
+        cap = 1 << 12
+        vN = np.zeros(cap, dtype=np.int64)
+        vfirst = np.full(cap, -1, dtype=np.int64)
+        qN = np.zeros(cap * A, dtype=np.int64)
+        qV = np.zeros(cap * A)
+        hq = np.full(2 * cap, -1, dtype=np.int64)
+        ho = np.zeros(2 * cap, dtype=np.int64)
+        hv = np.zeros(2 * cap, dtype=np.int64)
+        cnt = np.zeros(4, dtype=np.int64)
+        cnt[FK.P_NV] = 1
+        vN[0] = cfg.n_init
+        vfirst[0] = 0
+        qN[:A] = cfg.n_init
+        qV[:A] = cfg.v_init
+        cnt[FK.P_NQ] = A
+        buf = np.zeros((4, W), dtype=np.uint64)
+        rep = np.zeros(arr.obs_words, dtype=np.uint64)
+        val = np.zeros(arr.obs_words, dtype=np.uint64)
+        margs = arr.kernel_args()
+        deadline = None if cfg.time_per_move is None else t0 + cfg.time_per_move
+        chunk = 16
+        with np.errstate(over="ignore"):
+            while True:
+                todo = chunk
+                if cfg.trials is not None:
+                    todo = min(todo, cfg.trials - int(cnt[FK.P_SIMS]))
+                if todo <= 0:
+                    break
+                need = int(cnt[FK.P_NV]) + todo + 1
+                if need > len(vN) or 2 * need > len(hq):
+                    new = 1 << int(np.ceil(np.log2(2 * need)))
+                    vN, vfirst = _resize(vN, new, 0), _resize(vfirst, new, -1)
+                    qN, qV = _resize(qN, new * A, 0), _resize(qV, new * A, 0.0)
+                    hq2 = np.full(2 * new, -1, dtype=np.int64)
+                    ho2 = np.zeros(2 * new, dtype=np.int64)
+                    hv2 = np.zeros(2 * new, dtype=np.int64)
+                    self._mod.pomcp_rehash(hq, ho, hv, hq2, ho2, hv2)
+                    hq, ho, hv = hq2, ho2, hv2
+                self._mod.pomcp_simulations(todo, base, particles, vN, vfirst, qN, qV, hq, ho,
+                                            hv, cnt, buf, rep, val, *margs, self.policy_code,
+                                            cfg.depth, cfg.gamma, cfg.c, cfg.n_init,
+                                            cfg.v_init)
+                if cfg.trials is not None and cnt[FK.P_SIMS] >= cfg.trials:
+                    break
+                if deadline is None:
+                    if cfg.trials is None:
+                        break
+                    continue
+                now = time.perf_counter()
+                if now >= deadline:
+                    break
+                done = max(int(cnt[FK.P_SIMS]), 1)
+                chunk = int(min(max(16, 0.5 * (deadline - now) * done / (now - t0)),
+                                2 * chunk, 1 << 20))
+        self.vN, self.vfirst, self.qN, self.qV = vN, vfirst, qN, qV
+        self.stats = PomcpStats(int(cnt[FK.P_SIMS]), int(cnt[FK.P_NV]), time.perf_counter() - t0)
+        return self.best_action()
+
+    def best_action(self) -> int:
+        A = self.arrays.A
+        n = self.qN[:A]
+        allowed = self._root_allowed if self._root_allowed.any() else np.ones(A, dtype=bool)
+        tried = (n > self.config.n_init) & allowed
+        if not tried.any():
+            return int(np.flatnonzero(allowed)[0])
+        return int(np.argmax(np.where(tried, self.qV[:A], -np.inf)))
+
+    def warmup(self, belief=None) -> None:
+        from dataclasses import replace
+
+        from popddl.belief.particle import ParticleBelief
+
+        if belief is None:
+            belief = ParticleBelief.initial(self.model, 64, np.random.default_rng(0))
+        saved, saved_stats = self.config, self.stats
+        self.config = replace(saved, trials=1, time_per_move=None)
+        try:
+            self.plan(belief, np.random.default_rng(0))
+        finally:
+            self.config, self.stats = saved, saved_stats
+
+
+def _resize(arr: np.ndarray, n: int, fill) -> np.ndarray:
+    out = np.full(n, fill, dtype=arr.dtype)
+    out[:len(arr)] = arr
+    return out

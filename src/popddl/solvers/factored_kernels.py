@@ -520,3 +520,137 @@ def step_batch(states, actions, seeds, out, rewards, keys, terms, addb, rep, val
         rewards[i] = r
         keys[i] = o
         terms[i] = t
+
+
+# ---------------------------------------------------------------------------------------
+# POMCP (Silver and Veness 2010) on packed states; the algorithm and the stream scheme of
+# popddl.solvers.kernels.pomcp_simulations, with a row buffer for the simulated state.
+
+P_NV, P_NQ, P_SIMS, P_HASH_USED = 0, 1, 2, 3
+
+
+@_jit_inline
+def stream_seed(base, i):
+    z = np.uint64(base) + np.uint64(i) * np.uint64(0x9E3779B97F4A7C15)
+    z = (z ^ (z >> np.uint64(30))) * np.uint64(0xBF58476D1CE4E5B9)
+    z = (z ^ (z >> np.uint64(27))) * np.uint64(0x94D049BB133111EB)
+    return z ^ (z >> np.uint64(31))
+
+
+@_jit
+def _slot(hq, ho, q, o):
+    umask = np.uint64(hq.shape[0] - 1)
+    h = (np.uint64(q) * np.uint64(0x9E3779B97F4A7C15)) ^ (np.uint64(o) * np.uint64(0xBF58476D1CE4E5B9))
+    h = (h ^ (h >> np.uint64(29))) & umask
+    while hq[np.int64(h)] >= 0 and not (hq[np.int64(h)] == q and ho[np.int64(h)] == o):
+        h = (h + np.uint64(1)) & umask
+    return np.int64(h)
+
+
+@_jit
+def pomcp_rehash(hq, ho, hv, nq2, no2, nv2):
+    for i in range(hq.shape[0]):
+        if hq[i] >= 0:
+            j = _slot(nq2, no2, hq[i], ho[i])
+            nq2[j] = hq[i]
+            no2[j] = ho[i]
+            nv2[j] = hv[i]
+
+
+@_jit
+def pomcp_simulations(n_sims, base, particles, vN, vfirst, qN, qV, hq, ho, hv, cnt, buf, rep,
+                      val, tr_i, tr_f, tr_u, ob_i, ob_f, ob_u, pre_pos, pre_neg, goal_pos,
+                      goal_neg, policy, depth_max, gamma, c, n_init, v_init):
+    """Run ``n_sims`` simulations; the caller guarantees room for ``n_sims`` new nodes.
+    ``buf``: (4, W) scratch rows."""
+    A = tr_i[0].shape[0] - 1
+    pre_start = tr_i[0]
+    W = particles.shape[1]
+    path_q = np.empty(depth_max + 1, dtype=np.int64)
+    path_v = np.empty(depth_max + 1, dtype=np.int64)
+    rewards = np.empty(depth_max + 1)
+    cur = buf[3]
+    nxt = buf[2]
+    for _ in range(n_sims):
+        sim = cnt[P_SIMS]
+        row0 = sim * (depth_max + 1)
+        pick = int(uniform(stream_seed(base, row0 + depth_max), 7) * particles.shape[0])
+        for w in range(W):
+            cur[w] = particles[pick, w]
+        v = 0
+        depth = 0
+        plen = 0
+        leaf = 0.0
+        while depth < depth_max:
+            first = vfirst[v]
+            if first < 0:
+                vfirst[v] = cnt[P_NQ]
+                for a in range(A):
+                    qN[cnt[P_NQ] + a] = n_init
+                    qV[cnt[P_NQ] + a] = v_init
+                cnt[P_NQ] += A
+                disc = 1.0
+                for d in range(depth, depth_max):
+                    if is_terminal(cur, goal_pos, goal_neg):
+                        break
+                    seed = stream_seed(base, row0 + d)
+                    a = policy_action(cur, policy, seed, A, pre_pos, pre_neg, pre_start)
+                    r, _, term = step_state(cur, a, seed, nxt, buf[1], rep, val, tr_i, tr_f,
+                                            tr_u, ob_i, ob_f, ob_u, pre_pos, pre_neg,
+                                            goal_pos, goal_neg, False)
+                    leaf += disc * r
+                    disc *= gamma
+                    for w in range(W):
+                        cur[w] = nxt[w]
+                break
+            best = -1
+            if n_init == 0:
+                for a in range(A):
+                    if qN[first + a] == 0 and applicable(cur, a, pre_pos, pre_neg, pre_start):
+                        best = a
+                        break
+            if best < 0:
+                logn = np.log(max(vN[v], 1))
+                best_u = -np.inf
+                for a in range(A):
+                    if not applicable(cur, a, pre_pos, pre_neg, pre_start):
+                        continue
+                    n = qN[first + a]
+                    u = qV[first + a] + c * np.sqrt(logn / max(n, 1))
+                    if u > best_u:
+                        best_u = u
+                        best = a
+                if best < 0:
+                    best = 0
+            seed = stream_seed(base, row0 + depth)
+            r, o, term = step_state(cur, best, seed, nxt, buf[1], rep, val, tr_i, tr_f, tr_u,
+                                    ob_i, ob_f, ob_u, pre_pos, pre_neg, goal_pos, goal_neg,
+                                    True)
+            q = first + best
+            path_v[plen] = v
+            path_q[plen] = q
+            rewards[plen] = r
+            plen += 1
+            depth += 1
+            if term:
+                break
+            i = _slot(hq, ho, q, o)
+            if hq[i] < 0:
+                hq[i] = q
+                ho[i] = o
+                hv[i] = cnt[P_NV]
+                vfirst[cnt[P_NV]] = -1
+                vN[cnt[P_NV]] = n_init
+                cnt[P_NV] += 1
+                cnt[P_HASH_USED] += 1
+            v = hv[i]
+            for w in range(W):
+                cur[w] = nxt[w]
+        ret = leaf
+        for i in range(plen - 1, -1, -1):
+            ret = rewards[i] + gamma * ret
+            q = path_q[i]
+            vN[path_v[i]] += 1
+            qN[q] += 1
+            qV[q] += (ret - qV[q]) / qN[q]
+        cnt[P_SIMS] += 1
