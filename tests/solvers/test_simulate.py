@@ -70,7 +70,7 @@ def test_zero_likelihood_observation_is_reported():
 
     seen = []
     s, results = run_episodes(m, Listen, episodes=2, seed=0, gamma=0.95, max_steps=3,
-                              on_warning=seen.append)
+                              on_warning=seen.append, true_state="init")
     assert s.warnings == 6 and len(seen) == 6
     assert "warning[R101]" in seen[0] and "zero likelihood" in seen[0]
     assert results[0].steps == 3
