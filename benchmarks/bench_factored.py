@@ -143,6 +143,8 @@ def section_small(args, tmp: Path) -> None:
     print("| problem | tabular (MDP bound) | factored (relaxed bound) | factored (trivial) |")
     print("| --- | --- | --- | --- |")
     for name, (m, act) in _models(tmp).items():
+        if name not in args.problems.split(","):
+            continue
         cfg = DespotConfig(K=500, D=90, rollout_depth=20, time_per_move=None, trials=args.trials)
         pol = BlindPolicy(m.action_index(act))
         tab = TabularModel.build(m)
@@ -267,6 +269,7 @@ def main() -> None:
     ap.add_argument("--time-per-move", type=float, default=1.0)
     ap.add_argument("--episodes", type=int, default=20)
     ap.add_argument("--small-episodes", type=int, default=20)
+    ap.add_argument("--problems", default="tiger,rs78", help="of the small section")
     ap.add_argument("--trials", type=int, default=100)
     ap.add_argument("--search-seconds", type=float, default=2.0)
     ap.add_argument("--seed", type=int, default=1)
