@@ -427,13 +427,14 @@ def _play_episode(item, host: EpisodeHost):
     result = run_episode(host.model, host.planner(), b0, gamma=s["gamma"],
                          max_steps=s["max_steps"], env_rng=env_rng, plan_rng=plan_rng,
                          belief_rng=belief_rng, episode=i,
-                         on_step=steps.append if s["trace"] else None)
+                         on_step=steps.append if s["trace"] else None,
+                         true_state=s.get("true_state", "belief"))
     return result, steps
 
 
 def run_model_episodes(executor, model, make_planner, *, episodes: int, seed: int, gamma: float,
                        max_steps: int, belief: str = "auto", particles: int = 2000,
-                       on_step=None, on_warning=None):
+                       on_step=None, on_warning=None, true_state: str = "belief"):
     """:func:`popddl.solvers.simulate.run_episodes` with the episodes spread over ``executor``.
 
     Episode ``i`` gets the same ``SeedSequence(seed).spawn(episodes)[i]`` children as there,
@@ -445,7 +446,7 @@ def run_model_episodes(executor, model, make_planner, *, episodes: int, seed: in
     from popddl.solvers.simulate import summarize
 
     settings = {"belief": belief, "particles": particles, "gamma": gamma,
-                "max_steps": max_steps, "trace": on_step is not None}
+                "max_steps": max_steps, "trace": on_step is not None, "true_state": true_state}
     host = EpisodeHost(model, make_planner, settings)
     items = list(enumerate(np.random.SeedSequence(seed).spawn(episodes)))
     done: dict[int, tuple] = {}

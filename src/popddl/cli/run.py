@@ -44,22 +44,40 @@ FORMAT_OPTION = click.option(
     show_default=True, help="Input format (auto: .pomdp / .pomdpx by extension, else PDDL).")
 
 
+ENGINES = ("auto", "factored", "tabular", "numpy")
+# --belief auto with the factored engine: exact up to this b0 support, particles above
+FACTORED_EXACT_LIMIT = 4096
+
+
+def resolve_engine(model, engine: str, solver: str = "despot") -> str:
+    """``--engine``: ``kernel`` is the old name of ``tabular``; ``auto`` counts the reachable
+    states with a cap and a 1 s limit (:func:`popddl.solvers.factored.choose_engine`) and
+    takes ``tabular`` only when that count finishes, else ``factored`` (DESPOT on a compiled
+    model) or ``numpy``."""
+    if engine == "kernel":
+        engine = "tabular"
+    if engine == "auto":
+        from popddl.solvers.factored import choose_engine
+
+        engine = choose_engine(model)
+    if engine == "factored" and not (hasattr(model, "_pre") and hasattr(model, "part_start")):
+        raise PopddlError(Diagnostic("error", "R016", "--engine factored needs a compiled model",
+                                     expected="a model loaded from PO-PDDL files",
+                                     found=type(model).__name__))
+    if engine == "tabular" and not hasattr(model, "successors"):
+        raise PopddlError(Diagnostic("error", "R016", "--engine tabular needs an enumerable model",
+                                     expected="a model with successors()",
+                                     found=type(model).__name__))
+    return engine
+
+
 def _tabular(model, engine: str):
-    """The tabular form for the compiled kernels, or None for the numpy planners."""
-    if engine == "numpy" or not hasattr(model, "successors"):
-        if engine == "kernel":
-            raise PopddlError(Diagnostic("error", "R016", "--engine kernel needs an enumerable model",
-                                         expected="a model with successors()",
-                                         found=type(model).__name__))
+    """The tabular form for the compiled kernels, or None for the other engines."""
+    if engine != "tabular":
         return None
     from popddl.solvers.tabular import TabularModel
 
-    try:
-        return TabularModel.build(model, limit=2_000_000 if engine == "kernel" else 500_000)
-    except PopddlError:
-        if engine == "kernel":
-            raise
-        return None
+    return TabularModel.build(model, limit=2_000_000)
 
 
 def make_planner(model, solver: str, *, gamma: float, time_per_move, trials, depth: int,
@@ -70,9 +88,13 @@ def make_planner(model, solver: str, *, gamma: float, time_per_move, trials, dep
                  n_init: int = 0, v_init: float = 0.0):
     """A planner factory for :func:`popddl.solvers.simulate.run_episodes`.
 
-    ``engine``: ``kernel`` runs DESPOT / POMCP in :mod:`popddl.solvers.kernels` on the
-    model's tabular form (enumerable models with at most 2 million reachable states),
-    ``numpy`` the array planners on the protocol, ``auto`` the kernel when it fits.
+    ``engine``: ``tabular`` (old name ``kernel``) runs DESPOT / POMCP in
+    :mod:`popddl.solvers.kernels` on the model's tabular form (enumerable models with at
+    most 2 million reachable states), ``factored`` DESPOT on packed states
+    (:mod:`popddl.solvers.factored`, nothing enumerated), ``numpy`` the array planners on
+    the protocol, ``auto`` as :func:`resolve_engine`. ``upper``: ``auto`` (``mdp`` on the
+    tabular and numpy engines, ``relaxed`` on the factored one), ``mdp``, ``relaxed``
+    (factored only) or ``trivial``.
     """
     import numpy as np
 
@@ -93,6 +115,17 @@ def make_planner(model, solver: str, *, gamma: float, time_per_move, trials, dep
     else:
         b0 = model.initial_belief().sample(256, np.random.default_rng(seed))
         policy = BlindPolicy.best(model, b0, gamma, rollout_depth, np.random.default_rng(seed))
+    engine = resolve_engine(model, engine, solver)
+    if upper == "auto":
+        upper = "relaxed" if engine == "factored" else "mdp"
+    if engine == "factored":
+        return _factored_planner(model, solver, policy, gamma=gamma, time_per_move=time_per_move,
+                                 trials=trials, depth=depth, scenarios=scenarios,
+                                 rollout_depth=rollout_depth, lambda_=lambda_, xi=xi,
+                                 upper=upper, r_max=r_max, debug=debug, lower=lower, c=c,
+                                 n_init=n_init, v_init=v_init, clock=clock)
+    if upper == "relaxed":
+        raise click.UsageError("--upper relaxed needs --engine factored")
     tab = _tabular(model, engine)
     if solver == "pomcp":
         from popddl.solvers.pomcp import Pomcp, PomcpConfig
@@ -124,6 +157,31 @@ def make_planner(model, solver: str, *, gamma: float, time_per_move, trials, dep
     return lambda: Despot(model, cfg, bound, policy)
 
 
+def _factored_planner(model, solver, policy, *, gamma, time_per_move, trials, depth, scenarios,
+                      rollout_depth, lambda_, xi, upper, r_max, debug, lower, c=10.0,
+                      n_init=0, v_init=0.0, clock="wall"):
+    from popddl.solvers.despot import DespotConfig
+    from popddl.solvers.factored import FactoredArrays, FactoredDespot, FactoredPomcp
+
+    arrays = FactoredArrays(model)
+    if solver == "pomcp":
+        from popddl.solvers.pomcp import PomcpConfig
+
+        pcfg = PomcpConfig(c=c, depth=depth, gamma=gamma, time_per_move=time_per_move,
+                           trials=trials, clock=clock, n_init=n_init, v_init=v_init)
+        return lambda: FactoredPomcp(model, pcfg, policy, arrays=arrays)
+    if upper == "mdp":
+        raise click.UsageError("--upper mdp enumerates the states; with --engine factored use "
+                               "--upper relaxed or trivial")
+    if lower != "rollout":
+        raise click.UsageError("--lower expected needs the tabular engine")
+    cfg = DespotConfig(K=scenarios, D=depth, rollout_depth=rollout_depth, lambda_=lambda_,
+                       xi=xi, gamma=gamma, time_per_move=time_per_move, trials=trials,
+                       clock=clock, debug=debug)
+    return lambda: FactoredDespot(model, cfg, policy, upper=upper, r_max=r_max, arrays=arrays)
+
+
+
 @click.command(help="Simulate episodes with a planner, the model acting as the environment. "
                     "DOMAIN may hold the problem too (one combined file, as `popddl problem "
                     "generate` writes it); then PROBLEM is left out.")
@@ -147,17 +205,26 @@ def make_planner(model, solver: str, *, gamma: float, time_per_move, trials, dep
 @click.option("--max-steps", type=count(1, MAX_COUNT), default=90, show_default=True,
               help="Steps per episode at most.")
 @despot_options(K=500, D=50, rollout_depth=20, lambda_=0.0, xi=0.95)
-@click.option("--upper", type=click.Choice(["mdp", "trivial"]), default="mdp",
-              show_default=True, help="DESPOT upper bound: the MDP value or R_max/(1-γ).")
+@click.option("--upper", type=click.Choice(["auto", "mdp", "relaxed", "trivial"]), default="auto",
+              show_default=True,
+              help="DESPOT upper bound; auto: mdp on the tabular/numpy engines, relaxed on "
+                   "the factored one.")
 @click.option("--rollout", type=click.Choice(["blind", "random"]), default="blind",
               show_default=True, help="Default policy: best blind action or random.")
 @click.option("--lower", type=click.Choice(["rollout", "expected"]), default="rollout",
               show_default=True,
               help="DESPOT ℓ0: rollouts on the scenario streams, or the default policy's "
-                   "expected value (kernel engine only).")
-@click.option("--engine", type=click.Choice(["auto", "kernel", "numpy"]), default="auto",
+                   "expected value (tabular engine only).")
+@click.option("--engine", type=click.Choice([*ENGINES, "kernel"]), default="auto",
+              show_default=True, metavar="[auto|factored|tabular|numpy]",
+              help="tabular: compiled search on the enumerated model; factored: compiled "
+                   "DESPOT on packed states (nothing enumerated); numpy: array planners; "
+                   "auto: tabular when a capped count of the reachable states finishes "
+                   "within 1 s, else factored.")
+@click.option("--true-state", type=click.Choice(["belief", "init"]), default="belief",
               show_default=True,
-              help="kernel: compiled search on the tabular model; numpy: array planners.")
+              help="Each episode's hidden start state: drawn from :init-belief with the "
+                   "episode's seeded Generator, or the problem's :init.")
 @click.option("--debug", is_flag=True, help="DESPOT: fail on a lower > upper bound violation.")
 @click.option("--r-max", type=FiniteFloat(-MAX_MAGNITUDE, MAX_MAGNITUDE), default=None,
               help="Reward bound for --upper trivial.")
@@ -187,7 +254,8 @@ def make_planner(model, solver: str, *, gamma: float, time_per_move, trials, dep
 @FORMAT_OPTION
 @click.pass_context
 def run(ctx, domain, problem, solver, episodes, seed, budget, time_per_move, trials, gamma,
-        max_steps, K, D, rollout_depth, lambda_, xi, upper, rollout, lower, engine, debug, r_max,
+        max_steps, K, D, rollout_depth, lambda_, xi, upper, rollout, lower, engine, true_state, debug,
+        r_max,
         c, n_init, v_init, horizon, belief, particles, dialect, as_json, verbose, show_states,
         progress, executor, scheduler, fmt):
     from popddl.belief.display import describe
@@ -210,6 +278,13 @@ def run(ctx, domain, problem, solver, episodes, seed, budget, time_per_move, tri
         model = _load(domain, problem, dialect, fmt)
         gamma = _file_discount(model, gamma, _given(ctx, "gamma"))
         config["discount"] = gamma
+        if solver != "exact":
+            engine = resolve_engine(model, engine, solver)
+            config["engine"] = engine
+            if engine == "factored" and belief == "auto":
+                size = getattr(model.initial_belief(), "support_size", None)
+                if size is not None and size() > FACTORED_EXACT_LIMIT:
+                    belief = "particle"
         bar.phase(f"preparing {solver}")
         factory = make_planner(model, solver, gamma=gamma, time_per_move=fields["time_per_move"],
                                trials=fields["trials"], clock=fields["clock"], depth=D,
@@ -242,7 +317,8 @@ def run(ctx, domain, problem, solver, episodes, seed, budget, time_per_move, tri
             summary, _ = spread(model, factory, episodes=episodes, seed=seed, gamma=gamma,
                                 max_steps=max_steps,
                                 belief=belief if solver != "exact" else "exact",
-                                particles=particles, on_step=on_step, on_warning=on_warning)
+                                particles=particles, on_step=on_step, on_warning=on_warning,
+                                true_state=true_state)
     if as_json:
         click.echo(json.dumps({"config": config, **summary.to_json()}))
         return
