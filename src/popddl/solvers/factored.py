@@ -34,6 +34,7 @@ import numpy as np
 
 from popddl.model.random import draw_seeds
 from popddl.solvers import factored_kernels as FK
+from popddl.solvers.budget import clock as budget_clock
 from popddl.solvers.despot import DespotConfig, SearchStats
 from popddl.solvers.policies import BlindPolicy, RandomPolicy
 
@@ -357,7 +358,8 @@ class FactoredDespot:
 
     def plan(self, belief, rng: np.random.Generator) -> int:
         cfg, arr = self.config, self.arrays
-        t0 = time.perf_counter()
+        tick = budget_clock(getattr(cfg, "clock", "wall"))  # --budget time:S or cpu:S
+        t0 = tick()
         self.kernel_seconds = 0.0  # time inside the kernels; the rest is the fixed cost
         W, A = arr.W, arr.A
         states = np.ascontiguousarray(belief.sample(cfg.K, rng), dtype=np.uint64)
@@ -394,7 +396,7 @@ class FactoredDespot:
             todo = chunk
             if cfg.trials is not None:
                 todo = min(todo, cfg.trials - int(cnt[FK.C_TRIALS]))
-            c0, n0 = time.perf_counter(), int(cnt[FK.C_TRIALS])
+            c0, n0 = tick(), int(cnt[FK.C_TRIALS])
             status = self._call("run_trials", todo, vi, vf, qi, qf, pool_id, pool_x, cnt, seeds,
                                 scr_x, scr_r, scr_o, scr_t, order, buf, rep, val, *margs, ub,
                                 self.policy_code, K, cfg.D, cfg.rollout_depth, cfg.gamma,
@@ -403,7 +405,7 @@ class FactoredDespot:
                 raise AssertionError("DESPOT bound violation (is the upper bound sound per "
                                      "scenario?)")
             if status == 2:
-                if deadline is not None and time.perf_counter() >= deadline \
+                if deadline is not None and tick() >= deadline \
                         and vi[0, FK.V_FIRST_Q] >= 0:
                     break
                 if cnt[FK.C_NV] + A * K >= len(vi) or cnt[FK.C_NQ] + A >= len(qi):
@@ -418,7 +420,7 @@ class FactoredDespot:
             if deadline is None and cfg.trials is None:
                 break
             if deadline is not None:
-                now = time.perf_counter()
+                now = tick()
                 if now >= deadline:
                     break
                 rate = max(int(cnt[FK.C_TRIALS]) - n0, 1) / max(now - c0, 1e-6)
@@ -430,7 +432,7 @@ class FactoredDespot:
         self.stats = SearchStats(
             trials=int(cnt[FK.C_TRIALS]), expansions=int(cnt[FK.C_EXPANSIONS]),
             vnodes=int(cnt[FK.C_NV]), qnodes=int(cnt[FK.C_NQ]),
-            seconds=time.perf_counter() - t0, root_lower=float(vf[0, FK.V_LOWER]),
+            seconds=tick() - t0, root_lower=float(vf[0, FK.V_LOWER]),
             root_upper=float(vf[0, FK.V_UPPER]))
         return self.best_action()
 
@@ -545,7 +547,8 @@ class FactoredPomcp:
         from popddl.solvers.pomcp import PomcpStats
 
         cfg, arr = self.config, self.arrays
-        t0 = time.perf_counter()
+        tick = budget_clock(getattr(cfg, "clock", "wall"))  # --budget time:S or cpu:S
+        t0 = tick()
         A, W = arr.A, arr.W
         particles = np.ascontiguousarray(belief.sample(cfg.particles, rng), dtype=np.uint64)
         self._root_allowed = self.model.applicable(particles).any(axis=0)
@@ -598,14 +601,14 @@ class FactoredPomcp:
                     if cfg.trials is None:
                         break
                     continue
-                now = time.perf_counter()
+                now = tick()
                 if now >= deadline:
                     break
                 done = max(int(cnt[FK.P_SIMS]), 1)
                 chunk = int(min(max(16, 0.5 * (deadline - now) * done / (now - t0)),
                                 2 * chunk, 1 << 20))
         self.vN, self.vfirst, self.qN, self.qV = vN, vfirst, qN, qV
-        self.stats = PomcpStats(int(cnt[FK.P_SIMS]), int(cnt[FK.P_NV]), time.perf_counter() - t0)
+        self.stats = PomcpStats(int(cnt[FK.P_SIMS]), int(cnt[FK.P_NV]), tick() - t0)
         return self.best_action()
 
     def best_action(self) -> int:
