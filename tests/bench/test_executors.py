@@ -134,8 +134,12 @@ def test_run_on_dask_plays_the_same_episodes(tmp_path, scheduler, capsys):
     local = json.loads(capsys.readouterr().out)
     assert main(_run("--executor", "dask", "--scheduler", scheduler)) == 0
     dask = json.loads(capsys.readouterr().out)
+    # the recorded configuration names the executor; everything else is the same
+    assert local["config"]["executor"] == "local" and dask["config"]["executor"] == "dask"
     for d in (local, dask):
         del d["planning_time_per_step"]
+        for key in ("executor", "scheduler"):
+            del d["config"][key]
     assert local == dask and local["episodes"] == 6
 
 
