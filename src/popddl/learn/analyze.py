@@ -142,8 +142,35 @@ def _marker_op(constant: str, actions: set[str]) -> str | None:
     return best
 
 
-def _rule_key(rule: ast.ObservationRule, actions: set[str]):
-    """(operator or 'init' or '*', observable predicate, truth of its predicate) of a rule."""
+def _fluents(domain: ast.Domain) -> set[str]:
+    """Predicates some action changes (marker predicates aside)."""
+    out: set[str] = set()
+
+    def walk(e):
+        if isinstance(e, ast.Atom):
+            if not _is_marker_atom(e):
+                out.add(e.predicate)
+        elif isinstance(e, ast.Not):
+            walk(e.arg)
+        elif isinstance(e, ast.AndEffect):
+            for x in e.effects:
+                walk(x)
+        elif isinstance(e, ast.Probabilistic):
+            for b in e.branches:
+                walk(b.effect)
+        elif isinstance(e, (ast.When, ast.ForallEffect)):
+            walk(e.effect)
+
+    for a in domain.actions:
+        walk(a.effect)
+    return out
+
+
+def _rule_key(rule: ast.ObservationRule, actions: set[str], fluents: set[str] = frozenset()):
+    """(operator or 'init' or '*', observable predicate, truth of its predicate, state
+    condition) of a rule. The state condition is the set of condition literals on changing
+    predicates over the observed fact's own arguments (``(open $1)``: the fact's second
+    argument is open), so rules split by such a condition are compared side by side."""
     op = rule.last_action
     conj: list = []
 
@@ -197,7 +224,25 @@ def _rule_key(rule: ast.ObservationRule, actions: set[str]):
             and target.predicate in (f"obs_{a.predicate}", f"obs-{a.predicate}")
         ):
             truth = not neg
-    return (op, target.predicate, truth), p_pos
+    pos = {}
+    for i, t in enumerate(target.args):
+        if isinstance(t, ast.Var):
+            pos.setdefault(t.name, f"${i}")
+    extra = []
+    for c in conj:
+        neg = isinstance(c, ast.Not)
+        a = c.arg if neg else c
+        if (
+            isinstance(a, ast.Atom)
+            and not _is_marker_atom(a)
+            and a.predicate in fluents
+            and target.predicate not in (f"obs_{a.predicate}", f"obs-{a.predicate}")
+            and a.args
+            and all(isinstance(x, ast.Var) and x.name in pos for x in a.args)
+        ):
+            text = "(" + " ".join([a.predicate, *(pos[x.name] for x in a.args)]) + ")"
+            extra.append(f"(not {text})" if neg else text)
+    return (op, target.predicate, truth, " ".join(sorted(extra))), p_pos
 
 
 def _p_positive(d, target) -> float | None:
@@ -261,14 +306,15 @@ def compare(learned: ast.Domain, reference: ast.Domain) -> dict:
         rows.append(row)
     lo = {o.name for o in learned.observables} - {"obs-nothing"}
     ro = {o.name for o in reference.observables} - {"obs-nothing"}
+    lf, rf = _fluents(learned), _fluents(reference)
     lrules = {}
     for rule in learned.observations:
-        k = _rule_key(rule, set(la))
+        k = _rule_key(rule, set(la), lf)
         if k:
             lrules.setdefault(k[0], k[1])
     rrules = {}
     for rule in reference.observations:
-        k = _rule_key(rule, set(ra))
+        k = _rule_key(rule, set(ra), rf)
         if k:
             rrules.setdefault(k[0], k[1])
     obs_rows = []
@@ -279,7 +325,9 @@ def compare(learned: ast.Domain, reference: ast.Domain) -> dict:
             {
                 "operator": key[0],
                 "observable": key[1],
-                "condition": None if key[2] is None else ("p" if key[2] else "not p"),
+                "condition": (None if key[2] is None else ("p" if key[2] else "not p"))
+                if not key[3]
+                else (("" if key[2] is None else ("p" if key[2] else "not p") + " ") + key[3]),
                 "learned": None if lp is None else round(lp, 6),
                 "reference": None if rp_ is None else round(rp_, 6),
                 "error": None if err is None else round(err, 6),

@@ -167,6 +167,8 @@ class Operators(_Model):
     operators: list[OperatorModel]
     step_modes: list[StepMode]
     revisions: list[Revision] = Field(default_factory=list)
+    # the Beta prior on failure probability behind the posterior-mean mode probabilities
+    prior: dict = Field(default_factory=dict)
 
 
 class Review(_Model):
@@ -210,6 +212,9 @@ class ObservationRuleSpec(_Model):
     var_types: dict[str, str]  # every variable used -> type
     context: list[LiftedLiteral]  # successor-state literals the operator establishes
     truth: bool  # the rule's condition: the predicate holds (True) or not
+    # a state literal over the observed fact's arguments that the evidence says changes the
+    # likelihoods (e.g. (open ?d) for a block in a drawer); emitted in every encoding
+    condition: list[LiftedLiteral] = Field(default_factory=list)
     p_positive: float  # Z(obs+ | truth, a)
     p_unreported: float = 0.0  # Z(no report | truth, a); Z(obs- | truth, a) is the rest
     samples: int
@@ -218,6 +223,12 @@ class ObservationRuleSpec(_Model):
 class ObservationModel(_Model):
     rules: list[ObservationRuleSpec]
     skipped: list[str] = Field(default_factory=list)
+    # predicate -> the condition chosen for its passive rules, with the test's figures
+    conditions: dict[str, dict] = Field(default_factory=dict)
+    # rule group -> the empirical-Bayes pooling strength and pooled distribution
+    pooling: dict[str, dict] = Field(default_factory=dict)
+    # the replay of every reading against the rules (samples, zero-likelihood ones)
+    replay: dict = Field(default_factory=dict)
 
 
 # ---------------------------------------------------------------------------------------

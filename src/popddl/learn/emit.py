@@ -135,7 +135,7 @@ def _action(op: OperatorModel, encoding: str, arities) -> ast.Action:
 
 def _rule(r: ObservationRuleSpec, op: OperatorModel | None, encoding: str, arities):
     truth = _atom(r.predicate, r.pattern)
-    cond = [truth if r.truth else ast.Not(truth)]
+    cond = [_literal(lit) for lit in r.condition] + [truth if r.truth else ast.Not(truth)]
     var_types = dict(r.var_types)
     last_action = None
     if encoding == "marker":

@@ -10,6 +10,7 @@ work runs on numpy arrays: readings are ``int8 (T+1, F)`` with -1 for unknown, s
 from __future__ import annotations
 
 import itertools
+import math
 import re
 from collections import Counter, defaultdict
 from dataclasses import dataclass
@@ -44,6 +45,12 @@ from popddl.learn.artifacts import (
 from popddl.learn.backend import Episodes
 from popddl.learn.data import Fact, fact_key, learn_error, parse_fact
 from popddl.learn.emit import MARKER_TYPE
+from popddl.learn.evidence import (
+    JEFFREYS,
+    MisreadRates,
+    fit_failure_prior,
+    split_test,
+)
 from popddl.learn.lifting import is_perception, lift_action, tokens
 from popddl.learn.options import LearnOptions
 
@@ -543,10 +550,32 @@ class OfflineBackend:
             traj, revs = self._reconstruct(ep, hidden_preds)
             episodes.append(traj)
             revisions += revs
+        # second pass: each predicate's misreading rates against the first reconstruction
+        # price the readings, and a segment takes the value its readings make likelier (one
+        # sighting of a block in an open drawer outweighs later misses when a block is never
+        # seen where it is not)
+        # (repeated until the rates no longer change, at most three more passes: each pass
+        # prices the readings better, as misreconstructions stop counting as misreadings)
+        seen_rates = None
+        for _ in range(3):
+            rates = _misread_rates(grounding, {t.name: t for t in episodes})
+            if seen_rates is not None and (rates.wrong, rates.total) == seen_rates:
+                break
+            seen_rates = (rates.wrong, rates.total)
+            episodes, revisions = [], []
+            for ep in grounding.episodes:
+                if ep.initial_visual is None and all(st.visual is None for st in ep.steps):
+                    revisions.append(Revision(
+                        stage="reconstruction", episode=ep.name, kind="not reconstructed",
+                        detail="no scene data: the episode counts for operator rewards only"))
+                    continue
+                traj, revs = self._reconstruct(ep, hidden_preds, rates)
+                episodes.append(traj)
+                revisions += revs
         return Reconstruction(episodes=episodes, revisions=revisions)
 
     def _reconstruct(
-        self, ep: EpisodeGrounding, hidden_preds: set[str] = frozenset()
+        self, ep: EpisodeGrounding, hidden_preds: set[str] = frozenset(), rates=None
     ) -> tuple[EpisodeTrajectory, list[Revision]]:
         goal_facts = [g.fact for g in ep.goal]
         arr = _arrays(ep, goal_facts if any(g not in _visual_keys(ep) for g in goal_facts) else ())
@@ -575,7 +604,12 @@ class OfflineBackend:
         can_change = arr.covers & (manip & ~failed)[:, None]
         reveal = arr.touches & perception[:, None]
         latest = np.array([p in hidden_preds for p, _ in arr.parsed], dtype=bool)
-        initial, seen, eff = segment_values(R, can_change, reveal, latest)
+        err = None
+        if rates is not None:
+            err = np.array(
+                [[rates.rate(p, False) for p, _ in arr.parsed], [rates.rate(p, True) for p, _ in arr.parsed]]
+            ).reshape(2, F)
+        initial, seen, eff = segment_values(R, can_change, reveal, latest, err)
         for t, j in zip(*np.nonzero(eff >= 0), strict=True):
             effects[int(t)][int(j)] = bool(eff[t, j])
         for j in range(F):
@@ -686,53 +720,50 @@ class OfflineBackend:
                 pre = set(traj.states[t]) if traj else set()
                 eff = traj.effects[t] if traj else []
                 instances[s.operator].append((ep, s, pre, eff, traj, t))
+        rates = _misread_rates(grounding, trajs)
+        # one Beta prior on failure probability for every operator (empirical Bayes over
+        # their attempts and failures): a rarely tried operator borrows strength
+        scene = {
+            name: _with_scene(inst, concepts) for name, inst in instances.items()
+        }
+        prior = fit_failure_prior(
+            [(len(v), sum(x[1].failed for x in v)) for v in scene.values()]
+        )
         models = []
         step_modes = []
         revisions: list[Revision] = []
         for spec in concepts.operators:
             inst = instances.get(spec.name, [])
-            model, smodes, revs = self._operator(spec, inst, concepts, tree, options)
+            model, smodes, revs = self._operator(spec, inst, concepts, tree, options, rates, prior)
             models.append(model)
             step_modes += smodes
             revisions += revs
-        return Operators(operators=models, step_modes=step_modes, revisions=revisions)
+        return Operators(
+            operators=models, step_modes=step_modes, revisions=revisions, prior=prior.to_json()
+        )
 
-    def _operator(self, spec, inst, concepts, tree, options):
+    def _operator(self, spec, inst, concepts, tree, options, rates=None, prior=None):
         revisions = []
         every = inst
-        if concepts.has_scene_data and any(x[4] is not None for x in inst):
-            # a run extended with text-only episodes (or the other way round): their steps
-            # have no perceived states, so their effects and pre-states are unknown, not
-            # empty; they count for the reward (durations) only
-            inst = [x for x in inst if x[4] is not None]
+        inst = _with_scene(inst, concepts)
         n = len(inst)
-        # effect modes: cluster identical lifted effects, then merge rare near-duplicates
-        keyed = []
-        for _ep, s, _, eff, *_ in inst:
-            lits = frozenset(
-                (lit.predicate, tuple(lit.args), lit.value)
-                for lit in (_lift_literal(parse_fact(g.fact), g.value, s.args) for g in eff)
-            )
-            keyed.append((not s.failed, lits))
-        counts = Counter(keyed)
-        target = {k: k for k in counts}
-        order = sorted(counts, key=lambda k: (-counts[k], not k[0], sorted(k[1])))
-        for k in reversed(order):
-            for r in order:
-                if r == k or target[r] != r or r[0] != k[0] or counts[r] <= counts[k]:
-                    continue
-                rare = counts[k] <= options.mode_merge_ratio * counts[r] or (
-                    counts[k] == 1 and counts[r] >= 2
-                )
-                if len(k[1] ^ r[1]) <= 1 and rare:
-                    target[k] = r
-                    break
-        merged = Counter(target[k] for k in keyed)
+        keyed = [(not s.failed, _lifted_changes(s, eff)) for _ep, s, _, eff, *_ in inst]
+        target, revs = _cluster_modes(spec.name, inst, keyed, rates or MisreadRates())
+        revisions += revs
+        merged = Counter(target)
         if options.deterministic and merged:
             top = max(merged, key=lambda k: (merged[k], k[0]))
-            target = {k: top for k in target}
+            target = [top] * n
             merged = Counter({top: n})
         mode_keys = sorted(merged, key=lambda k: (not k[0], -merged[k], sorted(k[1])))
+        if (
+            n
+            and not options.deterministic
+            and options.estimate == "posterior"
+            and not any(not k[0] for k in mode_keys)
+        ):
+            # never seen failing is not "cannot fail": the posterior keeps a failure mode
+            mode_keys.append((False, frozenset()))
         labels = {}
         succ = fail = 0
         for k in mode_keys:
@@ -742,7 +773,11 @@ class OfflineBackend:
             else:
                 labels[k] = f"fail_{fail}"
                 fail += 1
-        probs = _rounded_probabilities([merged[k] for k in mode_keys])
+        counts = [merged.get(k, 0) for k in mode_keys]
+        if options.estimate == "posterior" and not options.deterministic:
+            probs = _posterior_probabilities(counts, [k[0] for k in mode_keys], prior)
+        else:
+            probs = _rounded_probabilities(counts)
         modes = [
             Mode(
                 label=labels[k],
@@ -750,27 +785,16 @@ class OfflineBackend:
                 effect=[
                     LiftedLiteral(predicate=p, args=list(a), value=v) for p, a, v in sorted(k[1])
                 ],
-                count=merged[k],
+                count=merged.get(k, 0),
                 probability=p,
             )
             for k, p in zip(mode_keys, probs, strict=True)
         ]
         step_modes = []
-        for (ep, s, *_), k in zip(inst, keyed, strict=True):
+        for (ep, s, *_), k, t in zip(inst, keyed, target, strict=True):
             step_modes.append(
-                StepMode(episode=ep.name, step=s.index, operator=spec.name, mode=labels[target[k]])
+                StepMode(episode=ep.name, step=s.index, operator=spec.name, mode=labels[t])
             )
-            if target[k] != k:
-                revisions.append(
-                    Revision(
-                        stage="operators",
-                        episode=ep.name,
-                        step=s.index,
-                        kind="effect revised",
-                        detail=f"effect {_fmt(k[1])} merged into mode {labels[target[k]]} "
-                        f"{_fmt(target[k][1])} (rare, one literal apart)",
-                    )
-                )
         changed_atoms = {(p, a) for k in mode_keys for p, a, _ in k[1]}
         precondition, constraints = [], []
         if concepts.has_scene_data and inst:
@@ -803,11 +827,16 @@ class OfflineBackend:
                     yield pred.name, tuple(params[k] for k in combo)
 
     def _precondition(self, spec, inst, concepts, tree, changed_atoms):
-        """Literals over the parameters that hold in every pre-state.
+        """Literals over the parameters that hold in the pre-state of every successful step.
 
-        Kept: positive literals, and negative ones on atoms the operator changes (its
-        effects' own preconditions, e.g. ``(not (open ?arg0))`` for opening).
+        A failed attempt is no evidence against a literal (the attempt may have failed
+        because the literal did not hold), so only successes count, unless the operator
+        never succeeded. A literal true in every success stays, however few they are; only a
+        success without it removes it. Kept: positive literals, and negative ones on atoms
+        the operator changes (its effects' own preconditions, e.g. ``(not (open ?arg0))``
+        for opening).
         """
+        inst = _support(inst)
         out = []
         for pred, vargs in self._candidate_atoms(spec, concepts, tree):
             values = set()
@@ -1140,9 +1169,26 @@ class OfflineBackend:
         models = {m.name: m for m in review.operators}
         pred_types = {p.name: p.param_types for p in concepts.predicates}
         raw_truth = observability.method == "open-pass"
-        samples = _observation_samples(grounding, review, hidden, raw_truth)
+        ctx_cache: dict = {}
+
+        def contexts(op, pattern):
+            key = (op, pattern)
+            if key not in ctx_cache:
+                ctx_cache[key] = _context(models[op], pattern) if op else []
+            return ctx_cache[key]
+
+        # a sample counts for a rule only where the rule applies: its context (what the
+        # action guarantees) holds in the replayed state after the step (a failed opening
+        # leaves the drawer closed, and the rule for a look into an open drawer says nothing
+        # about a closed one)
+        conditions, tests = ({}, {}) if raw_truth else _condition_templates(
+            grounding, review, hidden, models, concepts
+        )
+        samples = _observation_samples(
+            grounding, review, hidden, raw_truth, None if raw_truth else contexts, conditions
+        )
         pooled = {True: Counter(), False: Counter()}  # passive evidence per predicate
-        for (op, p, _), (_, _, by) in samples.items():
+        for (op, p, _), (_, _, by, _) in samples.items():
             if op is None or models[op].kind == "manipulation":
                 for truth in (True, False):
                     pooled[truth][(p, "n")] += by[truth][0]
@@ -1151,6 +1197,7 @@ class OfflineBackend:
         noisy, persistent = _error_persistence(grounding, review, hidden, models)
         rules: list[ObservationRuleSpec] = []
         skipped: list[str] = []
+        raw: dict = {}
         ops = [None, *sorted(models)]
         for op in ops:
             for p in sorted(hidden):
@@ -1168,7 +1215,7 @@ class OfflineBackend:
                 cands.sort(key=lambda kv: (-sum(a.startswith("?arg") for a in kv[0][2]), -kv[1][0]))
                 chosen = None
                 intent = observability.intents.get(op) if active and not as_passive else None
-                for key, (n, k, _) in cands:
+                for key, (n, k, *_) in cands:
                     if active and not as_passive and not any(a.startswith("?arg") for a in key[2]):
                         continue
                     if intent is not None and (key[1], *key[2]) != tuple(intent):
@@ -1183,7 +1230,7 @@ class OfflineBackend:
                         f"{options.known_fraction:.0%} of its steps"
                     )
                     continue
-                (_, _, pattern), (_, _, by) = chosen
+                (_, _, pattern), (_, _, by, by_cond) = chosen
                 kind = "init" if op is None else ("active" if active and not as_passive else "passive")
                 var_types = _var_types(pattern, pred_types[p], models.get(op))
                 context = _context(models[op], pattern) if op else []
@@ -1191,46 +1238,89 @@ class OfflineBackend:
                     for a in lit.args:
                         if a not in var_types:
                             var_types[a] = models[op].param_types[int(a[4:])]
-                if not as_passive and min(by[True][0], by[False][0]) == 0:
-                    skipped.append(
-                        f"{label}/{p}: samples only where the fact is "
-                        f"{'true' if by[True][0] else 'false'}; a one-sided rule would claim "
-                        "evidence the data cannot support"
-                    )
-                    continue
-                # a predicate partially observable only because a look is used to reveal it,
-                # with no misreading in the data: add-one smoothing for its passive reports,
-                # so the model does not claim a glance that the demonstrator did not trust
-                smooth = kind != "active" and p not in noisy and not raw_truth
-                for truth in (True, False):
-                    n, pos, none = by[truth]
-                    if as_passive:
-                        n, pos, none = (pooled[truth][(p, k)] for k in ("n", "pos", "none"))
-                    if n == 0:
-                        skipped.append(f"{label}/{p}/{'true' if truth else 'false'}: no samples")
+                # the rule is split by its predicate's chosen condition (passive and initial
+                # rules): each value of the condition atom gets its own likelihoods, and a
+                # value the data never shows gets no rule (no claim without samples)
+                variants: list[tuple[list[LiftedLiteral], dict, str]] = [([], by, "")]
+                if kind != "active" and not as_passive and p in conditions:
+                    q, idx = conditions[p]
+                    atom_args = [pattern[i] for i in idx]
+                    in_ctx = {(c.predicate, tuple(c.args)): c.value for c in context}
+                    variants = []
+                    for cv in (True, False):
+                        fixed = in_ctx.get((q, tuple(atom_args)))
+                        if fixed is not None and fixed != cv:
+                            continue  # the action guarantees the other value
+                        cond = [] if fixed is not None else [
+                            LiftedLiteral(predicate=q, args=atom_args, value=cv)]
+                        variants.append((cond, by_cond[cv], ("_" if cv else "_not_") + q))
+                for cond, vby, suffix in variants:
+                    if not as_passive and min(vby[True][0] + vby[True][2],
+                                              vby[False][0] + vby[False][2]) == 0:
+                        n_true = vby[True][0] + vby[True][2]
+                        n_false = vby[False][0] + vby[False][2]
+                        if not n_true and not n_false:
+                            skipped.append(f"{label}/{p}{suffix}: no samples")
+                        else:
+                            skipped.append(
+                                f"{label}/{p}{suffix}: samples only where the fact is "
+                                f"{'true' if n_true else 'false'}; a one-sided rule would "
+                                "claim evidence the data cannot support"
+                            )
                         continue
-                    if smooth:
-                        pos, n = pos + 1, n + 2
-                    # reported true / reported false / not reported (an unknown reading):
-                    # the rule's three branches, so an observation without the report keeps
-                    # the likelihood the data gave it
-                    p_pos, _p_neg, p_none = _rounded_probabilities([pos, n - pos, none])
-                    rules.append(
-                        ObservationRuleSpec(
-                            name=f"{kind}_{label}_{p}_{'true' if truth else 'false'}",
-                            kind=kind,
-                            operator=op,
-                            predicate=p,
-                            pattern=list(pattern),
-                            var_types=dict(sorted(var_types.items())),
-                            context=context,
-                            truth=truth,
-                            p_positive=p_pos,
-                            p_unreported=p_none,
-                            samples=n + none,
-                        )
-                    )
-        return ObservationModel(rules=rules, skipped=skipped)
+                    self._emit_rules(rules, skipped, kind, label, op, p, pattern, var_types,
+                                     context, cond, suffix, vby, as_passive, pooled,
+                                     kind != "active" and p not in noisy and not raw_truth,
+                                     raw)
+        pooling = {}
+        if not raw_truth and not options.no_active_obs:
+            rules, pooling = _shrink_rules(rules, raw)
+        return ObservationModel(
+            rules=rules, skipped=skipped, conditions=tests, pooling=pooling
+        )
+
+    @staticmethod
+    def _emit_rules(rules, skipped, kind, label, op, p, pattern, var_types, context, cond,
+                    suffix, by, as_passive, pooled, smooth, raw):
+        """The two rules (fact true, fact false) of one pattern and condition value.
+
+        ``smooth``: a predicate partially observable only because a look is used to reveal
+        it, with no misreading in the data, gets add-one smoothing for its passive reports,
+        so the model does not claim a glance that the demonstrator did not trust."""
+        for truth in (True, False):
+            n, pos, none = by[truth]
+            if as_passive:
+                n, pos, none = (pooled[truth][(p, k)] for k in ("n", "pos", "none"))
+            if n + none == 0:
+                skipped.append(f"{label}/{p}{suffix}/{'true' if truth else 'false'}: no samples")
+                continue
+            if smooth:
+                pos, n = pos + 1, n + 2
+            # reported true / reported false / not reported (an unknown reading): the rule's
+            # three branches, so an observation without the report keeps the likelihood the
+            # data gave it
+            p_pos, _p_neg, p_none = _rounded_probabilities([pos, n - pos, none])
+            raw[f"{kind}_{label}_{p}{suffix}_{'true' if truth else 'false'}"] = (
+                [pos, n - pos, none],
+                ("active" if kind == "active" else "passive", p, truth,
+                 tuple((c.predicate, c.value) for c in cond)),
+            )
+            rules.append(
+                ObservationRuleSpec(
+                    name=f"{kind}_{label}_{p}{suffix}_{'true' if truth else 'false'}",
+                    kind=kind,
+                    operator=op,
+                    predicate=p,
+                    pattern=list(pattern),
+                    var_types=dict(sorted(var_types.items())),
+                    context=context,
+                    truth=truth,
+                    condition=cond,
+                    p_positive=p_pos,
+                    p_unreported=p_none,
+                    samples=n + none,
+                )
+            )
 
 
 # ---------------------------------------------------------------------------------------
@@ -1299,11 +1389,14 @@ def _error_persistence(grounding, review, hidden, models):
     return noisy, persistent
 
 
-def _observation_samples(grounding, review, preds, raw_truth=False):
+def _observation_samples(grounding, review, preds, raw_truth=False, contexts=None, conditions=None):
     """Per (operator or None for s_0, predicate, pattern): [steps, known readings,
     {truth: [n_reported, n_reported_true, n_unreported]}], from the visual readings
     against the replayed states. A failed step with no reading is not counted among the
-    steps (for the known fraction) but is an unreported sample."""
+    steps (for the known fraction) but is an unreported sample. ``contexts(op, pattern)``,
+    when given, lists literals a sample's replayed state must satisfy to count.
+    ``conditions`` (predicate -> (q, positions)) adds a fourth item: the same counts split
+    by the value of the condition atom ``q(fact args at positions)`` in the state."""
     samples: dict[tuple, list] = {}
     for ep, traj, arr in _replayed(grounding, review):
         for t in range(len(ep.steps) + 1):
@@ -1311,12 +1404,30 @@ def _observation_samples(grounding, review, preds, raw_truth=False):
             args = step.args if step else []
             op = step.operator if step else None
             state = set(traj.states[t])
+            applies: dict[tuple, bool] = {}
             for j, (p, fargs) in enumerate(arr.parsed):
                 if p not in preds:
                     continue
-                entry = samples.setdefault(
-                    (op, p, _pattern(fargs, args)), [0, 0, {True: [0, 0, 0], False: [0, 0, 0]}]
-                )
+                pattern = _pattern(fargs, args)
+                if contexts is not None and op is not None:
+                    ok = applies.get(pattern)
+                    if ok is None:
+                        ok = applies[pattern] = all(
+                            (fact_key(_ground_literal(lit, args)) in state) == lit.value
+                            for lit in contexts(op, pattern)
+                        )
+                    if not ok:
+                        continue
+                entry = samples.get((op, p, pattern))
+                if entry is None:
+                    entry = samples[op, p, pattern] = [
+                        0, 0, {True: [0, 0, 0], False: [0, 0, 0]},
+                        {c: {True: [0, 0, 0], False: [0, 0, 0]} for c in (True, False)},
+                    ]
+                cond = None
+                if conditions and p in conditions:
+                    q, idx = conditions[p]
+                    cond = fact_key((q, tuple(fargs[i] for i in idx))) in state
                 r = int(arr.readings[t, j])
                 # a failed step's missing reading is part of its failure (a look that did
                 # not happen), not a sign that the pattern goes unseen: it does not count
@@ -1327,11 +1438,16 @@ def _observation_samples(grounding, review, preds, raw_truth=False):
                 if r < 0:
                     if not raw_truth:  # no report at all: the rule's "unreported" branch
                         entry[2][arr.facts[j] in state][2] += 1
+                        if cond is not None:
+                            entry[3][cond][arr.facts[j] in state][2] += 1
                     continue
                 entry[1] += 1
                 truth = bool(r) if raw_truth else (arr.facts[j] in state)
                 entry[2][truth][0] += 1
                 entry[2][truth][1] += r
+                if cond is not None:
+                    entry[3][cond][truth][0] += 1
+                    entry[3][cond][truth][1] += r
     return samples
 
 
@@ -1358,7 +1474,7 @@ def _perception_intents(grounding, review, options, suspect) -> dict[str, tuple[
     for op in sorted(perception):
         fixed = {(lit.predicate, tuple(lit.args)) for lit in models[op].precondition}
         best = None
-        for (o, p, pattern), (n, k, by) in samples.items():
+        for (o, p, pattern), (n, k, by, _) in samples.items():
             if o != op or not any(a.startswith("?arg") for a in pattern) or (p, pattern) in fixed:
                 continue
             if not n or k / n < options.known_fraction:
@@ -1376,14 +1492,17 @@ def _perception_intents(grounding, review, options, suspect) -> dict[str, tuple[
     return out
 
 
-def segment_values(R, can_change, reveal, latest):
+def segment_values(R, can_change, reveal, latest, rates=None):
     """Forward-backward values of every fact of an episode at once.
 
     ``R`` int8 (T+1, F) readings (-1 unknown); ``can_change`` bool (T, F): step t may change
     fact f; ``reveal`` bool (T, F): step t is a look touching f; ``latest`` bool (F,): vote
-    by the latest reading. Returns the initial values, which facts had any evidence, and
-    the effects int8 (T, F) (-1 none, else the new value). :func:`segment_values_naive` is
-    the per-fact twin the tests compare against.
+    by the latest reading. ``rates`` float (2, F), when given, are each fact's misreading
+    rates (row 1: P(read 0 | true), row 0: P(read 1 | false)): a segment without a look
+    then takes the maximum-likelihood value of its readings (a tie is no evidence).
+    Returns the initial values, which facts had any evidence, and the effects int8 (T, F)
+    (-1 none, else the new value). :func:`segment_values_naive` is the per-fact twin the
+    tests compare against.
     """
     S, F = R.shape
     cols = np.arange(F)
@@ -1410,6 +1529,13 @@ def segment_values(R, can_change, reveal, latest):
     lst = np.take_along_axis(last, use[None], 0)[0]
     majority = np.where(2 * o > c, 1, np.where(2 * o < c, 0, -1))
     val = np.where(c == 0, -1, np.where(latest[None, :], lst, majority))
+    if rates is not None:
+        e0, e1 = np.log(rates[0])[None, :], np.log(rates[1])[None, :]
+        n0, n1 = np.log1p(-rates[0])[None, :], np.log1p(-rates[1])[None, :]
+        ll1 = o * n1 + (c - o) * e1
+        ll0 = o * e0 + (c - o) * n0
+        ml = np.where(ll1 > ll0 + 1e-9, 1, np.where(ll0 > ll1 + 1e-9, 0, -1))
+        val = np.where(use == 1, val, np.where(c == 0, -1, ml))
     first_idx = np.argmax(val >= 0, axis=0)
     seen = (val >= 0).any(axis=0)
     first = val[first_idx, cols]
@@ -1424,7 +1550,7 @@ def segment_values(R, can_change, reveal, latest):
     return initial, seen, eff
 
 
-def segment_values_naive(R, can_change, reveal, latest):
+def segment_values_naive(R, can_change, reveal, latest, rates=None):
     """Fact by fact, segment by segment: the reference for :func:`segment_values`."""
     S, F = R.shape
     T = S - 1
@@ -1439,7 +1565,10 @@ def segment_values_naive(R, can_change, reveal, latest):
         for a, b in itertools.pairwise(bounds):
             revealed = [int(col[t]) for t in range(max(a, 1), b) if reveal[t - 1, j] and col[t] >= 0]
             pool = revealed or [int(v) for v in col[a:b] if v >= 0]
-            values.append(_vote(pool, latest=bool(latest[j])))
+            if rates is not None and not revealed:
+                values.append(_ml_vote(pool, float(rates[0, j]), float(rates[1, j])))
+            else:
+                values.append(_vote(pool, latest=bool(latest[j])))
         first = next((v for v in values if v is not None), None)
         if first is None:
             continue
@@ -1472,6 +1601,20 @@ def _vote(pool: list[int], latest: bool) -> bool | None:
     if 2 * ones == len(pool):
         return None  # no clear evidence: the segment keeps its neighbour's value (no change)
     return 2 * ones > len(pool)
+
+
+def _ml_vote(pool: list[int], e0: float, e1: float) -> bool | None:
+    """The value under which the readings are likelier (misreading rates ``e0`` of a false
+    fact, ``e1`` of a true one); None for no readings or a tie."""
+    if not pool:
+        return None
+    ones = sum(pool)
+    zeros = len(pool) - ones
+    ll1 = ones * math.log1p(-e1) + zeros * math.log(e1)
+    ll0 = ones * math.log(e0) + zeros * math.log1p(-e0)
+    if abs(ll1 - ll0) <= 1e-9:
+        return None
+    return ll1 > ll0
 
 
 def _pattern(fargs: tuple[str, ...], args: list[str]) -> tuple[str, ...]:
@@ -1582,3 +1725,326 @@ def _fmt_constraint(c) -> str:
 
 def _fmt_lifted(lit: LiftedLiteral) -> str:
     return ("" if lit.value else "not ") + f"{lit.predicate}({','.join(lit.args)})"
+
+
+# ---------------------------------------------------------------------------------------
+# stage 4's evidence: scene instances, mode clustering, posterior probabilities
+
+
+def _with_scene(inst, concepts):
+    """The instances with perceived states (text-only steps in a mixed run count for the
+    reward only: their effects and pre-states are unknown, not empty)."""
+    if concepts.has_scene_data and any(x[4] is not None for x in inst):
+        return [x for x in inst if x[4] is not None]
+    return inst
+
+
+def _support(inst):
+    """The pre-states a precondition rests on: the successful steps (all, if none)."""
+    ok = [x for x in inst if not x[1].failed]
+    return ok or inst
+
+
+def _lifted_changes(s, eff) -> frozenset:
+    return frozenset(
+        (lit.predicate, tuple(lit.args), lit.value)
+        for lit in (_lift_literal(parse_fact(g.fact), g.value, s.args) for g in eff)
+    )
+
+
+def _ground_key(lit, args) -> str:
+    return fact_key((lit[0], tuple(args[int(a[4:])] if a.startswith("?arg") else a for a in lit[1])))
+
+
+def _misread_rates(grounding: Grounding, trajs) -> MisreadRates:
+    """Per predicate and truth value: known readings, and those that contradict the
+    reconstructed state (the price of calling a reading a misreading)."""
+    rates = MisreadRates()
+    wrong: Counter = Counter()
+    total: Counter = Counter()
+    for ep in grounding.episodes:
+        traj = trajs.get(ep.name)
+        if traj is None:
+            continue
+        arr = _arrays(ep)
+        if not arr.facts:
+            continue
+        truth = _truth(arr, traj)
+        known = arr.readings >= 0
+        bad = known & (arr.readings.astype(bool) != truth)
+        for v in (True, False):
+            side = known & (truth == v)
+            n_side = side.sum(axis=0)
+            n_bad = (bad & side).sum(axis=0)
+            for j, (p, _) in enumerate(arr.parsed):
+                if n_side[j]:
+                    total[p, v] += int(n_side[j])
+                    wrong[p, v] += int(n_bad[j])
+    for (p, v), n in total.items():
+        rates.add(p, v, wrong[p, v], n)
+    return rates
+
+
+def _cluster_modes(op: str, inst, keyed, rates: MisreadRates):
+    """Each step's mode, from the evidence. Returns (mode key per step, revisions).
+
+    1. **Consistency.** A step is an instance of a mode (same outcome label) when the mode,
+       applied to the step's pre-state, gives its post-state: its changes are part of the
+       mode and the mode's other literals already held (no-ops). The fewest modes that
+       explain every step are chosen greedily (the mode explaining most steps first), so a
+       step whose extra literal merely held already is not a mode of its own.
+    2. **Likelihood-ratio test.** A remaining rarer mode is merged into a more frequent one
+       of the same label unless keeping it apart is significant: twice the log-likelihood
+       gain of the split over the merge (whose readings then contradict the state at the
+       merged steps, each priced by the predicate's misreading rate) must exceed the
+       chi-square(1) 95% quantile. A merged step's facts follow the common mode (the review
+       replays them).
+    """
+    n = len(keyed)
+    revisions: list[Revision] = []
+    if not n:
+        return [], revisions
+    counts = Counter(keyed)
+    cands = sorted(counts, key=lambda k: (-counts[k], not k[0], sorted(k[1])))
+    by_key: dict = defaultdict(list)
+    for i, k in enumerate(keyed):
+        by_key[k].append(i)
+    cons: dict = {}
+    for c in cands:
+        members = []
+        for k, idx in by_key.items():
+            if k[0] != c[0] or not k[1] <= c[1]:
+                continue
+            extra = c[1] - k[1]
+            for i in idx:
+                _ep, s, pre, *_ = inst[i]
+                if all((_ground_key(lit, s.args) in pre) == lit[2] for lit in extra):
+                    members.append(i)
+        cons[c] = members
+    assign: list = [None] * n
+    left = n
+    rank = {c: r for r, c in enumerate(cands)}
+    while left:
+        best = max(
+            cands,
+            key=lambda c: (sum(assign[i] is None for i in cons[c]), counts[c], -rank[c]),
+        )
+        for i in cons[best]:
+            if assign[i] is None:
+                assign[i] = best
+                left -= 1
+    for i, (k, c) in enumerate(zip(keyed, assign, strict=True)):
+        if k != c:
+            ep, s, *_ = inst[i]
+            revisions.append(Revision(
+                stage="operators", episode=ep.name, step=s.index, kind="mode reassigned",
+                detail=f"{op}: effect {_fmt(k[1])} is mode {_fmt(c[1])}: "
+                f"{_fmt(c[1] - k[1])} already held before the step"))
+    # likelihood-ratio merges, rarest mode first
+    cache: dict = {}
+    while True:
+        groups = Counter(assign)
+        best = None
+        for k in sorted(groups, key=lambda c: (groups[c], not c[0], sorted(c[1]))):
+            for r in sorted(groups, key=lambda c: (-groups[c], sorted(c[1]))):
+                if r == k or r[0] != k[0] or groups[r] < groups[k]:
+                    continue
+                cost = 0.0
+                for i in range(n):
+                    if assign[i] == k:
+                        cost += _reading_cost(inst[i], keyed[i], r, rates, cache)
+                if cost == -math.inf:
+                    continue
+                test = split_test(groups[k], groups[r], n, cost)
+                if not test.split and (best is None or test.ll_merge > best[0].ll_merge):
+                    best = (test, k, r)
+            if best is not None:
+                break
+        if best is None:
+            break
+        test, k, r = best
+        for i in range(n):
+            if assign[i] == k:
+                assign[i] = r
+                ep, s, *_ = inst[i]
+                revisions.append(Revision(
+                    stage="operators", episode=ep.name, step=s.index, kind="effect revised",
+                    detail=f"{op}: effect {_fmt(keyed[i][1])} merged into mode {_fmt(r[1])} "
+                    f"({groups[k]} step(s) against {groups[r]}; {test.describe()})"))
+    return assign, revisions
+
+
+def _reading_cost(x, key, mode, rates: MisreadRates, cache) -> float:
+    """Log-likelihood the readings lose if step ``x`` (changes ``key``) had ``mode``'s effect:
+    every fact on which the two disagree takes the other value from the step until the next
+    change of that fact, and its known readings there are re-priced."""
+    ep, s, pre, _eff, traj, t = x
+    changes = key[1]
+    flips: dict[str, bool] = {}  # fact -> its value after the step under the mode
+    for lit in mode[1] - changes:
+        fact = _ground_key(lit, s.args)
+        if (fact in pre) != lit[2]:
+            flips[fact] = lit[2]
+    for lit in changes - mode[1]:
+        fact = _ground_key(lit, s.args)
+        if fact not in flips:
+            flips[fact] = fact in pre  # the fact keeps its earlier value
+    if not flips:
+        return 0.0
+    arr = _arrays(ep)
+    nxt = cache.get(id(traj))
+    if nxt is None:
+        nxt = defaultdict(list)
+        for tt, eff in enumerate(traj.effects):
+            for g in eff:
+                nxt[g.fact].append(tt)
+        cache[id(traj)] = nxt
+    cost = 0.0
+    T = len(traj.effects)
+    for fact, new in flips.items():
+        j = arr.index.get(fact)
+        if j is None:
+            continue
+        pred = parse_fact(fact)[0]
+        end = next((tt for tt in nxt.get(fact, ()) if tt > t), T)
+        for row in range(t + 1, end + 1):
+            r = int(arr.readings[row, j])
+            if r >= 0:
+                cost += rates.log_p(pred, new, r) - rates.log_p(pred, not new, r)
+    return cost
+
+
+def _posterior_probabilities(counts: list[int], success: list[bool], prior) -> list[float]:
+    """Posterior-mean mode probabilities: the failure mass is the Beta posterior mean of the
+    failure probability, ``(failures + a) / (attempts + a + b)`` with the fitted prior; the
+    success (failure) mass is shared by the success (failure) modes in proportion to their
+    counts (an unseen failure mode takes all of its mass)."""
+    a, b = (prior.a, prior.b) if prior is not None else JEFFREYS
+    n = sum(counts)
+    f = sum(c for c, ok in zip(counts, success, strict=True) if not ok)
+    n_succ_modes = sum(success)
+    if not n_succ_modes or n_succ_modes == len(counts):
+        return _rounded_probabilities(counts)
+    p_fail = (f + a) / (n + a + b)
+    mass = []
+    for c, ok in zip(counts, success, strict=True):
+        pool = (n - f) if ok else f
+        group = n_succ_modes if ok else len(counts) - n_succ_modes
+        share = c / pool if pool else 1.0 / group
+        mass.append(share * ((1 - p_fail) if ok else p_fail))
+    return _rounded_probabilities(mass)
+
+
+# ---------------------------------------------------------------------------------------
+# stage 7's evidence: which state condition splits a predicate's passive likelihoods
+
+# chi-square quantiles at 95% by degrees of freedom
+_CHI2_95 = {1: 3.841459, 2: 5.991465, 3: 7.814728, 4: 9.487729}
+
+
+def _condition_templates(grounding, review, hidden, models, concepts):
+    """Per hidden predicate, the condition atom (another predicate over the fact's own
+    arguments, e.g. ``open`` of the drawer for ``in(block, drawer)``) whose value changes
+    the passive readings' distribution most, if the change is significant.
+
+    Samples: every passive reading (the initial scene and after manipulation steps) against
+    the replayed state, as (truth, condition value) -> (reported true, reported false,
+    unreported). For each candidate the likelihood-ratio statistic of the split
+    multinomials against the pooled ones is compared with the chi-square quantile at 95%
+    (two degrees of freedom per truth value with samples on both sides of the condition).
+    Returns ``({predicate: (q, positions)}, {predicate: figures for the report})``."""
+    arity = {p.name: len(p.param_types) for p in concepts.predicates}
+    cands: dict[str, list[tuple[str, tuple[int, ...]]]] = {}
+    for p in hidden:
+        k = arity.get(p, 0)
+        cands[p] = [
+            (q, idx)
+            for q, n in sorted(arity.items())
+            if q != p and 1 <= n <= k
+            for idx in itertools.permutations(range(k), n)
+        ]
+    counts: dict = defaultdict(lambda: np.zeros((2, 2, 3), dtype=np.int64))
+    for ep, traj, arr in _replayed(grounding, review):
+        for t in range(len(ep.steps) + 1):
+            if t and models[ep.steps[t - 1].operator].kind != "manipulation":
+                continue
+            state = set(traj.states[t])
+            for j, (p, fargs) in enumerate(arr.parsed):
+                if p not in hidden:
+                    continue
+                r = int(arr.readings[t, j])
+                truth = int(arr.facts[j] in state)
+                col = 2 if r < 0 else (0 if r == 1 else 1)
+                for q, idx in cands[p]:
+                    c = int(fact_key((q, tuple(fargs[i] for i in idx))) in state)
+                    counts[p, q, idx][truth, c, col] += 1
+    from popddl.learn.evidence import multinomial_ll
+
+    chosen, tests = {}, {}
+    for p in sorted(hidden):
+        best = None
+        for q, idx in cands[p]:
+            m = counts.get((p, q, idx))
+            if m is None:
+                continue
+            stat, df = 0.0, 0
+            for truth in (0, 1):
+                split = [list(map(int, m[truth, c])) for c in (0, 1)]
+                if sum(split[0]) and sum(split[1]):
+                    df += 2
+                    stat += 2.0 * (multinomial_ll(split[0]) + multinomial_ll(split[1])
+                                   - multinomial_ll([a + b for a, b in zip(*split, strict=True)]))
+            if not df:
+                continue
+            key = (stat - _CHI2_95[df], stat, q, idx)
+            if best is None or key > best[0]:
+                best = (key, q, idx, stat, df, m)
+        if best is None:
+            continue
+        (margin, stat, _, _), q, idx, stat, df, m = best
+        names = ",".join(f"?x{i}" for i in idx)
+        tests[p] = {
+            "condition": f"{q}({names})",
+            "statistic": round(stat, 3),
+            "df": df,
+            "threshold": _CHI2_95[df],
+            "chosen": margin > 0,
+            "samples": int(m.sum()),
+        }
+        if margin > 0:
+            chosen[p] = (q, idx)
+    return chosen, tests
+
+
+def _shrink_rules(rules, raw):
+    """Rules that describe the same perception (same predicate, truth, condition value;
+    active and passive apart) share a Dirichlet prior centred on their pooled counts, whose
+    strength is fitted by empirical Bayes (Dirichlet-multinomial maximum marginal
+    likelihood over a grid; 0 = no pooling). A rule with few samples moves towards the
+    pooled perception; one with many keeps its own frequencies. Returns the new rules and
+    the fitted strength per group."""
+    from popddl.learn.evidence import fit_dirichlet_strength
+
+    groups: dict = defaultdict(list)
+    for r in rules:
+        if r.name in raw:
+            groups[raw[r.name][1]].append(r.name)
+    new_p: dict[str, list[float]] = {}
+    figures = {}
+    for key, names in sorted(groups.items(), key=lambda kv: str(kv[0])):
+        counts = [raw[n][0] for n in names]
+        kappa, center = fit_dirichlet_strength(counts)
+        label = f"{key[0]} {key[1]} {'true' if key[2] else 'false'}" + "".join(
+            f" {'' if v else 'not '}{q}" for q, v in key[3])
+        figures[label] = {"rules": len(names), "strength": kappa,
+                          "pooled": [round(x, 6) for x in center]}
+        for n, c in zip(names, counts, strict=True):
+            mass = [x + kappa * m for x, m in zip(c, center, strict=True)]
+            new_p[n] = _rounded_probabilities(mass)
+    out = []
+    for r in rules:
+        if r.name in new_p:
+            p_pos, _, p_none = new_p[r.name]
+            r = r.model_copy(update={"p_positive": p_pos, "p_unreported": p_none})
+        out.append(r)
+    return out, figures

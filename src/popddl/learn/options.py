@@ -19,10 +19,10 @@ class LearnOptions:
     # ``observability_threshold`` of its readings (so a rare glitch does not count).
     observability_threshold: float = 0.01
     min_contradictions: int = 2
-    # Stage 4: a rare effect set that differs from a frequent one (same outcome label) by
-    # one literal and is at most this fraction as frequent (or seen once, against a mode
-    # seen at least twice) is merged into it: a misread scene, not a mode.
-    mode_merge_ratio: float = 0.5
+    # Stage 4: mode probabilities are posterior means under an empirical-Bayes Beta prior on
+    # failure ("posterior"), or the paper's empirical frequencies ("frequency"). Whether a
+    # rare effect is a mode of its own is a likelihood-ratio test (docs/learning.md).
+    estimate: Literal["posterior", "frequency"] = "posterior"
     # Stage 7: a rule is learned for a (operator, predicate, pattern) only when the
     # pattern's facts have a known visual reading in at least this fraction of the steps.
     known_fraction: float = 0.9
@@ -38,7 +38,7 @@ class LearnOptions:
         # or which rules are learned (NaN compares false everywhere), so refuse it here
         from popddl.learn.data import learn_error
 
-        for name in ("observability_threshold", "mode_merge_ratio", "known_fraction"):
+        for name in ("observability_threshold", "known_fraction"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int | float) or not 0 <= value <= 1:
                 raise learn_error(
@@ -58,6 +58,13 @@ class LearnOptions:
                 expected="a whole number >= 0",
                 found=repr(self.min_contradictions),
             )
+        if self.estimate not in ("posterior", "frequency"):
+            raise learn_error(
+                "L002",
+                "unknown probability estimate",
+                expected="posterior or frequency",
+                found=repr(self.estimate),
+            )
         if self.observation_encoding not in ("last-action", "marker"):
             raise learn_error(
                 "L002",
@@ -72,7 +79,7 @@ class LearnOptions:
             "observation_encoding": self.observation_encoding,
             "observability_threshold": self.observability_threshold,
             "min_contradictions": self.min_contradictions,
-            "mode_merge_ratio": self.mode_merge_ratio,
+            "estimate": self.estimate,
             "known_fraction": self.known_fraction,
             "open_pass": self.open_pass,
             "no_active_obs": self.no_active_obs,

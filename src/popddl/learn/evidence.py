@@ -1,0 +1,191 @@
+"""The learner's statistics: the explicit evidence behind each structural choice.
+
+Everything here is deterministic (no random draws) and cheap: the learner calls these
+functions once per operator, mode pair or rule, never per step of a large dataset.
+
+* :func:`fit_failure_prior`: an empirical-Bayes Beta prior on an operator's failure
+  probability, fitted to every operator's (attempts, failures) by maximum marginal
+  likelihood (beta-binomial) over a fixed grid. Operators seen rarely borrow strength from
+  the others; an operator with many attempts keeps its own rate.
+* :func:`beta_interval`: an equal-tailed credible interval of a Beta posterior, by numerical
+  integration on a fixed grid.
+* :func:`split_test`: the likelihood-ratio test that decides whether a rare effect is a mode
+  of its own or a misperceived instance of a more frequent one.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+# chi-square(1) quantile at 95%: a split (one more free parameter) must improve twice the
+# log-likelihood by at least this much
+CHI2_1_95 = 3.841459
+# the Beta prior's mean and strength are searched on these grids
+_MEANS = tuple(np.round(np.concatenate([np.arange(0.005, 0.05, 0.005), np.arange(0.05, 0.51, 0.01)]), 6))
+_STRENGTHS = (1.0, 2.0, 3.0, 4.0, 6.0, 8.0, 12.0, 16.0, 24.0, 32.0, 48.0, 64.0, 128.0, 256.0)
+# the prior used when no operator has data: Jeffreys, Beta(1/2, 1/2)
+JEFFREYS = (0.5, 0.5)
+
+
+@dataclass(frozen=True)
+class BetaPrior:
+    a: float  # pseudo-failures
+    b: float  # pseudo-successes
+    how: str  # how it was chosen, for the report
+
+    @property
+    def mean(self) -> float:
+        return self.a / (self.a + self.b)
+
+    def to_json(self) -> dict:
+        return {"a": round(self.a, 6), "b": round(self.b, 6), "mean": round(self.mean, 6),
+                "strength": round(self.a + self.b, 6), "how": self.how}
+
+
+def _log_beta(a: np.ndarray | float, b: np.ndarray | float):
+    from math import lgamma
+
+    if isinstance(a, np.ndarray):
+        lg = np.vectorize(lgamma)
+        return lg(a) + lg(b) - lg(a + b)
+    return lgamma(a) + lgamma(b) - lgamma(a + b)
+
+
+def fit_failure_prior(counts: list[tuple[int, int]]) -> BetaPrior:
+    """Beta prior on failure probability from ``(attempts, failures)`` per operator.
+
+    Maximum marginal likelihood of the beta-binomial model over the grids above (ties go to
+    the weaker prior). With fewer than two operators that have attempts, Jeffreys' prior."""
+    data = [(n, f) for n, f in counts if n > 0]
+    if len(data) < 2:
+        return BetaPrior(*JEFFREYS, how="Jeffreys (fewer than two operators with attempts)")
+    n = np.array([d[0] for d in data], dtype=float)
+    f = np.array([d[1] for d in data], dtype=float)
+    best = None
+    for k in _STRENGTHS:
+        for m in _MEANS:
+            a, b = m * k, (1 - m) * k
+            ll = float(np.sum(_log_beta(f + a, n - f + b)) - len(data) * _log_beta(a, b))
+            key = (round(ll, 9), -k)
+            if best is None or key > best[0]:
+                best = (key, a, b)
+    _, a, b = best
+    return BetaPrior(a, b, how=f"empirical Bayes over {len(data)} operators (beta-binomial "
+                              "maximum marginal likelihood)")
+
+
+def beta_interval(a: float, b: float, level: float = 0.9) -> tuple[float, float]:
+    """Equal-tailed credible interval of Beta(a, b) (a, b > 0), to about 1e-3."""
+    grid = (np.arange(4000) + 0.5) / 4000
+    logpdf = (a - 1) * np.log(grid) + (b - 1) * np.log1p(-grid)
+    pdf = np.exp(logpdf - logpdf.max())
+    cdf = np.cumsum(pdf)
+    cdf /= cdf[-1]
+    lo = float(grid[np.searchsorted(cdf, (1 - level) / 2)])
+    hi = float(grid[min(np.searchsorted(cdf, 1 - (1 - level) / 2), len(grid) - 1)])
+    return round(lo, 3), round(hi, 3)
+
+
+def multinomial_ll(counts: list[int]) -> float:
+    """Maximized log-likelihood of category counts (0 log 0 = 0)."""
+    total = sum(counts)
+    return sum(c * math.log(c / total) for c in counts if c)
+
+
+@dataclass(frozen=True)
+class SplitTest:
+    """Separate modes (split) versus one mode with misread facts (merge)."""
+
+    ll_split: float
+    ll_merge: float
+    statistic: float  # 2 (ll_split - ll_merge)
+    split: bool
+
+    def describe(self) -> str:
+        verdict = "kept apart" if self.split else "merged"
+        return (f"likelihood-ratio 2*dLL = {self.statistic:.2f} "
+                f"({'>' if self.split else '<='} {CHI2_1_95:.2f}, chi-square(1) at 95%): {verdict}")
+
+
+def split_test(n_rare: int, n_common: int, n_total: int, reading_cost: float) -> SplitTest:
+    """Is a rare effect (``n_rare`` steps) a mode of its own beside a common one?
+
+    Split: the two modes with their own frequencies, the readings as reconstructed. Merge:
+    one mode with the pooled frequency; the rare steps' facts then take the common mode's
+    values, and ``reading_cost`` (<= 0) is the log-likelihood the readings lose by it (the
+    readings that become misreadings, priced by the predicate's misreading rate). The split
+    is kept only when the likelihood-ratio statistic exceeds the chi-square(1) 95% quantile;
+    otherwise the simpler model wins."""
+    rest = n_total - n_rare - n_common
+    ll_split = multinomial_ll([n_rare, n_common, rest])
+    ll_merge = multinomial_ll([n_rare + n_common, rest]) + reading_cost
+    stat = 2.0 * (ll_split - ll_merge)
+    return SplitTest(ll_split, ll_merge, stat, stat > CHI2_1_95)
+
+
+class MisreadRates:
+    """P(reading != truth | predicate, truth), Laplace-smoothed, from readings compared with
+    the reconstructed states: the price of declaring a reading a misreading."""
+
+    def __init__(self):
+        self.wrong: dict[tuple[str, bool], int] = {}
+        self.total: dict[tuple[str, bool], int] = {}
+
+    def add(self, pred: str, truth: bool, wrong: int, total: int) -> None:
+        key = (pred, truth)
+        self.wrong[key] = self.wrong.get(key, 0) + wrong
+        self.total[key] = self.total.get(key, 0) + total
+
+    def rate(self, pred: str, truth: bool) -> float:
+        key = (pred, truth)
+        return (self.wrong.get(key, 0) + 1) / (self.total.get(key, 0) + 2)
+
+    def log_p(self, pred: str, truth: bool, reading: int) -> float:
+        """log P(reading | truth) for a known reading (0 or 1)."""
+        r = self.rate(pred, truth)
+        return math.log(r if bool(reading) != truth else 1.0 - r)
+
+
+_KAPPAS = (0.0, 1.0, 2.0, 4.0, 8.0, 16.0, 32.0, 64.0, 128.0, 256.0, 1024.0)
+
+
+def fit_dirichlet_strength(counts: list[list[int]]) -> tuple[float, list[float]]:
+    """Pooled distribution and prior strength for a group of count vectors.
+
+    The centre is the pooled frequency; the strength maximizes the Dirichlet-multinomial
+    marginal likelihood of the group's vectors over a fixed grid (ties to the weaker prior;
+    0 means the vectors keep their own frequencies). A single vector is not pooled."""
+    from math import lgamma
+
+    total = [sum(col) for col in zip(*counts, strict=True)]
+    grand = sum(total)
+    if len(counts) < 2 or not grand:
+        return 0.0, [t / grand if grand else 0.0 for t in total]
+    center = [t / grand for t in total]
+    best = None
+    for kappa in _KAPPAS:
+        if kappa == 0.0:
+            # no pooling: each vector under its own uniform Dirichlet prior over the
+            # categories the group uses (a marginal likelihood too, so the comparison is fair)
+            used = [m > 0 for m in center]
+            k = sum(used)
+            ll = 0.0
+            for c in counts:
+                n = sum(x for x, u in zip(c, used, strict=True) if u)
+                ll += lgamma(k) - lgamma(n + k) + sum(
+                    lgamma(x + 1) for x, u in zip(c, used, strict=True) if u)
+        else:
+            ll = 0.0
+            for c in counts:
+                n = sum(c)
+                ll += lgamma(kappa) - lgamma(n + kappa)
+                for x, m in zip(c, center, strict=True):
+                    if m > 0:
+                        ll += lgamma(x + kappa * m) - lgamma(kappa * m)
+        key = (round(ll, 9), -kappa)
+        if best is None or key > best[0]:
+            best = (key, kappa)
+    return best[1], center
