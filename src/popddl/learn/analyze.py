@@ -256,6 +256,27 @@ def _p_positive(d, target) -> float | None:
     return None
 
 
+def _contradict(a: str, b: str) -> bool:
+    """Two state conditions (space-separated literals) with a literal and its negation."""
+    la, lb = set(_split_literals(a)), set(_split_literals(b))
+    return any(f"(not {x})" in lb for x in la) or any(f"(not {x})" in la for x in lb)
+
+
+def _split_literals(text: str) -> list[str]:
+    out, depth, cur = [], 0, ""
+    for ch in text:
+        if ch == "(":
+            depth += 1
+        if depth:
+            cur += ch
+        if ch == ")":
+            depth -= 1
+            if depth == 0:
+                out.append(cur)
+                cur = ""
+    return out
+
+
 def compare(learned: ast.Domain, reference: ast.Domain) -> dict:
     """The comparison as JSON-friendly data."""
     la = {a.name: a for a in learned.actions}
@@ -307,32 +328,48 @@ def compare(learned: ast.Domain, reference: ast.Domain) -> dict:
     lo = {o.name for o in learned.observables} - {"obs-nothing"}
     ro = {o.name for o in reference.observables} - {"obs-nothing"}
     lf, rf = _fluents(learned), _fluents(reference)
-    lrules = {}
-    for rule in learned.observations:
-        k = _rule_key(rule, set(la), lf)
-        if k:
-            lrules.setdefault(k[0], k[1])
-    rrules = {}
-    for rule in reference.observations:
-        k = _rule_key(rule, set(ra), rf)
-        if k:
-            rrules.setdefault(k[0], k[1])
+
+    def collect(domain, actions, fluents):
+        out: dict = {}
+        for rule in domain.observations:
+            k = _rule_key(rule, actions, fluents)
+            if k:
+                entries = out.setdefault(k[0][:3], {})
+                entries.setdefault(k[0][3], k[1])
+        return out
+
+    lrules = collect(learned, set(la), lf)
+    rrules = collect(reference, set(ra), rf)
     obs_rows = []
+
+    def cond_text(truth, extra):
+        base = None if truth is None else ("p" if truth else "not p")
+        if not extra:
+            return base
+        return ("" if base is None else base + " ") + extra
+
     for key in sorted(set(lrules) | set(rrules), key=str):
-        lp, rp_ = lrules.get(key), rrules.get(key)
-        err = abs(lp - rp_) if lp is not None and rp_ is not None else None
-        obs_rows.append(
-            {
-                "operator": key[0],
-                "observable": key[1],
-                "condition": (None if key[2] is None else ("p" if key[2] else "not p"))
-                if not key[3]
-                else (("" if key[2] is None else ("p" if key[2] else "not p") + " ") + key[3]),
-                "learned": None if lp is None else round(lp, 6),
-                "reference": None if rp_ is None else round(rp_, 6),
-                "error": None if err is None else round(err, 6),
-            }
-        )
+        le, re_ = lrules.get(key, {}), rrules.get(key, {})
+        if len(le) == 1 and len(re_) == 1 and not _contradict(next(iter(le)), next(iter(re_))):
+            # one rule on each side: the same rule, whatever literals the encodings add
+            pairs = [(next(iter(le)), next(iter(re_)))]
+        else:
+            pairs = [(x, x if x in re_ else None) for x in sorted(le)]
+            pairs += [(None, x) for x in sorted(re_) if x not in le]
+        for lx, rx in pairs:
+            lp = le.get(lx) if lx is not None else None
+            rp_ = re_.get(rx) if rx is not None else None
+            err = abs(lp - rp_) if lp is not None and rp_ is not None else None
+            obs_rows.append(
+                {
+                    "operator": key[0],
+                    "observable": key[1],
+                    "condition": cond_text(key[2], lx if lx is not None else rx),
+                    "learned": None if lp is None else round(lp, 6),
+                    "reference": None if rp_ is None else round(rp_, 6),
+                    "error": None if err is None else round(err, 6),
+                }
+            )
     errs = [r["error"] for r in obs_rows if r["error"] is not None]
     perrs = [r["probability_error"] for r in rows if r.get("probability_error") is not None]
     return {

@@ -98,6 +98,8 @@ class Revision(_Model):
     step: Optional[int] = None
     kind: str
     detail: str
+    # the steps ("episode:step") whose evidence caused a revision that is not about one step
+    steps: list[str] = Field(default_factory=list)
 
 
 class EpisodeTrajectory(_Model):

@@ -45,13 +45,8 @@ class BetaPrior:
                 "strength": round(self.a + self.b, 6), "how": self.how}
 
 
-def _log_beta(a: np.ndarray | float, b: np.ndarray | float):
-    from math import lgamma
-
-    if isinstance(a, np.ndarray):
-        lg = np.vectorize(lgamma)
-        return lg(a) + lg(b) - lg(a + b)
-    return lgamma(a) + lgamma(b) - lgamma(a + b)
+def _log_beta(a: float, b: float) -> float:
+    return math.lgamma(a) + math.lgamma(b) - math.lgamma(a + b)
 
 
 def fit_failure_prior(counts: list[tuple[int, int]]) -> BetaPrior:
@@ -62,13 +57,11 @@ def fit_failure_prior(counts: list[tuple[int, int]]) -> BetaPrior:
     data = [(n, f) for n, f in counts if n > 0]
     if len(data) < 2:
         return BetaPrior(*JEFFREYS, how="Jeffreys (fewer than two operators with attempts)")
-    n = np.array([d[0] for d in data], dtype=float)
-    f = np.array([d[1] for d in data], dtype=float)
     best = None
     for k in _STRENGTHS:
         for m in _MEANS:
-            a, b = m * k, (1 - m) * k
-            ll = float(np.sum(_log_beta(f + a, n - f + b)) - len(data) * _log_beta(a, b))
+            a, b = float(m) * k, (1 - float(m)) * k
+            ll = sum(_log_beta(f + a, n - f + b) for n, f in data) - len(data) * _log_beta(a, b)
             key = (round(ll, 9), -k)
             if best is None or key > best[0]:
                 best = (key, a, b)
@@ -130,22 +123,34 @@ class MisreadRates:
     """P(reading != truth | predicate, truth), Laplace-smoothed, from readings compared with
     the reconstructed states: the price of declaring a reading a misreading."""
 
-    def __init__(self):
-        self.wrong: dict[tuple[str, bool], int] = {}
-        self.total: dict[tuple[str, bool], int] = {}
+    def __init__(self, conditions: dict | None = None):
+        # predicate -> (condition predicate, positions): rates are also kept per value
+        self.conditions = dict(conditions or {})
+        self.wrong: dict[tuple, int] = {}
+        self.total: dict[tuple, int] = {}
 
-    def add(self, pred: str, truth: bool, wrong: int, total: int) -> None:
-        key = (pred, truth)
+    def add(self, pred: str, truth: bool, wrong: int, total: int, cond=None) -> None:
+        key = (pred, truth, cond)
         self.wrong[key] = self.wrong.get(key, 0) + wrong
         self.total[key] = self.total.get(key, 0) + total
 
-    def rate(self, pred: str, truth: bool) -> float:
-        key = (pred, truth)
+    def rate(self, pred: str, truth: bool, cond=None) -> float:
+        """Laplace-smoothed rate; for a condition value without readings, the pooled one."""
+        key = (pred, truth, cond)
+        if cond is not None and not self.total.get(key):
+            key = (pred, truth, None)
         return (self.wrong.get(key, 0) + 1) / (self.total.get(key, 0) + 2)
 
-    def log_p(self, pred: str, truth: bool, reading: int) -> float:
+    def table(self) -> dict:
+        """predicate -> ((P(1|false), P(0|true)), {cond: (P(1|false), P(0|true))}), cached."""
+        cache = getattr(self, "_table", None)
+        if cache is None:
+            cache = self._table = _RateTable(self)
+        return cache
+
+    def log_p(self, pred: str, truth: bool, reading: int, cond=None) -> float:
         """log P(reading | truth) for a known reading (0 or 1)."""
-        r = self.rate(pred, truth)
+        r = self.rate(pred, truth, cond)
         return math.log(r if bool(reading) != truth else 1.0 - r)
 
 
@@ -189,3 +194,18 @@ def fit_dirichlet_strength(counts: list[list[int]]) -> tuple[float, list[float]]
         if best is None or key > best[0]:
             best = (key, kappa)
     return best[1], center
+
+
+class _RateTable(dict):
+    def __init__(self, rates: MisreadRates):
+        super().__init__()
+        self.rates = rates
+
+    def __missing__(self, pred):
+        r = self.rates
+        value = (
+            (r.rate(pred, False), r.rate(pred, True)),
+            {c: (r.rate(pred, False, c), r.rate(pred, True, c)) for c in (False, True)},
+        )
+        self[pred] = value
+        return value

@@ -554,11 +554,11 @@ class OfflineBackend:
         # price the readings, and a segment takes the value its readings make likelier (one
         # sighting of a block in an open drawer outweighs later misses when a block is never
         # seen where it is not)
-        # (repeated until the rates no longer change, at most three more passes: each pass
-        # prices the readings better, as misreconstructions stop counting as misreadings)
+        # (repeated once more unless the rates did not change: the second pass prices the
+        # readings better, as misreconstructions stop counting as misreadings)
         seen_rates = None
-        for _ in range(3):
-            rates = _misread_rates(grounding, {t.name: t for t in episodes})
+        for _ in range(2):
+            rates = _evidence_rates(grounding, {t.name: t for t in episodes}, hidden_preds, concepts)
             if seen_rates is not None and (rates.wrong, rates.total) == seen_rates:
                 break
             seen_rates = (rates.wrong, rates.total)
@@ -606,9 +606,23 @@ class OfflineBackend:
         latest = np.array([p in hidden_preds for p, _ in arr.parsed], dtype=bool)
         err = None
         if rates is not None:
-            err = np.array(
-                [[rates.rate(p, False) for p, _ in arr.parsed], [rates.rate(p, True) for p, _ in arr.parsed]]
-            ).reshape(2, F)
+            table = rates.table()
+            base = np.array([table[p][0] for p, _ in arr.parsed]).T.reshape(2, F)
+            err = np.broadcast_to(base[:, None, :], (2, T + 1, F)).copy()
+            for j, (p, fargs) in enumerate(arr.parsed):
+                cond = rates.conditions.get(p)
+                if cond is None:
+                    continue
+                q, idx = cond
+                jc = arr.index.get(fact_key((q, tuple(fargs[i] for i in idx))))
+                if jc is None:
+                    continue
+                # the condition atom's reading at each row (a visible fact: drawer open)
+                c = R[:, jc]
+                _, by_c = table[p]
+                for row in (0, 1):
+                    err[row, :, j] = np.where(
+                        c < 0, base[row, j], np.where(c == 1, by_c[1][row], by_c[0][row]))
         initial, seen, eff = segment_values(R, can_change, reveal, latest, err)
         for t, j in zip(*np.nonzero(eff >= 0), strict=True):
             effects[int(t)][int(j)] = bool(eff[t, j])
@@ -720,7 +734,14 @@ class OfflineBackend:
                 pre = set(traj.states[t]) if traj else set()
                 eff = traj.effects[t] if traj else []
                 instances[s.operator].append((ep, s, pre, eff, traj, t))
-        rates = _misread_rates(grounding, trajs)
+        hidden = {
+            key.split("(", 1)[0]
+            for ep in grounding.episodes
+            for v in [ep.initial_visual] + [st.visual for st in ep.steps]
+            for key, val in (v or {}).items()
+            if val is None
+        }
+        rates = _evidence_rates(grounding, trajs, hidden, concepts)
         # one Beta prior on failure probability for every operator (empirical Bayes over
         # their attempts and failures): a rarely tried operator borrows strength
         scene = {
@@ -1039,21 +1060,36 @@ class OfflineBackend:
                 new_p = {_fmt_lifted(x) for x in pre}
                 old_c = {_fmt_constraint(c) for c in model.constraints}
                 new_c = {_fmt_constraint(c) for c in cons}
+                by_text = {_fmt_lifted(x): x for x in [*model.precondition, *pre]}
                 for what, items in (
                     ("dropped", sorted(old_p - new_p) + sorted(old_c - new_c)),
                     ("added", sorted(new_p - old_p) + sorted(new_c - old_c)),
                 ):
                     for item in items:
+                        lit = by_text.get(item)
+                        causes = []
+                        if lit is not None:
+                            # the successful steps whose replayed pre-state changed on it
+                            for ep, s, state, _e, _n, t in _support(inst):
+                                fact = fact_key(_ground_literal(lit, s.args))
+                                old_traj = trajs.get(ep.name)
+                                before = old_traj is not None and (fact in old_traj.states[t])
+                                if (fact in state) != before:
+                                    causes.append(f"{ep.name}:{s.index}")
                         revisions.append(
                             Revision(
                                 stage="review",
                                 kind="precondition revised",
-                                detail=f"{model.name}: {what} {item} (replayed pre-states)",
+                                detail=f"{model.name}: {what} {item} (replayed pre-states"
+                                + (f" of {len(causes)} step(s))" if causes else ")"),
+                                steps=causes,
                             )
                         )
             new_model = model.model_copy(update={"precondition": pre, "constraints": cons})
             for ep, s, state, _eff, _, _ in inst:
                 checked += 1
+                if s.failed and any(not x[1].failed for x in inst):
+                    continue  # a failed attempt outside the precondition explains itself
                 bad = [
                     _fmt_lifted(lit)
                     for lit in pre
@@ -1182,7 +1218,9 @@ class OfflineBackend:
         # leaves the drawer closed, and the rule for a look into an open drawer says nothing
         # about a closed one)
         conditions, tests = ({}, {}) if raw_truth else _condition_templates(
-            grounding, review, hidden, models, concepts
+            itertools.islice(_replayed(grounding, review), RATE_SAMPLE), hidden,
+            lambda ep, t: t == 0 or models[ep.steps[t - 1].operator].kind == "manipulation",
+            concepts,
         )
         samples = _observation_samples(
             grounding, review, hidden, raw_truth, None if raw_truth else contexts, conditions
@@ -1492,14 +1530,22 @@ def _perception_intents(grounding, review, options, suspect) -> dict[str, tuple[
     return out
 
 
+# a segment's readings decide its value only with a likelihood ratio of at least 3 (log 3:
+# "positive" evidence); below it they are no evidence, and the fact keeps its neighbours'
+# value (a block in a closed drawer, reported absent whatever the truth, stays unknown)
+EVIDENCE = math.log(3.0)
+
+
 def segment_values(R, can_change, reveal, latest, rates=None):
     """Forward-backward values of every fact of an episode at once.
 
     ``R`` int8 (T+1, F) readings (-1 unknown); ``can_change`` bool (T, F): step t may change
     fact f; ``reveal`` bool (T, F): step t is a look touching f; ``latest`` bool (F,): vote
-    by the latest reading. ``rates`` float (2, F), when given, are each fact's misreading
-    rates (row 1: P(read 0 | true), row 0: P(read 1 | false)): a segment without a look
-    then takes the maximum-likelihood value of its readings (a tie is no evidence).
+    by the latest reading. ``rates`` float (2, F) or (2, T+1, F), when given, are each
+    fact's (each reading's) misreading rates ([1]: P(read 0 | true), [0]: P(read 1 |
+    false)): a segment without a look then takes the maximum-likelihood value of its
+    readings, when its likelihood ratio is at least 3 (``EVIDENCE``); weaker evidence is
+    none, so uninformative readings leave a fact unknown.
     Returns the initial values, which facts had any evidence, and the effects int8 (T, F)
     (-1 none, else the new value). :func:`segment_values_naive` is the per-fact twin the
     tests compare against.
@@ -1530,12 +1576,16 @@ def segment_values(R, can_change, reveal, latest, rates=None):
     majority = np.where(2 * o > c, 1, np.where(2 * o < c, 0, -1))
     val = np.where(c == 0, -1, np.where(latest[None, :], lst, majority))
     if rates is not None:
-        e0, e1 = np.log(rates[0])[None, :], np.log(rates[1])[None, :]
-        n0, n1 = np.log1p(-rates[0])[None, :], np.log1p(-rates[1])[None, :]
-        ll1 = o * n1 + (c - o) * e1
-        ll0 = o * e0 + (c - o) * n0
-        ml = np.where(ll1 > ll0 + 1e-9, 1, np.where(ll0 > ll1 + 1e-9, 0, -1))
-        val = np.where(use == 1, val, np.where(c == 0, -1, ml))
+        r = rates if rates.ndim == 3 else np.broadcast_to(rates[:, None, :], (2, S, F))
+        one = R == 1
+        l1 = np.where(known, np.where(one, np.log1p(-r[1]), np.log(r[1])), 0.0)
+        l0 = np.where(known, np.where(one, np.log(r[0]), np.log1p(-r[0])), 0.0)
+        ll1 = np.zeros((S, F))
+        ll0 = np.zeros((S, F))
+        np.add.at(ll1, (seg, cc), l1)
+        np.add.at(ll0, (seg, cc), l0)
+        ml = np.where(ll1 > ll0 + EVIDENCE, 1, np.where(ll0 > ll1 + EVIDENCE, 0, -1))
+        val = np.where(use == 1, val, np.where(cnt[0] == 0, -1, ml))
     first_idx = np.argmax(val >= 0, axis=0)
     seen = (val >= 0).any(axis=0)
     first = val[first_idx, cols]
@@ -1566,7 +1616,11 @@ def segment_values_naive(R, can_change, reveal, latest, rates=None):
             revealed = [int(col[t]) for t in range(max(a, 1), b) if reveal[t - 1, j] and col[t] >= 0]
             pool = revealed or [int(v) for v in col[a:b] if v >= 0]
             if rates is not None and not revealed:
-                values.append(_ml_vote(pool, float(rates[0, j]), float(rates[1, j])))
+                r = rates if rates.ndim == 3 else np.broadcast_to(rates[:, None, :], (2, S, F))
+                rows = [t for t in range(a, b) if col[t] >= 0]
+                values.append(_ml_vote([int(col[t]) for t in rows],
+                                       [float(r[0, t, j]) for t in rows],
+                                       [float(r[1, t, j]) for t in rows]))
             else:
                 values.append(_vote(pool, latest=bool(latest[j])))
         first = next((v for v in values if v is not None), None)
@@ -1603,16 +1657,16 @@ def _vote(pool: list[int], latest: bool) -> bool | None:
     return 2 * ones > len(pool)
 
 
-def _ml_vote(pool: list[int], e0: float, e1: float) -> bool | None:
-    """The value under which the readings are likelier (misreading rates ``e0`` of a false
-    fact, ``e1`` of a true one); None for no readings or a tie."""
+def _ml_vote(pool: list[int], e0: list[float], e1: list[float]) -> bool | None:
+    """The value under which the readings are likelier (per reading: misreading rates
+    ``e0`` of a false fact, ``e1`` of a true one); None for no readings or a tie."""
     if not pool:
         return None
-    ones = sum(pool)
-    zeros = len(pool) - ones
-    ll1 = ones * math.log1p(-e1) + zeros * math.log(e1)
-    ll0 = ones * math.log(e0) + zeros * math.log1p(-e0)
-    if abs(ll1 - ll0) <= 1e-9:
+    ll1 = ll0 = 0.0
+    for v, a, b in zip(pool, e0, e1, strict=True):
+        ll1 += math.log1p(-b) if v else math.log(b)
+        ll0 += math.log(a) if v else math.log1p(-a)
+    if ll1 <= ll0 + EVIDENCE and ll0 <= ll1 + EVIDENCE:
         return None
     return ll1 > ll0
 
@@ -1756,10 +1810,33 @@ def _ground_key(lit, args) -> str:
     return fact_key((lit[0], tuple(args[int(a[4:])] if a.startswith("?arg") else a for a in lit[1])))
 
 
-def _misread_rates(grounding: Grounding, trajs) -> MisreadRates:
+def _evidence_rates(grounding: Grounding, trajs, hidden, concepts) -> MisreadRates:
+    """Misreading rates, split for each sometimes-unknown predicate by the condition atom
+    that changes its readings most (chosen by the test of :func:`_condition_templates`)."""
+    sample = _rate_sample(grounding, trajs)
+    conditions, _tests = _condition_templates(
+        [(ep, trajs[ep.name], _arrays(ep)) for ep in sample.episodes],
+        hidden, lambda ep, t: t == 0 or ep.steps[t - 1].kind == "manipulation", concepts,
+    )
+    return _misread_rates(sample, trajs, conditions)
+
+
+# rates and condition choices rest on at most this many episodes (the first ones, in dataset
+# order): a few thousand readings settle them, and larger datasets then cost nothing more
+RATE_SAMPLE = 1000
+
+
+def _rate_sample(grounding: Grounding, trajs) -> Grounding:
+    eps = [ep for ep in grounding.episodes if ep.name in trajs][:RATE_SAMPLE]
+    return Grounding.model_construct(episodes=eps)
+
+
+def _misread_rates(grounding: Grounding, trajs, conditions=None) -> MisreadRates:
     """Per predicate and truth value: known readings, and those that contradict the
-    reconstructed state (the price of calling a reading a misreading)."""
-    rates = MisreadRates()
+    reconstructed state (the price of calling a reading a misreading). ``conditions``
+    (predicate -> (q, positions)) adds rates split by the condition atom's reading at the
+    same step (a block in a closed drawer is misread far more often than in an open one)."""
+    rates = MisreadRates(conditions or {})
     wrong: Counter = Counter()
     total: Counter = Counter()
     for ep in grounding.episodes:
@@ -1776,12 +1853,26 @@ def _misread_rates(grounding: Grounding, trajs) -> MisreadRates:
             side = known & (truth == v)
             n_side = side.sum(axis=0)
             n_bad = (bad & side).sum(axis=0)
-            for j, (p, _) in enumerate(arr.parsed):
-                if n_side[j]:
-                    total[p, v] += int(n_side[j])
-                    wrong[p, v] += int(n_bad[j])
-    for (p, v), n in total.items():
-        rates.add(p, v, wrong[p, v], n)
+            for j, (p, fargs) in enumerate(arr.parsed):
+                if not n_side[j]:
+                    continue
+                total[p, v, None] += int(n_side[j])
+                wrong[p, v, None] += int(n_bad[j])
+                cond = rates.conditions.get(p)
+                if cond is None:
+                    continue
+                q, idx = cond
+                jc = arr.index.get(fact_key((q, tuple(fargs[i] for i in idx))))
+                if jc is None:
+                    continue
+                c = arr.readings[:, jc]
+                for cv in (0, 1):
+                    m = side[:, j] & (c == cv)
+                    if m.any():
+                        total[p, v, bool(cv)] += int(m.sum())
+                        wrong[p, v, bool(cv)] += int((bad[:, j] & m).sum())
+    for (p, v, c), n in total.items():
+        rates.add(p, v, wrong[p, v, c], n, c)
     return rates
 
 
@@ -1905,12 +1996,17 @@ def _reading_cost(x, key, mode, rates: MisreadRates, cache) -> float:
         j = arr.index.get(fact)
         if j is None:
             continue
-        pred = parse_fact(fact)[0]
+        pred, fargs = parse_fact(fact)
+        jc = None
+        if pred in rates.conditions:
+            q, idx = rates.conditions[pred]
+            jc = arr.index.get(fact_key((q, tuple(fargs[i] for i in idx))))
         end = next((tt for tt in nxt.get(fact, ()) if tt > t), T)
         for row in range(t + 1, end + 1):
             r = int(arr.readings[row, j])
             if r >= 0:
-                cost += rates.log_p(pred, new, r) - rates.log_p(pred, not new, r)
+                c = None if jc is None or arr.readings[row, jc] < 0 else bool(arr.readings[row, jc])
+                cost += rates.log_p(pred, new, r, c) - rates.log_p(pred, not new, r, c)
     return cost
 
 
@@ -1942,16 +2038,16 @@ def _posterior_probabilities(counts: list[int], success: list[bool], prior) -> l
 _CHI2_95 = {1: 3.841459, 2: 5.991465, 3: 7.814728, 4: 9.487729}
 
 
-def _condition_templates(grounding, review, hidden, models, concepts):
+def _condition_templates(replayed, hidden, passive, concepts):
     """Per hidden predicate, the condition atom (another predicate over the fact's own
     arguments, e.g. ``open`` of the drawer for ``in(block, drawer)``) whose value changes
     the passive readings' distribution most, if the change is significant.
 
-    Samples: every passive reading (the initial scene and after manipulation steps) against
-    the replayed state, as (truth, condition value) -> (reported true, reported false,
-    unreported). For each candidate the likelihood-ratio statistic of the split
-    multinomials against the pooled ones is compared with the chi-square quantile at 95%
-    (two degrees of freedom per truth value with samples on both sides of the condition).
+    Samples: every passive report (the initial scene and after manipulation steps) against
+    the replayed state, as (truth, condition value) -> (reported true, reported false).
+    For each candidate the likelihood-ratio statistic of the split binomials against the
+    pooled ones is compared with the chi-square quantile at 95% (one degree of freedom per
+    truth value with reports on both sides of the condition).
     Returns ``({predicate: (q, positions)}, {predicate: figures for the report})``."""
     arity = {p.name: len(p.param_types) for p in concepts.predicates}
     cands: dict[str, list[tuple[str, tuple[int, ...]]]] = {}
@@ -1964,20 +2060,26 @@ def _condition_templates(grounding, review, hidden, models, concepts):
             for idx in itertools.permutations(range(k), n)
         ]
     counts: dict = defaultdict(lambda: np.zeros((2, 2, 3), dtype=np.int64))
-    for ep, traj, arr in _replayed(grounding, review):
-        for t in range(len(ep.steps) + 1):
-            if t and models[ep.steps[t - 1].operator].kind != "manipulation":
+    for ep, traj, arr in replayed:
+        cols = [j for j, (p, _) in enumerate(arr.parsed) if p in hidden]
+        if not cols:
+            continue
+        truth = _truth(arr, traj)
+        R = arr.readings
+        rows = np.array([passive(ep, t) for t in range(R.shape[0])], dtype=bool)
+        for j in cols:
+            p, fargs = arr.parsed[j]
+            # only reports are compared: when a report is missing depends on when the
+            # perceiver is asked (the initial overview, say), not on the state
+            use = rows & (R[:, j] >= 0)
+            if not use.any():
                 continue
-            state = set(traj.states[t])
-            for j, (p, fargs) in enumerate(arr.parsed):
-                if p not in hidden:
-                    continue
-                r = int(arr.readings[t, j])
-                truth = int(arr.facts[j] in state)
-                col = 2 if r < 0 else (0 if r == 1 else 1)
-                for q, idx in cands[p]:
-                    c = int(fact_key((q, tuple(fargs[i] for i in idx))) in state)
-                    counts[p, q, idx][truth, c, col] += 1
+            tr = truth[use, j].astype(np.int64)
+            col = (R[use, j] == 0).astype(np.int64)  # 0: reported true, 1: reported false
+            for q, idx in cands[p]:
+                jc = arr.index.get(fact_key((q, tuple(fargs[i] for i in idx))))
+                c = truth[use, jc].astype(np.int64) if jc is not None else np.zeros_like(tr)
+                np.add.at(counts[p, q, idx], (tr, c, col), 1)
     from popddl.learn.evidence import multinomial_ll
 
     chosen, tests = {}, {}
@@ -1989,9 +2091,9 @@ def _condition_templates(grounding, review, hidden, models, concepts):
                 continue
             stat, df = 0.0, 0
             for truth in (0, 1):
-                split = [list(map(int, m[truth, c])) for c in (0, 1)]
+                split = [list(map(int, m[truth, c, :2])) for c in (0, 1)]
                 if sum(split[0]) and sum(split[1]):
-                    df += 2
+                    df += 1
                     stat += 2.0 * (multinomial_ll(split[0]) + multinomial_ll(split[1])
                                    - multinomial_ll([a + b for a, b in zip(*split, strict=True)]))
             if not df:
