@@ -152,7 +152,7 @@ def test_extend_updates_known_operators_and_learns_new_ones(small_dataset, tmp_p
         sc.step("close the yellow drawer on the left", {"open(yellow_drawer)": 0}, duration=18)
         sc.write(more)
     # the source run's operators picked the block 4 times in 7 attempts
-    res = learn(more, tmp_path / "extended", extend=base)
+    res = learn(more, tmp_path / "extended", LearnOptions(estimate="frequency"), extend=base)
     ops = {o["name"]: o for o in res.report["operators"]}
     assert ops["pick_up_object_in_object_on_left"]["instances"] == 9
     assert ops["pick_up_object_in_object_on_left"]["success_probability"] == pytest.approx(6 / 9, abs=1e-6)
@@ -214,7 +214,8 @@ def test_extend_refuses_to_write_into_the_source_run(small_dataset, tmp_path):
 
 
 def test_text_only_annotations_give_a_skeleton_with_the_authors_rewards(tmp_path):
-    res = learn(AUTHORS, tmp_path / "run")
+    # the paper's empirical frequencies reproduce the authors' numbers exactly
+    res = learn(AUTHORS, tmp_path / "run", LearnOptions(estimate="frequency"))
     assert set(res.report["stages_not_run"]) == {"reconstruction", "review", "observability", "observation"}
     assert all("no scene data" in why for why in res.report["stages_not_run"].values())
     mine = parse_file(res.domain_path).domains[0]

@@ -184,9 +184,16 @@ def test_operator_preconditions_constraints_modes_and_reward(small_dataset):
     assert ("cup", "in_front_of", "?arg0") in c
     assert opener.reward == -25.0
     pick = op(o, "pick_up_object_in_object_on_left")
-    # 4 successes, 3 failed attempts (none, one, two, none): two modes
+    # 4 successes, 3 failed attempts (none, one, two, none): two modes; the paper's
+    # empirical frequencies on request, posterior means under the fitted prior by default
+    freq = op(run_stages(small_dataset, LearnOptions(estimate="frequency"))["operators"],
+              "pick_up_object_in_object_on_left")
+    assert {m.label: (m.probability, m.count) for m in freq.modes} == {
+        "success_0": (0.571429, 4), "fail_0": (0.428571, 3)}
+    prior = o.prior
+    expected = round((3 + prior["a"]) / (7 + prior["a"] + prior["b"]), 6)
     modes = {m.label: (m.probability, m.count) for m in pick.modes}
-    assert modes == {"success_0": (0.571429, 4), "fail_0": (0.428571, 3)}
+    assert modes["fail_0"] == (pytest.approx(expected, abs=2e-6), 3)
     assert sum(m.probability for m in pick.modes) == pytest.approx(1.0, abs=1e-9)
     success = next(m for m in pick.modes if m.success)
     assert {(x.predicate, tuple(x.args), x.value) for x in success.effect} == {
@@ -209,7 +216,10 @@ def test_a_rare_misreading_is_merged_into_the_frequent_mode(tmp_path):
         sc.write(tmp_path)
     o = run_stages(tmp_path)["operators"]
     place = op(o, "place_object_on_top_of_object_on_left")
-    assert len(place.modes) == 1
+    # one success mode (the glitch is no mode of its own), and the posterior's failure mode
+    # for a placement never seen failing
+    assert [m.label for m in place.modes] == ["success_0", "fail_0"]
+    assert [m.count for m in place.modes] == [4, 0] and 0 < place.modes[1].probability < 0.1
     assert any(x.kind == "effect revised" for x in o.revisions)
 
 
@@ -266,20 +276,24 @@ def test_passive_and_initial_observation_rules(tmp_path):
     _hidden_world(tmp_path, mixed=True)
     rules = {r.name: r for r in run_stages(tmp_path)["observation"].rules}
     # after opening the drawer its content is seen exactly
-    true = rules["passive_open_object_on_left_in_true"]
+    # (the rules are split by the condition the data single out: whether the drawer is open)
+    true = rules["passive_open_object_on_left_in_open_true"]
     assert true.p_positive == 1.0 and true.pattern == ["?obs0", "?arg0"]
     assert true.samples == 2
-    assert rules["passive_open_object_on_left_in_false"].p_positive == 0.0
-    assert {(x.predicate, tuple(x.args)) for x in true.context} >= {("open", ("?arg0",))}
+    assert rules["passive_open_object_on_left_in_open_false"].p_positive == 0.0
+    cond = {(x.predicate, tuple(x.args), x.value) for x in [*true.context, *true.condition]}
+    assert ("open", ("?arg0",), True) in cond
     # before any action the closed drawer's content is unknown: no initial rule
     obs = run_stages(tmp_path)["observation"]
     assert "init_init_in_true" not in rules
     assert any(s.startswith("init/in") for s in obs.skipped)
     # after placing the cup, the closed drawer is reported empty whatever the truth: the
     # reading says nothing, Z(obs+ | in) = Z(obs+ | not in) = 0
-    place = rules["passive_place_object_on_top_of_object_on_left_in_true"]
+    place = rules["passive_place_object_on_top_of_object_on_left_in_not_open_true"]
     assert place.p_positive == 0.0
-    assert rules["passive_place_object_on_top_of_object_on_left_in_false"].p_positive == 0.0
+    assert rules["passive_place_object_on_top_of_object_on_left_in_not_open_false"].p_positive == 0.0
+    # no rule claims what a placement shows of an open drawer: no such sample
+    assert "place_object_on_top_of_object_on_left/in_open: no samples" in obs.skipped
 
 
 def test_active_rule_for_the_perception_intent(tmp_path):
@@ -362,10 +376,16 @@ def test_an_unknown_reading_is_the_rules_unreported_branch(tmp_path):
         sc.write(tmp_path)
     out = run_stages(tmp_path, LearnOptions(known_fraction=0.7))
     rules = {r.name: r for r in out["observation"].rules}
-    true = rules["passive_place_object_on_top_of_object_on_left_in_true"]
-    assert (true.p_positive, true.p_unreported, true.samples) == (0.0, 0.5, 2)
-    false = rules["passive_place_object_on_top_of_object_on_left_in_false"]
-    assert (false.p_positive, false.p_unreported) == (0.0, 0.0)
+    true = rules["passive_place_object_on_top_of_object_on_left_in_not_open_true"]
+    false = rules["passive_place_object_on_top_of_object_on_left_in_not_open_false"]
+    # the closed drawer is reported absent (or not at all) whatever the truth: the test of
+    # truth dependence finds no difference, so both rules get the pooled counts (one
+    # unreported sample in four) and the reading is no evidence either way
+    assert (true.p_positive, true.samples) == (0.0, 4)
+    assert (false.p_positive, false.p_unreported, false.samples) == (0.0, true.p_unreported, 4)
+    assert 0 < true.p_unreported <= 0.25
+    assert any("place_object_on_top_of_object_on_left/in_not_open" in r
+               for r in out["observation"].conditions["uninformative"]["rules"])
     from popddl.lang import check, write
     from popddl.learn.emit import build_domain
 
@@ -373,7 +393,7 @@ def test_an_unknown_reading_is_the_rules_unreported_branch(tmp_path):
         "t", out["concepts"], out["review"].operators, out["observability"].observables, out["observation"]
     )
     assert not [d for d in check(domain) if d.is_error]
-    assert "0.5 (and)" in write(domain)
+    assert f"{true.p_unreported:g} (and)" in write(domain)
 
 
 @pytest.mark.parametrize("category", ["object", "movable_item", "last_action_marker"])

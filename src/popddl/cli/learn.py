@@ -88,10 +88,31 @@ def learn(dataset_dir, out, backend, from_stage, extend, encoding, open_pass, no
         click.echo(f"  {name:<15} not run: {why}")
     if report["observables"]:
         click.echo("partially observable: " + ", ".join(report["observables"]))
+    _print_support(report.get("support"))
     click.echo(f"revisions: {c['revisions']}, unresolved: {c['unresolved']} (see report.json)")
     warnings = [d for d in report["check"] if d["severity"] == "warning"]
     click.echo(f"popddl check: no errors, {len(warnings)} warning(s)")
     click.echo(f"wrote {result.run_dir / 'domain.pddl'} and {result.run_dir / 'report.json'}")
+
+
+def _print_support(support) -> None:
+    """Per operator and observation rule: the steps it rests on and what stays uncertain."""
+    if not support or not support["operators"]:
+        return
+    click.echo("support (steps; P(success) with 90% interval; uncertain parts):")
+    for o in support["operators"]:
+        succ = sum(m["probability"] for m in o["modes"] if m["label"].startswith("success"))
+        lo = sum(m["interval90"][0] for m in o["modes"] if m["label"].startswith("success"))
+        hi = min(1.0, sum(m["interval90"][1] for m in o["modes"] if m["label"].startswith("success")))
+        flag = "; ".join(o["uncertain"]) or "-"
+        click.echo(f"  {o['name']:<50} {o['steps']:>4} steps  P(success) {succ:.2f} "
+                   f"[{lo:.2f}, {hi:.2f}]  {flag}")
+    for r in support["observation_rules"]:
+        flag = "; ".join(r["uncertain"]) or "-"
+        click.echo(f"  {r['name']:<50} {r['samples']:>4} samples  Z(obs+) {r['p_positive']:.2f} "
+                   f"[{r['interval90'][0]:.2f}, {r['interval90'][1]:.2f}]  {flag}")
+    click.echo(f"uncertain parts: {support['uncertain_count']}; rules not learned: "
+               f"{len(support['rules_not_learned'])} (see report.json 'support')")
 
 
 @click.command("analyze")

@@ -116,6 +116,9 @@ class EpisodeTrajectory(_Model):
 class Reconstruction(_Model):
     episodes: list[EpisodeTrajectory]
     revisions: list[Revision] = Field(default_factory=list)
+    # predicate -> [condition predicate, argument positions]: the readings' misreading rates
+    # are split by this atom (chosen by a likelihood-ratio test; see docs/learning.md)
+    conditions: dict[str, list] = Field(default_factory=dict)
 
 
 # ---------------------------------------------------------------------------------------

@@ -120,8 +120,8 @@ def split_test(n_rare: int, n_common: int, n_total: int, reading_cost: float) ->
 
 
 class MisreadRates:
-    """P(reading != truth | predicate, truth), Laplace-smoothed, from readings compared with
-    the reconstructed states: the price of declaring a reading a misreading."""
+    """P(reading != truth | predicate, truth), smoothed, from readings compared with the
+    reconstructed states: the price of declaring a reading a misreading."""
 
     def __init__(self, conditions: dict | None = None):
         # predicate -> (condition predicate, positions): rates are also kept per value
@@ -133,13 +133,29 @@ class MisreadRates:
         key = (pred, truth, cond)
         self.wrong[key] = self.wrong.get(key, 0) + wrong
         self.total[key] = self.total.get(key, 0) + total
+        self._overall = None
+        self._table = None
 
     def rate(self, pred: str, truth: bool, cond=None) -> float:
-        """Laplace-smoothed rate; for a condition value without readings, the pooled one."""
+        """The rate shrunk towards the overall misreading rate of every reading (two
+        pseudo-readings of it; itself Laplace-smoothed), so a truth value never read keeps
+        the perceiver's usual accuracy instead of an uninformative 1/2; for a condition
+        value without readings, the predicate's pooled rate."""
         key = (pred, truth, cond)
         if cond is not None and not self.total.get(key):
             key = (pred, truth, None)
-        return (self.wrong.get(key, 0) + 1) / (self.total.get(key, 0) + 2)
+        base = self.overall()
+        return (self.wrong.get(key, 0) + 2 * base) / (self.total.get(key, 0) + 2)
+
+    def overall(self) -> float:
+        cached = getattr(self, "_overall", None)
+        if cached is not None:
+            return cached
+        plain = [k for k in self.total if k[2] is None]
+        w = sum(self.wrong.get(k, 0) for k in plain)
+        n = sum(self.total[k] for k in plain)
+        self._overall = (w + 1) / (n + 2)
+        return self._overall
 
     def table(self) -> dict:
         """predicate -> ((P(1|false), P(0|true)), {cond: (P(1|false), P(0|true))}), cached."""

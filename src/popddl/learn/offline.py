@@ -550,29 +550,37 @@ class OfflineBackend:
             traj, revs = self._reconstruct(ep, hidden_preds)
             episodes.append(traj)
             revisions += revs
-        # second pass: each predicate's misreading rates against the first reconstruction
-        # price the readings, and a segment takes the value its readings make likelier (one
-        # sighting of a block in an open drawer outweighs later misses when a block is never
-        # seen where it is not)
-        # (repeated once more unless the rates did not change: the second pass prices the
-        # readings better, as misreconstructions stop counting as misreadings)
-        seen_rates = None
-        for _ in range(2):
-            rates = _evidence_rates(grounding, {t.name: t for t in episodes}, hidden_preds, concepts)
-            if seen_rates is not None and (rates.wrong, rates.total) == seen_rates:
+        # then each predicate's misreading rates against the reconstruction price the
+        # readings, and a segment takes the value its readings make likelier (one sighting
+        # of a block in an open drawer outweighs later misses when a block is never seen
+        # where it is not). The rates are re-estimated on the first RATE_SAMPLE episodes
+        # until they settle (at most EM_PASSES times: the first reconstruction's errors
+        # bias them), then every episode is reconstructed once more with them.
+        by_name = {t.name: t for t in episodes}
+        sample = [ep for ep in grounding.episodes if ep.name in by_name][:RATE_SAMPLE]
+        rates = _evidence_rates(grounding, by_name, hidden_preds, concepts)
+        for _ in range(EM_PASSES - 1):
+            redo = {ep.name: self._reconstruct(ep, hidden_preds, rates)[0] for ep in sample}
+            new = _evidence_rates(grounding, redo, hidden_preds, concepts)
+            settled = (new.wrong, new.total) == (rates.wrong, rates.total)
+            rates = new
+            if settled:
                 break
-            seen_rates = (rates.wrong, rates.total)
-            episodes, revisions = [], []
-            for ep in grounding.episodes:
-                if ep.initial_visual is None and all(st.visual is None for st in ep.steps):
-                    revisions.append(Revision(
-                        stage="reconstruction", episode=ep.name, kind="not reconstructed",
-                        detail="no scene data: the episode counts for operator rewards only"))
-                    continue
-                traj, revs = self._reconstruct(ep, hidden_preds, rates)
-                episodes.append(traj)
-                revisions += revs
-        return Reconstruction(episodes=episodes, revisions=revisions)
+        episodes, revisions = [], []
+        for ep in grounding.episodes:
+            if ep.initial_visual is None and all(st.visual is None for st in ep.steps):
+                revisions.append(Revision(
+                    stage="reconstruction", episode=ep.name, kind="not reconstructed",
+                    detail="no scene data: the episode counts for operator rewards only"))
+                continue
+            traj, revs = self._reconstruct(ep, hidden_preds, rates)
+            episodes.append(traj)
+            revisions += revs
+        return Reconstruction(
+            episodes=episodes,
+            revisions=revisions,
+            conditions={p: [q, list(idx)] for p, (q, idx) in rates.conditions.items()},
+        )
 
     def _reconstruct(
         self, ep: EpisodeGrounding, hidden_preds: set[str] = frozenset(), rates=None
@@ -734,14 +742,10 @@ class OfflineBackend:
                 pre = set(traj.states[t]) if traj else set()
                 eff = traj.effects[t] if traj else []
                 instances[s.operator].append((ep, s, pre, eff, traj, t))
-        hidden = {
-            key.split("(", 1)[0]
-            for ep in grounding.episodes
-            for v in [ep.initial_visual] + [st.visual for st in ep.steps]
-            for key, val in (v or {}).items()
-            if val is None
+        conditions = {
+            p: (q, tuple(idx)) for p, (q, idx) in (reconstruction.conditions if reconstruction else {}).items()
         }
-        rates = _evidence_rates(grounding, trajs, hidden, concepts)
+        rates = _misread_rates(_rate_sample(grounding, trajs), trajs, conditions)
         # one Beta prior on failure probability for every operator (empirical Bayes over
         # their attempts and failures): a rarely tried operator borrows strength
         scene = {
@@ -812,7 +816,7 @@ class OfflineBackend:
             for k, p in zip(mode_keys, probs, strict=True)
         ]
         step_modes = []
-        for (ep, s, *_), k, t in zip(inst, keyed, target, strict=True):
+        for (ep, s, *_), t in zip(inst, target, strict=True):
             step_modes.append(
                 StepMode(episode=ep.name, step=s.index, operator=spec.name, mode=labels[t])
             )
@@ -1236,6 +1240,7 @@ class OfflineBackend:
         rules: list[ObservationRuleSpec] = []
         skipped: list[str] = []
         raw: dict = {}
+        uninformative: list[str] = []
         ops = [None, *sorted(models)]
         for op in ops:
             for p in sorted(hidden):
@@ -1306,6 +1311,8 @@ class OfflineBackend:
                                 "claim evidence the data cannot support"
                             )
                         continue
+                    if kind != "active" and not as_passive:
+                        vby = _truth_dependence(vby, f"{label}/{p}{suffix}", uninformative)
                     self._emit_rules(rules, skipped, kind, label, op, p, pattern, var_types,
                                      context, cond, suffix, vby, as_passive, pooled,
                                      kind != "active" and p not in noisy and not raw_truth,
@@ -1313,6 +1320,8 @@ class OfflineBackend:
         pooling = {}
         if not raw_truth and not options.no_active_obs:
             rules, pooling = _shrink_rules(rules, raw)
+        if uninformative:
+            tests = {**tests, "uninformative": {"rules": uninformative}}
         return ObservationModel(
             rules=rules, skipped=skipped, conditions=tests, pooling=pooling
         )
@@ -1580,10 +1589,9 @@ def segment_values(R, can_change, reveal, latest, rates=None):
         one = R == 1
         l1 = np.where(known, np.where(one, np.log1p(-r[1]), np.log(r[1])), 0.0)
         l0 = np.where(known, np.where(one, np.log(r[0]), np.log1p(-r[0])), 0.0)
-        ll1 = np.zeros((S, F))
-        ll0 = np.zeros((S, F))
-        np.add.at(ll1, (seg, cc), l1)
-        np.add.at(ll0, (seg, cc), l0)
+        flat = (seg * F + cc).ravel()
+        ll1 = np.bincount(flat, weights=l1.ravel(), minlength=S * F).reshape(S, F)
+        ll0 = np.bincount(flat, weights=l0.ravel(), minlength=S * F).reshape(S, F)
         ml = np.where(ll1 > ll0 + EVIDENCE, 1, np.where(ll0 > ll1 + EVIDENCE, 0, -1))
         val = np.where(use == 1, val, np.where(cnt[0] == 0, -1, ml))
     first_idx = np.argmax(val >= 0, axis=0)
@@ -1823,7 +1831,8 @@ def _evidence_rates(grounding: Grounding, trajs, hidden, concepts) -> MisreadRat
 
 # rates and condition choices rest on at most this many episodes (the first ones, in dataset
 # order): a few thousand readings settle them, and larger datasets then cost nothing more
-RATE_SAMPLE = 1000
+RATE_SAMPLE = 300
+EM_PASSES = 4
 
 
 def _rate_sample(grounding: Grounding, trajs) -> Grounding:
@@ -1839,6 +1848,15 @@ def _misread_rates(grounding: Grounding, trajs, conditions=None) -> MisreadRates
     rates = MisreadRates(conditions or {})
     wrong: Counter = Counter()
     total: Counter = Counter()
+    # predicates the perceiver sometimes cannot read: their readings change with what is
+    # visible (a drawer opened), so a differing reading between two agreeing ones is no
+    # sign of a glitch there
+    sometimes_unknown = set()
+    for ep in grounding.episodes:
+        if ep.name in trajs:
+            arr = _arrays(ep)
+            for j in np.nonzero((arr.readings < 0).any(axis=0))[0]:
+                sometimes_unknown.add(arr.parsed[j][0])
     for ep in grounding.episodes:
         traj = trajs.get(ep.name)
         if traj is None:
@@ -1847,8 +1865,23 @@ def _misread_rates(grounding: Grounding, trajs, conditions=None) -> MisreadRates
         if not arr.facts:
             continue
         truth = _truth(arr, traj)
-        known = arr.readings >= 0
-        bad = known & (arr.readings.astype(bool) != truth)
+        R = arr.readings
+        known = R >= 0
+        if R.shape[0] >= 3:
+            # an isolated reading that disagrees with its two agreeing neighbours is taken
+            # as a misreading of their value, even where the reconstruction followed it
+            # (otherwise a glitch the reconstruction accepted would price itself at zero)
+            manip = np.array([st.kind == "manipulation" and not st.failed for st in ep.steps])
+            cut = arr.covers & manip[:, None]  # (T, F): step t may change fact f
+            mid = known[1:-1] & known[:-2] & known[2:] & (R[:-2] == R[2:]) & (R[1:-1] != R[:-2])
+            # within one segment, or across two steps that would each have to change the
+            # fact (there and straight back); not where only one of the two steps could
+            # (a real change next to a reading that differs for another reason)
+            mid &= cut[:-1] == cut[1:]
+            mid &= np.array([p not in sometimes_unknown for p, _ in arr.parsed], dtype=bool)
+            truth = truth.copy()
+            truth[1:-1] = np.where(mid, R[:-2].astype(bool), truth[1:-1])
+        bad = known & (R.astype(bool) != truth)
         for v in (True, False):
             side = known & (truth == v)
             n_side = side.sum(axis=0)
@@ -1900,6 +1933,21 @@ def _cluster_modes(op: str, inst, keyed, rates: MisreadRates):
     by_key: dict = defaultdict(list)
     for i, k in enumerate(keyed):
         by_key[k].append(i)
+    # an effect literal is real when it changed the state in at least as many steps (same
+    # label) as it merely held already: otherwise a glitch that "changed" a fact once
+    # would become every step's effect
+    changed: Counter = Counter()
+    held: Counter = Counter()
+    lits_by_label: dict = defaultdict(set)
+    for k in counts:
+        lits_by_label[k[0]] |= k[1]
+    for i, k in enumerate(keyed):
+        _ep, s, pre, *_ = inst[i]
+        for lit in lits_by_label[k[0]]:
+            if lit in k[1]:
+                changed[k[0], lit] += 1
+            elif (_ground_key(lit, s.args) in pre) == lit[2]:
+                held[k[0], lit] += 1
     cons: dict = {}
     for c in cands:
         members = []
@@ -1907,6 +1955,8 @@ def _cluster_modes(op: str, inst, keyed, rates: MisreadRates):
             if k[0] != c[0] or not k[1] <= c[1]:
                 continue
             extra = c[1] - k[1]
+            if any(changed[c[0], lit] < held[c[0], lit] for lit in extra):
+                continue
             for i in idx:
                 _ep, s, pre, *_ = inst[i]
                 if all((_ground_key(lit, s.args) in pre) == lit[2] for lit in extra):
@@ -2076,10 +2126,11 @@ def _condition_templates(replayed, hidden, passive, concepts):
                 continue
             tr = truth[use, j].astype(np.int64)
             col = (R[use, j] == 0).astype(np.int64)  # 0: reported true, 1: reported false
+            base = tr * 6 + col
             for q, idx in cands[p]:
                 jc = arr.index.get(fact_key((q, tuple(fargs[i] for i in idx))))
-                c = truth[use, jc].astype(np.int64) if jc is not None else np.zeros_like(tr)
-                np.add.at(counts[p, q, idx], (tr, c, col), 1)
+                code = base + 3 * truth[use, jc] if jc is not None else base
+                counts[p, q, idx] += np.bincount(code, minlength=12).reshape(2, 2, 3)
     from popddl.learn.evidence import multinomial_ll
 
     chosen, tests = {}, {}
@@ -2150,3 +2201,28 @@ def _shrink_rules(rules, raw):
             r = r.model_copy(update={"p_positive": p_pos, "p_unreported": p_none})
         out.append(r)
     return out, figures
+
+
+def _truth_dependence(by, label, uninformative):
+    """A passive report is evidence only if the data show that it depends on the truth:
+    the likelihood-ratio test of the (reported true, reported false, unreported) counts
+    under the fact true against false (degrees of freedom: the categories used, less one;
+    95%). If it is not significant, both rules get the pooled counts (the reading says
+    nothing, as for a block in a closed drawer that is reported absent whatever the truth).
+    """
+    from popddl.learn.evidence import multinomial_ll
+
+    t, f = by[True], by[False]
+    # counts per category: reported true, reported false, unreported
+    a = [t[1], t[0] - t[1], t[2]]
+    b = [f[1], f[0] - f[1], f[2]]
+    pooled = [x + y for x, y in zip(a, b, strict=True)]
+    used = sum(1 for x in pooled if x)
+    if used < 2 or not sum(a) or not sum(b):
+        return by
+    stat = 2.0 * (multinomial_ll(a) + multinomial_ll(b) - multinomial_ll(pooled))
+    if stat > _CHI2_95[used - 1]:
+        return by
+    uninformative.append(f"{label}: 2*dLL = {stat:.2f} <= {_CHI2_95[used - 1]:.2f} (df {used - 1})")
+    both = [t[0] + f[0], t[1] + f[1], t[2] + f[2]]
+    return {True: list(both), False: list(both)}

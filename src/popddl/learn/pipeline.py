@@ -40,6 +40,7 @@ from popddl.learn.backend import LearningBackend, get_backend
 from popddl.learn.data import learn_error, load_episodes
 from popddl.learn.emit import build_domain
 from popddl.learn.options import LearnOptions
+from popddl.learn.support import support_report
 from popddl.util.io import atomic_write_json, atomic_write_text
 
 SCHEMA_VERSION = 1
@@ -591,6 +592,14 @@ def _report(artifacts, options, timings, ran, reloaded, not_run, diagnostics, so
             for o in ops
         ],
         "observables": artifacts["observability"].observables if "observability" in artifacts else [],
+        "support": support_report(
+            ops,
+            artifacts["operators"].prior if "operators" in artifacts else None,
+            artifacts.get("observation"),
+        ),
+        "observation_conditions": artifacts["observation"].conditions
+        if "observation" in artifacts
+        else {},
         "revisions": revisions,
         "unresolved": unresolved,
         "check": [d.to_json() for d in diagnostics],
