@@ -631,7 +631,10 @@ class OfflineBackend:
                 for row in (0, 1):
                     err[row, :, j] = np.where(
                         c < 0, base[row, j], np.where(c == 1, by_c[1][row], by_c[0][row]))
-        initial, seen, eff = segment_values(R, can_change, reveal, latest, err)
+        margin = None
+        if rates is not None:
+            margin = np.array([p in rates.conditions for p, _ in arr.parsed], dtype=bool)
+        initial, seen, eff = segment_values(R, can_change, reveal, latest, err, margin)
         for t, j in zip(*np.nonzero(eff >= 0), strict=True):
             effects[int(t)][int(j)] = bool(eff[t, j])
         for j in range(F):
@@ -1545,7 +1548,7 @@ def _perception_intents(grounding, review, options, suspect) -> dict[str, tuple[
 EVIDENCE = math.log(3.0)
 
 
-def segment_values(R, can_change, reveal, latest, rates=None):
+def segment_values(R, can_change, reveal, latest, rates=None, margin=None):
     """Forward-backward values of every fact of an episode at once.
 
     ``R`` int8 (T+1, F) readings (-1 unknown); ``can_change`` bool (T, F): step t may change
@@ -1553,8 +1556,11 @@ def segment_values(R, can_change, reveal, latest, rates=None):
     by the latest reading. ``rates`` float (2, F) or (2, T+1, F), when given, are each
     fact's (each reading's) misreading rates ([1]: P(read 0 | true), [0]: P(read 1 |
     false)): a segment without a look then takes the maximum-likelihood value of its
-    readings, when its likelihood ratio is at least 3 (``EVIDENCE``); weaker evidence is
-    none, so uninformative readings leave a fact unknown.
+    readings, when its likelihood ratio is at least 3 (``EVIDENCE``; ``margin`` bool (F,),
+    when given, says which facts need it: those whose rates are split by a condition, so
+    that the uninformative readings are priced apart; the others need only a strict
+    majority of likelihood); weaker evidence is none, so uninformative readings leave a
+    fact unknown.
     Returns the initial values, which facts had any evidence, and the effects int8 (T, F)
     (-1 none, else the new value). :func:`segment_values_naive` is the per-fact twin the
     tests compare against.
@@ -1592,7 +1598,8 @@ def segment_values(R, can_change, reveal, latest, rates=None):
         flat = (seg * F + cc).ravel()
         ll1 = np.bincount(flat, weights=l1.ravel(), minlength=S * F).reshape(S, F)
         ll0 = np.bincount(flat, weights=l0.ravel(), minlength=S * F).reshape(S, F)
-        ml = np.where(ll1 > ll0 + EVIDENCE, 1, np.where(ll0 > ll1 + EVIDENCE, 0, -1))
+        need = np.where(margin, EVIDENCE, 1e-9)[None, :] if margin is not None else EVIDENCE
+        ml = np.where(ll1 > ll0 + need, 1, np.where(ll0 > ll1 + need, 0, -1))
         val = np.where(use == 1, val, np.where(cnt[0] == 0, -1, ml))
     first_idx = np.argmax(val >= 0, axis=0)
     seen = (val >= 0).any(axis=0)
@@ -1608,7 +1615,7 @@ def segment_values(R, can_change, reveal, latest, rates=None):
     return initial, seen, eff
 
 
-def segment_values_naive(R, can_change, reveal, latest, rates=None):
+def segment_values_naive(R, can_change, reveal, latest, rates=None, margin=None):
     """Fact by fact, segment by segment: the reference for :func:`segment_values`."""
     S, F = R.shape
     T = S - 1
@@ -1628,7 +1635,8 @@ def segment_values_naive(R, can_change, reveal, latest, rates=None):
                 rows = [t for t in range(a, b) if col[t] >= 0]
                 values.append(_ml_vote([int(col[t]) for t in rows],
                                        [float(r[0, t, j]) for t in rows],
-                                       [float(r[1, t, j]) for t in rows]))
+                                       [float(r[1, t, j]) for t in rows],
+                                       EVIDENCE if margin is None or margin[j] else 1e-9))
             else:
                 values.append(_vote(pool, latest=bool(latest[j])))
         first = next((v for v in values if v is not None), None)
@@ -1665,7 +1673,7 @@ def _vote(pool: list[int], latest: bool) -> bool | None:
     return 2 * ones > len(pool)
 
 
-def _ml_vote(pool: list[int], e0: list[float], e1: list[float]) -> bool | None:
+def _ml_vote(pool: list[int], e0: list[float], e1: list[float], need: float = EVIDENCE) -> bool | None:
     """The value under which the readings are likelier (per reading: misreading rates
     ``e0`` of a false fact, ``e1`` of a true one); None for no readings or a tie."""
     if not pool:
@@ -1674,7 +1682,7 @@ def _ml_vote(pool: list[int], e0: list[float], e1: list[float]) -> bool | None:
     for v, a, b in zip(pool, e0, e1, strict=True):
         ll1 += math.log1p(-b) if v else math.log(b)
         ll0 += math.log(a) if v else math.log1p(-a)
-    if ll1 <= ll0 + EVIDENCE and ll0 <= ll1 + EVIDENCE:
+    if ll1 <= ll0 + need and ll0 <= ll1 + need:
         return None
     return ll1 > ll0
 
