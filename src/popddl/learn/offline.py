@@ -1244,6 +1244,26 @@ class OfflineBackend:
         skipped: list[str] = []
         raw: dict = {}
         uninformative: list[str] = []
+        # does a passive report depend on the truth at all? Tested once per predicate and
+        # condition value over every passive reading (the perceiver's property, like the
+        # pooling below): where it does not, both rules of a pattern get the pooled counts
+        group: dict = defaultdict(lambda: {True: [0, 0, 0], False: [0, 0, 0]})
+        for (o, p, _pat), (_n, _k, by, by_cond) in samples.items():
+            if o is not None and models[o].kind != "manipulation":
+                continue
+            for cv, src in ((None, by), (True, by_cond[True]), (False, by_cond[False])):
+                for truth in (True, False):
+                    for i in range(3):
+                        group[p, cv][truth][i] += src[truth][i]
+        no_truth = set()
+        dependence = {}
+        for key, counts in group.items():
+            stat, df, informative = _truth_dependence(counts)
+            if df:
+                dependence[f"{key[0]}" + ("" if key[1] is None else f" {key[1]}")] = {
+                    "statistic": round(stat, 3), "df": df, "informative": informative}
+            if df and not informative:
+                no_truth.add(key)
         ops = [None, *sorted(models)]
         for op in ops:
             for p in sorted(hidden):
@@ -1287,7 +1307,8 @@ class OfflineBackend:
                 # the rule is split by its predicate's chosen condition (passive and initial
                 # rules): each value of the condition atom gets its own likelihoods, and a
                 # value the data never shows gets no rule (no claim without samples)
-                variants: list[tuple[list[LiftedLiteral], dict, str]] = [([], by, "")]
+                variants: list[tuple[list[LiftedLiteral], dict, str, bool | None]] = [
+                    ([], by, "", None)]
                 if kind != "active" and not as_passive and p in conditions:
                     q, idx = conditions[p]
                     atom_args = [pattern[i] for i in idx]
@@ -1299,8 +1320,8 @@ class OfflineBackend:
                             continue  # the action guarantees the other value
                         cond = [] if fixed is not None else [
                             LiftedLiteral(predicate=q, args=atom_args, value=cv)]
-                        variants.append((cond, by_cond[cv], ("_" if cv else "_not_") + q))
-                for cond, vby, suffix in variants:
+                        variants.append((cond, by_cond[cv], ("_" if cv else "_not_") + q, cv))
+                for cond, vby, suffix, cv in variants:
                     if not as_passive and min(vby[True][0] + vby[True][2],
                                               vby[False][0] + vby[False][2]) == 0:
                         n_true = vby[True][0] + vby[True][2]
@@ -1314,8 +1335,10 @@ class OfflineBackend:
                                 "claim evidence the data cannot support"
                             )
                         continue
-                    if kind != "active" and not as_passive:
-                        vby = _truth_dependence(vby, f"{label}/{p}{suffix}", uninformative)
+                    if kind != "active" and not as_passive and (p, cv) in no_truth:
+                        both = [vby[True][i] + vby[False][i] for i in range(3)]
+                        vby = {True: list(both), False: list(both)}
+                        uninformative.append(f"{label}/{p}{suffix}")
                     self._emit_rules(rules, skipped, kind, label, op, p, pattern, var_types,
                                      context, cond, suffix, vby, as_passive, pooled,
                                      kind != "active" and p not in noisy and not raw_truth,
@@ -1323,8 +1346,9 @@ class OfflineBackend:
         pooling = {}
         if not raw_truth and not options.no_active_obs:
             rules, pooling = _shrink_rules(rules, raw)
-        if uninformative:
-            tests = {**tests, "uninformative": {"rules": uninformative}}
+        if uninformative or dependence:
+            tests = {**tests, "truth_dependence": dependence,
+                     "uninformative": {"rules": uninformative}}
         return ObservationModel(
             rules=rules, skipped=skipped, conditions=tests, pooling=pooling
         )
@@ -2211,26 +2235,21 @@ def _shrink_rules(rules, raw):
     return out, figures
 
 
-def _truth_dependence(by, label, uninformative):
-    """A passive report is evidence only if the data show that it depends on the truth:
-    the likelihood-ratio test of the (reported true, reported false, unreported) counts
-    under the fact true against false (degrees of freedom: the categories used, less one;
-    95%). If it is not significant, both rules get the pooled counts (the reading says
-    nothing, as for a block in a closed drawer that is reported absent whatever the truth).
-    """
+def _truth_dependence(by):
+    """Does a passive report depend on the truth? The likelihood-ratio test of the
+    (reported true, reported false, unreported) counts under the fact true against false
+    (degrees of freedom: the categories used, less one; 95%). Returns (statistic, degrees of
+    freedom, significant); no test (df 0) without samples on both sides. Where it is not
+    significant the reading says nothing, as for a block in a closed drawer that is
+    reported absent whatever the truth."""
     from popddl.learn.evidence import multinomial_ll
 
     t, f = by[True], by[False]
-    # counts per category: reported true, reported false, unreported
     a = [t[1], t[0] - t[1], t[2]]
     b = [f[1], f[0] - f[1], f[2]]
     pooled = [x + y for x, y in zip(a, b, strict=True)]
     used = sum(1 for x in pooled if x)
     if used < 2 or not sum(a) or not sum(b):
-        return by
+        return 0.0, 0, True
     stat = 2.0 * (multinomial_ll(a) + multinomial_ll(b) - multinomial_ll(pooled))
-    if stat > _CHI2_95[used - 1]:
-        return by
-    uninformative.append(f"{label}: 2*dLL = {stat:.2f} <= {_CHI2_95[used - 1]:.2f} (df {used - 1})")
-    both = [t[0] + f[0], t[1] + f[1], t[2] + f[2]]
-    return {True: list(both), False: list(both)}
+    return stat, used - 1, stat > _CHI2_95[used - 1]
