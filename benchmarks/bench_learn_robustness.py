@@ -22,6 +22,7 @@ move with the machine's load; say the load (``uptime``) beside them.
 from __future__ import annotations
 
 import argparse
+import json
 import statistics
 import sys
 import tempfile
@@ -170,12 +171,20 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--no-oracle", action="store_true", help="PO-PDDL only")
     ap.add_argument("--out", default=None, help="work folder (default: a temporary one)")
     ap.add_argument("--json", default=None, help="write every row as JSON here")
+    ap.add_argument("--figure", default=None,
+                    help="PNG: model errors (and success) against the number of episodes")
+    ap.add_argument("--from-json", default=None,
+                    help="only redraw the table and figure from an earlier --json file")
     args = ap.parse_args(argv)
     from popddl.bench.tasks import resolve_tasks
     from popddl.tabletop import reference_domain
     from popddl.util.io import atomic_write_json, atomic_write_text
 
     tasks = [t.id for t in resolve_tasks(None)]
+    if args.from_json:
+        data = json.loads(Path(args.from_json).read_text(encoding="utf-8"))
+        report(data["rows"], data["tasks"], args)
+        return 0
     work = Path(args.out or tempfile.mkdtemp(prefix="popddl-robust-"))
     work.mkdir(parents=True, exist_ok=True)
     reference = work / "reference-domain.pddl"
@@ -193,18 +202,75 @@ def main(argv: list[str] | None = None) -> int:
             print(_fmt_row(row, tasks), flush=True)
             if args.json:
                 atomic_write_json(Path(args.json), {"tasks": tasks, "rows": rows})
+    if args.json:
+        atomic_write_json(Path(args.json), {"tasks": tasks, "rows": rows})
+        print(f"wrote {args.json}")
+    report(rows, tasks, args)
+    return 0
+
+
+def report(rows: list[dict], tasks: list[str], args) -> None:
+    counts = sorted({r["episodes"] for r in rows})
     for n in counts:
         sel = [r for r in rows if r["episodes"] == n]
         print(f"-- {n} episodes --")
         for line in summary(sel, tasks):
             print(line)
-    bad = [(r["seed"], r["episodes"], r["spurious"]) for r in rows if r["spurious"]]
-    for seed, n, spur in bad:
-        print(f"seed {seed} ({n} episodes) spurious: " + "; ".join(spur))
-    if args.json:
-        atomic_write_json(Path(args.json), {"tasks": tasks, "rows": rows})
-        print(f"wrote {args.json}")
-    return 0
+    spur: dict[str, list[str]] = {}
+    for r in rows:
+        for x in r["spurious"]:
+            spur.setdefault(x, []).append(f"{r['seed']}/{r['episodes']}")
+    for x, where in spur.items():
+        print(f"spurious on {len(where)} of {len(rows)} runs (seed/episodes): {x}")
+    if args.figure:
+        figure(rows, tasks, Path(args.figure))
+        print(f"wrote {args.figure}")
+
+
+def figure(rows: list[dict], tasks: list[str], path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    counts = sorted({r["episodes"] for r in rows})
+    planned = any(r.get("success") for r in rows)
+    fig, axes = plt.subplots(1, 2 if planned else 1, figsize=(10 if planned else 5.5, 4))
+    axes = list(axes) if planned else [axes]
+    for key, label in (("max_probability_error", "max effect-probability error"),
+                       ("max_observation_error", "max observation-likelihood error")):
+        means, sds = [], []
+        for n in counts:
+            xs = [r[key] for r in rows if r["episodes"] == n and r[key] is not None]
+            means.append(statistics.fmean(xs))
+            sds.append(statistics.stdev(xs) if len(xs) > 1 else 0.0)
+        axes[0].errorbar(counts, means, yerr=sds, marker="o", capsize=3, label=label)
+    axes[0].axhline(0.15, color="grey", ls="--", lw=1, label="target 0.15")
+    axes[0].set_xscale("log")
+    axes[0].set_xticks(counts, [str(n) for n in counts])
+    axes[0].set_xlabel("demonstration episodes")
+    axes[0].set_ylabel("error (mean ± sd over seeds)")
+    axes[0].legend(fontsize=8)
+    if planned:
+        for t in tasks:
+            ys = []
+            for n in counts:
+                xs = [r["success"]["po-pddl"][t] for r in rows
+                      if r["episodes"] == n and r.get("success")]
+                ys.append(100 * statistics.fmean(xs) if xs else float("nan"))
+            axes[1].plot(counts, ys, marker="o", label=t)
+        axes[1].set_xscale("log")
+        axes[1].set_xticks(counts, [str(n) for n in counts])
+        axes[1].set_ylim(0, 105)
+        axes[1].set_xlabel("demonstration episodes")
+        axes[1].set_ylabel("PO-PDDL success % (mean over seeds)")
+        axes[1].legend(fontsize=8)
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_suffix(".tmp.png")
+    fig.savefig(tmp, dpi=110)
+    plt.close(fig)
+    tmp.replace(path)
 
 
 if __name__ == "__main__":
