@@ -50,7 +50,10 @@ def test_all_stages_on_the_model_learn_the_offline_domain_and_replay_free(
     episodes = len(offline.artifacts["grounding"].episodes)
     assert usage["effects"]["calls"] == steps
     assert usage["initial_state"]["calls"] == episodes
-    modes = sum(len(m.modes) for m in offline.artifacts["operators"].operators if m.instances)
+    # one review call per mode with a step to show (the posterior's unseen failure modes
+    # have none)
+    modes = sum(1 for m in offline.artifacts["operators"].operators for mode in m.modes
+                if mode.count)
     assert usage["review"]["calls"] == modes
     assert usage["contradiction_check"]["calls"] == 2
     assert usage["observables"]["calls"] == 1
@@ -262,7 +265,10 @@ def test_vlm_review_that_never_agrees_is_bounded(server, make_client, demos, tmp
     # revised twice (each checked again), the last disagreement not applied
     notes = [r for r in ours.artifacts["review"].revisions if r.kind == "vlm review revised"]
     assert [(r.episode, r.step) for r in notes] == [(sm.episode, sm.step)] * 2
-    modes = sum(len(m.modes) for m in offline.artifacts["operators"].operators if m.instances)
+    # one review call per mode with a step to show (the posterior's unseen failure modes
+    # have none)
+    modes = sum(1 for m in offline.artifacts["operators"].operators for mode in m.modes
+                if mode.count)
     assert modes < backend.usage()["stages"]["review"]["calls"] <= 3 * modes
 
 

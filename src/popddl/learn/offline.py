@@ -757,12 +757,21 @@ class OfflineBackend:
         prior = fit_failure_prior(
             [(len(v), sum(x[1].failed for x in v)) for v in scene.values()]
         )
+        # steps whose effect a reviewer (the LLM backend's VLM) revised keep that effect: the
+        # evidence rules below never move them to another mode
+        judged = {
+            (r.episode, r.step)
+            for r in (reconstruction.revisions if reconstruction else [])
+            if r.kind == "vlm review revised"
+        }
         models = []
         step_modes = []
         revisions: list[Revision] = []
         for spec in concepts.operators:
             inst = instances.get(spec.name, [])
-            model, smodes, revs = self._operator(spec, inst, concepts, tree, options, rates, prior)
+            model, smodes, revs = self._operator(
+                spec, inst, concepts, tree, options, rates, prior, judged
+            )
             models.append(model)
             step_modes += smodes
             revisions += revs
@@ -770,13 +779,14 @@ class OfflineBackend:
             operators=models, step_modes=step_modes, revisions=revisions, prior=prior.to_json()
         )
 
-    def _operator(self, spec, inst, concepts, tree, options, rates=None, prior=None):
+    def _operator(self, spec, inst, concepts, tree, options, rates=None, prior=None, judged=()):
         revisions = []
         every = inst
         inst = _with_scene(inst, concepts)
         n = len(inst)
         keyed = [(not s.failed, _lifted_changes(s, eff)) for _ep, s, _, eff, *_ in inst]
-        target, revs = _cluster_modes(spec.name, inst, keyed, rates or MisreadRates())
+        fixed = [(ep.name, s.index) in judged for ep, s, *_ in inst]
+        target, revs = _cluster_modes(spec.name, inst, keyed, rates or MisreadRates(), fixed)
         revisions += revs
         merged = Counter(target)
         if options.deterministic and merged:
@@ -1941,7 +1951,7 @@ def _misread_rates(grounding: Grounding, trajs, conditions=None) -> MisreadRates
     return rates
 
 
-def _cluster_modes(op: str, inst, keyed, rates: MisreadRates):
+def _cluster_modes(op: str, inst, keyed, rates: MisreadRates, fixed=None):
     """Each step's mode, from the evidence. Returns (mode key per step, revisions).
 
     1. **Consistency.** A step is an instance of a mode (same outcome label) when the mode,
@@ -1960,6 +1970,7 @@ def _cluster_modes(op: str, inst, keyed, rates: MisreadRates):
     revisions: list[Revision] = []
     if not n:
         return [], revisions
+    fixed = list(fixed) if fixed is not None else [False] * n
     counts = Counter(keyed)
     cands = sorted(counts, key=lambda k: (-counts[k], not k[0], sorted(k[1])))
     by_key: dict = defaultdict(list)
@@ -1991,6 +2002,8 @@ def _cluster_modes(op: str, inst, keyed, rates: MisreadRates):
                 continue
             for i in idx:
                 _ep, s, pre, *_ = inst[i]
+                if fixed[i] and c != k:
+                    continue  # a reviewed step stays in its own mode
                 if all((_ground_key(lit, s.args) in pre) == lit[2] for lit in extra):
                     members.append(i)
         cons[c] = members
@@ -2021,6 +2034,8 @@ def _cluster_modes(op: str, inst, keyed, rates: MisreadRates):
         for k in sorted(groups, key=lambda c: (groups[c], not c[0], sorted(c[1]))):
             for r in sorted(groups, key=lambda c: (-groups[c], sorted(c[1]))):
                 if r == k or r[0] != k[0] or groups[r] < groups[k]:
+                    continue
+                if any(fixed[i] and assign[i] == k for i in range(n)):
                     continue
                 cost = 0.0
                 for i in range(n):

@@ -456,7 +456,7 @@ def review(backend, grounding, reconstruction, operators, concepts, options):
                                           kind="vlm review revised", detail=note))
         reconstruction = Reconstruction(
             episodes=[revised.get(t.name, t) for t in result.trajectories],
-            revisions=list(reconstruction.revisions))
+            revisions=list(reconstruction.revisions) + vlm_revisions)  # (they stay as judged)
         operators = backend.base.operators(grounding, reconstruction, concepts, options)
         result = backend.base.review(grounding, reconstruction, operators, concepts, options)
     unresolved = [Revision(stage="review", episode=sm.episode, step=sm.step,
