@@ -28,21 +28,44 @@ _MEANS = tuple(np.round(np.concatenate([np.arange(0.005, 0.05, 0.005), np.arange
 _STRENGTHS = (1.0, 2.0, 3.0, 4.0, 6.0, 8.0, 12.0, 16.0, 24.0, 32.0, 48.0, 64.0, 128.0, 256.0)
 # the prior used when no operator has data: Jeffreys, Beta(1/2, 1/2)
 JEFFREYS = (0.5, 0.5)
+# weights of the shared part searched
+_WEIGHTS = (0.8, 0.9, 0.95, 1.0)
 
 
 @dataclass(frozen=True)
 class BetaPrior:
-    a: float  # pseudo-failures
-    b: float  # pseudo-successes
+    """A two-part prior on an operator's failure probability: with weight ``w`` the skill is
+    like the others (Beta(a, b), fitted to all operators), otherwise it is its own
+    (Jeffreys' Beta(1/2, 1/2)). Each operator's data decide, through their marginal
+    likelihood under each part, how much it borrows from the others: a rarely tried skill
+    borrows much, a skill that clearly fails more often than the rest keeps its own rate."""
+
+    a: float  # pseudo-failures of the shared part
+    b: float  # pseudo-successes of the shared part
     how: str  # how it was chosen, for the report
+    w: float = 1.0  # weight of the shared part
 
     @property
     def mean(self) -> float:
         return self.a / (self.a + self.b)
 
+    def posterior_failure(self, n: int, f: int) -> float:
+        """Posterior mean failure probability after ``f`` failures in ``n`` attempts."""
+        shared = (f + self.a) / (n + self.a + self.b)
+        if self.w >= 1.0:
+            return shared
+        own = (f + JEFFREYS[0]) / (n + sum(JEFFREYS))
+        l1 = _log_beta(f + self.a, n - f + self.b) - _log_beta(self.a, self.b)
+        l2 = _log_beta(f + JEFFREYS[0], n - f + JEFFREYS[1]) - _log_beta(*JEFFREYS)
+        top = max(l1, l2)
+        p1 = self.w * math.exp(l1 - top)
+        p2 = (1 - self.w) * math.exp(l2 - top)
+        return (p1 * shared + p2 * own) / (p1 + p2)
+
     def to_json(self) -> dict:
         return {"a": round(self.a, 6), "b": round(self.b, 6), "mean": round(self.mean, 6),
-                "strength": round(self.a + self.b, 6), "how": self.how}
+                "strength": round(self.a + self.b, 6), "shared_weight": self.w,
+                "how": self.how}
 
 
 def _log_beta(a: float, b: float) -> float:
@@ -57,17 +80,29 @@ def fit_failure_prior(counts: list[tuple[int, int]]) -> BetaPrior:
     data = [(n, f) for n, f in counts if n > 0]
     if len(data) < 2:
         return BetaPrior(*JEFFREYS, how="Jeffreys (fewer than two operators with attempts)")
+    own = [_log_beta(f + JEFFREYS[0], n - f + JEFFREYS[1]) - _log_beta(*JEFFREYS)
+           for n, f in data]
     best = None
     for k in _STRENGTHS:
         for m in _MEANS:
             a, b = float(m) * k, (1 - float(m)) * k
-            ll = sum(_log_beta(f + a, n - f + b) for n, f in data) - len(data) * _log_beta(a, b)
-            key = (round(ll, 9), -k)
-            if best is None or key > best[0]:
-                best = (key, a, b)
-    _, a, b = best
-    return BetaPrior(a, b, how=f"empirical Bayes over {len(data)} operators (beta-binomial "
-                              "maximum marginal likelihood)")
+            shared = [_log_beta(f + a, n - f + b) - _log_beta(a, b) for n, f in data]
+            for w in _WEIGHTS:
+                if w == 1.0:
+                    ll = sum(shared)
+                else:
+                    ll = 0.0
+                    for l1, l2 in zip(shared, own, strict=True):
+                        top = max(l1, l2)
+                        ll += top + math.log(w * math.exp(l1 - top) + (1 - w) * math.exp(l2 - top))
+                # ties: the simpler prior (no second part), then the weaker one
+                key = (round(ll, 9), w, -k)
+                if best is None or key > best[0]:
+                    best = (key, a, b, w)
+    _, a, b, w = best
+    return BetaPrior(a, b, w=w, how=f"empirical Bayes over {len(data)} operators (maximum "
+                     "marginal likelihood of a two-part beta-binomial: shared Beta(a, b) "
+                     "with weight w, Jeffreys otherwise)")
 
 
 def beta_interval(a: float, b: float, level: float = 0.9) -> tuple[float, float]:

@@ -2108,17 +2108,20 @@ def _reading_cost(x, key, mode, rates: MisreadRates, cache) -> float:
 
 
 def _posterior_probabilities(counts: list[int], success: list[bool], prior) -> list[float]:
-    """Posterior-mean mode probabilities: the failure mass is the Beta posterior mean of the
-    failure probability, ``(failures + a) / (attempts + a + b)`` with the fitted prior; the
+    """Posterior-mean mode probabilities: the failure mass is the posterior mean of the
+    failure probability under the fitted prior (:class:`popddl.learn.evidence.BetaPrior`;
+    ``(failures + a) / (attempts + a + b)`` when it has one part); the
     success (failure) mass is shared by the success (failure) modes in proportion to their
     counts (an unseen failure mode takes all of its mass)."""
-    a, b = (prior.a, prior.b) if prior is not None else JEFFREYS
     n = sum(counts)
     f = sum(c for c, ok in zip(counts, success, strict=True) if not ok)
     n_succ_modes = sum(success)
     if not n_succ_modes or n_succ_modes == len(counts):
         return _rounded_probabilities(counts)
-    p_fail = (f + a) / (n + a + b)
+    if prior is not None:
+        p_fail = prior.posterior_failure(n, f)
+    else:
+        p_fail = (f + JEFFREYS[0]) / (n + sum(JEFFREYS))
     mass = []
     for c, ok in zip(counts, success, strict=True):
         pool = (n - f) if ok else f
