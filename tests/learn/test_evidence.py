@@ -246,3 +246,27 @@ def test_closed_drawer_reports_are_no_evidence_and_open_ones_are(tmp_path):
     # unknown (default), not "observed absent"
     traj = next(t for t in out["review"].trajectories if t.name == "episode1")
     assert traj.initial_source[HIDDEN] in ("default", "backward")
+
+
+def test_learn_prints_and_reports_the_support_of_every_operator_and_rule(small_dataset, tmp_path, capsys):
+    import json
+
+    from popddl.cli import main
+
+    assert main(["learn", str(small_dataset), "--out", str(tmp_path / "run")]) == 0
+    out = capsys.readouterr().out
+    assert "support (steps; P(success) with 90% interval; uncertain parts):" in out
+    assert "pick_up_object_in_object_on_left" in out and " 7 steps " in out
+    assert "uncertain parts:" in out
+    report = json.loads((tmp_path / "run" / "report.json").read_text())
+    sup = report["support"]
+    names = {o["name"] for o in sup["operators"]}
+    assert names == {o["name"] for o in report["operators"]}
+    pick = next(o for o in sup["operators"] if o["name"] == "pick_up_object_in_object_on_left")
+    assert (pick["steps"], pick["successes"], pick["failures"]) == (7, 4, 3)
+    assert all(lo <= m["probability"] <= hi for m in pick["modes"] for lo, hi in [m["interval90"]])
+    assert sup["prior"]["how"].startswith("empirical Bayes")
+    stage = json.loads((tmp_path / "run" / "stages" / "07_observation.json").read_text())
+    assert {r["name"] for r in sup["observation_rules"]} == {r["name"] for r in stage["data"]["rules"]}
+    assert sup["rules_not_learned"] == stage["data"]["skipped"]
+    assert "in" in report["observation_conditions"]["truth_dependence"]
