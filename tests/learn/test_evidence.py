@@ -270,3 +270,22 @@ def test_learn_prints_and_reports_the_support_of_every_operator_and_rule(small_d
     assert {r["name"] for r in sup["observation_rules"]} == {r["name"] for r in stage["data"]["rules"]}
     assert sup["rules_not_learned"] == stage["data"]["skipped"]
     assert "in" in report["observation_conditions"]["truth_dependence"]
+
+
+def test_an_ordering_explained_by_a_later_step_or_by_the_operators_own_argument_is_no_constraint(
+        tabletop_29, tmp_path):
+    from popddl.learn import learn
+
+    ops = {o.name: o for o in learn(tabletop_29, tmp_path / "run").artifacts["review"].operators}
+
+    def cons(name):
+        return {(c.var_type, c.predicate, c.param) for c in ops[name].constraints}
+
+    # the box is pushed off the green top before a cup in front of the green drawer is
+    # picked, but the cup is then placed on that top: the placement explains the push
+    assert ("box", "on_top_of", "?arg1") not in cons("pick_up_object_in_front_of_object_on_right")
+    assert ("box", "on_top_of", "?arg1") in cons("place_object_on_top_of_object_on_right")
+    # nothing later stands in front of a drawer that was opened: the cup moved to make way
+    assert ("cup", "in_front_of", "?arg0") in cons("open_object_on_left")
+    # a block picked from the yellow drawer and placed on its top is no blocker of itself
+    assert not any(c[1] == "in" for c in cons("place_object_on_top_of_object_on_left"))

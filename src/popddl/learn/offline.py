@@ -904,8 +904,11 @@ class OfflineBackend:
         Proposed when the demonstrations show the ordering: in some episode an object stood
         in relation p to the operator's argument earlier and was moved away before the
         operator ran (a cup picked from in front of the drawer, then the drawer opened; the
-        box pushed off the drawer top, then a cup placed there). T is the common type of
-        those blockers; the constraint must hold in every pre-state of the operator.
+        box pushed off the drawer top, then a cup placed there), unless something else
+        explains the move: the blocker is one of the operator's own arguments, or a later
+        step of the episode puts something into the same relation with the target. T is the
+        common type of those blockers; the constraint must hold in every pre-state of the
+        operator.
         """
         out = []
         for pred in concepts.predicates:
@@ -921,11 +924,26 @@ class OfflineBackend:
                     if traj is None:
                         continue
                     target = s.args[k]
+                    # the ordering is explained otherwise when a later step puts something
+                    # into the same relation with the target (the slot was cleared for it:
+                    # the box pushed off the drawer top so that a cup can be placed there
+                    # later says nothing about picking a cup in front of that drawer)
+                    later = any(
+                        g.value and parse_fact(g.fact)[0] == pred.name
+                        and parse_fact(g.fact)[1][1] == target
+                        for eff in traj.effects[t + 1:] for g in eff
+                    )
+                    if later:
+                        continue
                     found = False
                     for st in traj.states[:t]:
                         for fact in st:
                             p, args = parse_fact(fact)
-                            if p == pred.name and args[1] == target and fact not in pre:
+                            # a blocker that is one of the operator's own arguments was
+                            # moved to be used (a block picked from the drawer, then placed
+                            # on its top), not to make way
+                            if (p == pred.name and args[1] == target and fact not in pre
+                                    and args[0] not in s.args):
                                 blockers.add(ep.objects.get(args[0], "object"))
                                 found = True
                     support += found
