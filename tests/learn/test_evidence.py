@@ -289,3 +289,16 @@ def test_an_ordering_explained_by_a_later_step_or_by_the_operators_own_argument_
     assert ("cup", "in_front_of", "?arg0") in cons("open_object_on_left")
     # a block picked from the yellow drawer and placed on its top is no blocker of itself
     assert not any(c[1] == "in" for c in cons("place_object_on_top_of_object_on_left"))
+
+
+def test_a_reading_a_rule_gives_likelihood_zero_is_repaired_and_listed(small_dataset):
+    from popddl.learn.offline import _replay_readings
+
+    out = run_stages(small_dataset)
+    replay = out["observation"].replay
+    assert replay["readings"] > 0 and replay["zero_likelihood"] == 0 and replay["repaired"] == []
+    # a rule that says "never reported true" about a fact that was reported true twice
+    rule = out["observation"].rules[0].model_copy(update={"p_positive": 0.0, "p_unreported": 0.0})
+    fixed, figures = _replay_readings([rule], {rule.name: ([2, 3, 0], None)})
+    assert figures["zero_likelihood"] == 2 and len(figures["repaired"]) == 1
+    assert fixed[0].p_positive == pytest.approx(2.5 / 6, abs=1e-6)

@@ -1377,8 +1377,9 @@ class OfflineBackend:
         if uninformative or dependence:
             tests = {**tests, "truth_dependence": dependence,
                      "uninformative": {"rules": uninformative}}
+        rules, replay = _replay_readings(rules, raw)
         return ObservationModel(
-            rules=rules, skipped=skipped, conditions=tests, pooling=pooling
+            rules=rules, skipped=skipped, conditions=tests, pooling=pooling, replay=replay
         )
 
     @staticmethod
@@ -2289,3 +2290,31 @@ def _truth_dependence(by):
         return 0.0, 0, True
     stat = 2.0 * (multinomial_ll(a) + multinomial_ll(b) - multinomial_ll(pooled))
     return stat, used - 1, stat > _CHI2_95[used - 1]
+
+
+def _replay_readings(rules, raw):
+    """Every reading a rule was estimated from, replayed against the rule: a reading the
+    rule gives likelihood 0 (a category its final probabilities drop) is repaired by
+    Jeffreys smoothing of that rule (half a pseudo-count per category), and the repair is
+    listed. Returns the rules and the replay figures."""
+    checked = zero = 0
+    repaired = []
+    out = []
+    for r in rules:
+        counts = raw.get(r.name, ([], None))[0]
+        if not counts:
+            out.append(r)
+            continue
+        probs = [r.p_positive, round(1.0 - r.p_positive - r.p_unreported, 6), r.p_unreported]
+        checked += sum(counts)
+        bad = sum(c for c, q in zip(counts, probs, strict=True) if c and q <= 0.0)
+        if bad:
+            zero += bad
+            p_pos, _, p_none = _rounded_probabilities([c + 0.5 for c in counts])
+            if not counts[2]:
+                p_pos, _ = _rounded_probabilities([counts[0] + 0.5, counts[1] + 0.5])
+                p_none = 0.0
+            r = r.model_copy(update={"p_positive": p_pos, "p_unreported": p_none})
+            repaired.append(f"{r.name}: {bad} reading(s) had likelihood 0; Jeffreys-smoothed")
+        out.append(r)
+    return out, {"readings": checked, "zero_likelihood": zero, "repaired": repaired}

@@ -600,6 +600,7 @@ def _report(artifacts, options, timings, ran, reloaded, not_run, diagnostics, so
         "observation_conditions": artifacts["observation"].conditions
         if "observation" in artifacts
         else {},
+        "observation_replay": artifacts["observation"].replay if "observation" in artifacts else {},
         "revisions": revisions,
         "unresolved": unresolved,
         "check": [d.to_json() for d in diagnostics],
