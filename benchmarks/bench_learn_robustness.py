@@ -15,8 +15,9 @@ deviation over seeds, and the mean PO-PDDL - Oracle gap. ``--no-plan`` skips the
 (model errors only, seconds per seed); ``--episodes 10,15,29,58,116`` runs the
 data-efficiency study (PO-PDDL only, the Oracle does not depend on the demonstrations).
 
-The planner runs on a wall-clock budget per move (the bench's 0.15 s), so success figures
-move with the machine's load; say the load (``uptime``) beside them.
+The planner runs on the bench's default budget (``--budget trials:auto``: a fixed amount
+of search work per decision), so the success figures do not depend on the machine's load;
+``--budget time:S`` gives a wall-clock budget instead (then say the load beside them).
 """
 
 from __future__ import annotations
@@ -61,13 +62,13 @@ def model_errors(domain_path: Path, reference_path: Path) -> dict:
 
 
 def plan(seed: int, methods: list[str], trials: int, workers: int, artifacts: dict,
-         time_per_move: float) -> dict[str, dict[str, float]]:
+         budget: str) -> dict[str, dict[str, float]]:
     from popddl.bench.episode import run_trial
     from popddl.bench.results import summarize
     from popddl.bench.runner import BenchConfig, plan_jobs, run_jobs
 
     config = BenchConfig(methods=methods, trials=trials, seed=seed, workers=workers,
-                         time_per_move=time_per_move)
+                         budget=budget)
     chosen, tasks, jobs = plan_jobs(config)
     episodes = run_jobs(jobs, run_trial, artifacts, workers)
     rows = summarize(episodes, [m.id for m in chosen], [t.id for t in tasks])
@@ -103,7 +104,7 @@ def run_seed(seed: int, episodes: int, work: Path, reference: Path, args) -> dic
         }
         methods = ["po-pddl"] + ([] if args.no_oracle else ["oracle"])
         row["success"] = plan(seed, methods, args.trials, args.workers, artifacts,
-                              args.time_per_move)
+                              args.budget)
     return row
 
 
@@ -166,7 +167,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--episodes", default="29", help="episode counts (comma list)")
     ap.add_argument("--trials", type=int, default=10, help="trials per task and method")
     ap.add_argument("--workers", type=int, default=2)
-    ap.add_argument("--time-per-move", type=float, default=0.15)
+    ap.add_argument("--budget", default="trials:auto",
+                    help="search budget per decision (the bench's default: trials:auto)")
     ap.add_argument("--no-plan", action="store_true", help="model errors only")
     ap.add_argument("--no-oracle", action="store_true", help="PO-PDDL only")
     ap.add_argument("--out", default=None, help="work folder (default: a temporary one)")
