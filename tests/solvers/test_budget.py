@@ -29,7 +29,8 @@ def test_parse(text, kind, amount):
     "text, why",
     [("200", "no ':'"), ("steps:3", "unknown kind 'steps'"), ("trials:0", "at least one"),
      ("trials:2.5", "whole number"), ("time:-1", "positive finite"), ("time:nan", "positive"),
-     ("cpu:inf", "positive finite"), ("time:", "not a number")],
+     ("cpu:inf", "positive finite"), ("time:", "not a number"),
+     ("trials:" + "9" * 23, "more than"), ("time:1e9", "more than")],
 )
 def test_bad_budgets_are_located_errors(text, why):
     with pytest.raises(PopddlError) as info:

@@ -83,6 +83,11 @@ def _bad(text: str, why: str, where: str) -> PopddlError:
     )
 
 
+# Beyond these a budget is a typo, and it would make one decision run for days.
+MAX_TRIALS = 100_000_000
+MAX_SECONDS = 86_400.0
+
+
 def parse_budget(text: str, where: str = "--budget") -> Budget:
     """``"trials:200"`` -> ``Budget("trials", 200)``; a bad text is a located error
     (``where`` names the option or file it came from)."""
@@ -101,6 +106,8 @@ def parse_budget(text: str, where: str = "--budget") -> Budget:
             raise _bad(raw, f"{amount!r} is not a whole number of trials", where) from None
         if n < 1:
             raise _bad(raw, "at least one trial per decision is needed", where)
+        if n > MAX_TRIALS:
+            raise _bad(raw, f"more than {MAX_TRIALS:,} trials per decision", where)
         return Budget("trials", n)
     try:
         s = float(amount)
@@ -108,6 +115,8 @@ def parse_budget(text: str, where: str = "--budget") -> Budget:
         raise _bad(raw, f"{amount!r} is not a number of seconds", where) from None
     if not math.isfinite(s) or s <= 0:
         raise _bad(raw, "the seconds must be a positive finite number", where)
+    if s > MAX_SECONDS:
+        raise _bad(raw, f"more than {MAX_SECONDS:g} seconds (a day) per decision", where)
     return Budget(kind, s)
 
 
