@@ -53,7 +53,7 @@ def test_second_run_sends_no_request_and_reproduces(server, make_client, tmp_pat
 
 def make_client_summary_tokens(cache_dir, stage):
     total = 0
-    for path in cache_dir.rglob("*.json"):
+    for path in cache_dir.glob("??/*.json"):
         entry = json.loads(path.read_text())
         if entry["stage"] == stage:
             total += entry["answer"]["input_tokens"]

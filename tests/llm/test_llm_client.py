@@ -187,15 +187,20 @@ def test_map_runs_in_parallel_in_order_and_collects_errors(server, make_client):
 
 
 def test_server_without_json_schema_falls_back_to_text(server, make_client):
-    server.enqueue(Reply.error(400, "response_format json_schema is not supported"))
+    server.enqueue(Reply.error(400, "response_format json_schema is not supported"),
+                   Reply.error(422, "response_format.schema: extra fields not permitted"),
+                   Reply.error(400, "'response_format' of type 'json_object' is not supported"))
     server.on("predicates", Reply.text("Sure.\n" + '{"predicates": ["a"], "reason": "b"}' + "\nDone."))
     client = make_client(response_format="json_schema")
     assert client.ask("c", [user_message("predicates?")], Predicates).predicates == ["a"]
-    assert client.response_mode == "json_object"
-    fallback = server.requests[1].body
-    assert fallback["response_format"] == {"type": "json_object"}
-    assert "JSON Schema" in fallback["messages"][-1]["content"]  # schema told in the prompt
+    assert client.response_mode == "text"
+    forms = [r.body.get("response_format", {}) for r in server.requests]
+    assert [f.get("type") for f in forms] == ["json_schema", "json_object", "json_object", None]
+    assert "schema" in forms[1] and "schema" not in forms[2]
+    assert "JSON Schema" in server.requests[2].body["messages"][-1]["content"]  # in the prompt
+    assert "JSON Schema" in server.requests[3].body["messages"][-1]["content"]
     assert client.sleeps == []
+    assert client.accounting.summary()["stages"]["c"]["format_fallbacks"] == 3
 
 
 def test_text_mode_appends_schema_to_image_turn(server, make_client):
@@ -284,20 +289,42 @@ def test_caller_check_problems_are_repaired(server, make_client):
     assert "unknown predicate 'flying'" in server.requests[1].body["messages"][-1]["content"]
 
 
-def test_nothing_listening_is_retried_then_m010():
+def _closed_port() -> int:
     import socket
 
     with socket.socket() as sock:  # a port that was free a moment ago and has no listener
         sock.bind(("127.0.0.1", 0))
-        port = sock.getsockname()[1]
+        return sock.getsockname()[1]
+
+
+@pytest.mark.parametrize("host", ["127.0.0.1", "localhost"])
+def test_nothing_listening_on_loopback_fails_at_once_with_m013(host):
     sleeps: list[float] = []
-    client = LLMClient(LLMConfig(base_url=f"http://127.0.0.1:{port}/v1", max_retries=2,
+    client = LLMClient(LLMConfig(base_url=f"http://{host}:{_closed_port()}/v1", max_retries=4,
                                  backoff_base_sec=0.1, backoff_jitter=0.0, timeout_sec=2),
                        sleep=sleeps.append)
     with pytest.raises(PopddlError) as exc:
         client.ask_text("s", [user_message("hi")])
+    assert codes(exc) == ["M013"] and exc.value.diagnostics[0].found == "connection refused"
+    assert "popddl llm serve" in exc.value.diagnostics[0].expected
+    assert sleeps == []
+    assert client.accounting.summary()["stages"]["s"]["http_requests"] == 1
+
+
+def test_refused_hosted_endpoint_is_retried_with_a_warning_then_m010(monkeypatch, caplog):
+    # a refusal from a remote host may be a restart or a load balancer: bounded retries, said
+    monkeypatch.setattr("popddl.llm.client._is_loopback", lambda url: False)
+    sleeps: list[float] = []
+    client = LLMClient(LLMConfig(base_url=f"http://127.0.0.1:{_closed_port()}/v1", max_retries=2,
+                                 backoff_base_sec=0.1, backoff_jitter=0.0, timeout_sec=2),
+                       sleep=sleeps.append)
+    with caplog.at_level(logging.WARNING, logger="popddl.llm"), \
+            pytest.raises(PopddlError) as exc:
+        client.ask_text("s", [user_message("hi")])
     assert codes(exc) == ["M010"] and "connection error" in exc.value.diagnostics[0].found
     assert sleeps == [0.1, 0.2]
+    retries = [r.getMessage() for r in caplog.records if "retry" in r.getMessage()]
+    assert len(retries) == 2 and "retry 1 of 2 in 0.10 s" in retries[0]
 
 
 def test_retry_after_is_capped_by_backoff_max(server, make_client):

@@ -3,7 +3,9 @@
 ``calls`` counts answers a stage received (from the server or the cache); the token counts
 are those the server reported when the answer was first produced, so a run replayed from the
 cache still reports what it would cost (the ``sent_*`` fields count only what this run
-actually sent). Cost-equivalent tokens follow the paper's table:
+actually sent). Token counts are the server's ``usage`` where it reports one; where it does
+not, the client estimates them (four characters per token) and ``token_counts`` says so:
+``server``, ``estimated`` or ``mixed``. Cost-equivalent tokens follow the paper's table:
 ``N_eq = N_out + N_in / 6`` (the GPT-5.4 input/output price ratio).
 """
 
@@ -31,13 +33,15 @@ class StageUsage:
     cache_hits: int = 0
     http_requests: int = 0  # including retried attempts
     retries: int = 0
+    # requests the server rejected for their response_format; the next form went out at once
+    format_fallbacks: int = 0
     repairs: int = 0  # extra turns spent fixing invalid structured answers
     failures: int = 0  # calls that ended in an M error
     input_tokens: int = 0
     output_tokens: int = 0
     sent_input_tokens: int = 0
     sent_output_tokens: int = 0
-    calls_without_usage: int = 0  # answers whose server reported no token counts
+    calls_without_usage: int = 0  # answers whose server reported no usage (tokens estimated)
     call_seconds: float = 0.0  # summed over calls; exceeds wall time when calls overlap
     first_start: float | None = None
     last_end: float | None = None
@@ -46,6 +50,7 @@ class StageUsage:
         wall = 0.0 if self.first_start is None else self.last_end - self.first_start
         data = {f.name: getattr(self, f.name) for f in fields(self)}
         del data["first_start"], data["last_end"]
+        data["token_counts"] = token_source(self.calls, self.calls_without_usage)
         data["call_seconds"] = round(self.call_seconds, 3)
         data["wall_seconds"] = round(wall, 3)
         data["cost_equivalent_tokens"] = round(
@@ -57,7 +62,17 @@ class StageUsage:
         return data
 
 
-_COUNTERS = ("calls", "cache_hits", "http_requests", "retries", "repairs", "failures",
+def token_source(calls: int, estimated: int) -> str:
+    """Where the token counts of ``calls`` answers come from, ``estimated`` of them guessed."""
+    if calls == 0:
+        return "none"
+    if estimated == 0:
+        return "server"
+    return "estimated" if estimated >= calls else "mixed"
+
+
+_COUNTERS = ("calls", "cache_hits", "http_requests", "retries", "format_fallbacks", "repairs",
+             "failures",
              "input_tokens", "output_tokens", "sent_input_tokens", "sent_output_tokens",
              "calls_without_usage")
 
@@ -95,6 +110,7 @@ class Accounting:
         with self._lock:
             stages = {name: usage.to_json() for name, usage in self._stages.items()}
         total = {name: sum(s[name] for s in stages.values()) for name in _COUNTERS}
+        total["token_counts"] = token_source(total["calls"], total["calls_without_usage"])
         total["call_seconds"] = round(sum(s["call_seconds"] for s in stages.values()), 3)
         starts = [u.first_start for u in self._stages.values() if u.first_start is not None]
         ends = [u.last_end for u in self._stages.values() if u.last_end is not None]

@@ -8,6 +8,10 @@ or text fallback) is not either, so a rerun against a server that lacks JSON mod
 
 Entries are written atomically (temporary file, then rename) to ``<dir>/<key[:2]>/<key>.json``;
 an interrupted run leaves only whole entries, so rerunning resumes where it stopped.
+
+Beside the entries, ``<dir>/endpoints.json`` remembers per base URL the structured-output
+form the server accepted (see :mod:`popddl.llm.client`), so the next run starts with it
+instead of asking again in forms the server rejects.
 """
 
 from __future__ import annotations
@@ -15,6 +19,7 @@ from __future__ import annotations
 import hashlib
 import json
 import os
+import threading
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -24,6 +29,13 @@ from popddl.llm.images import hashed_messages
 from popddl.util.io import atomic_write_json
 
 CACHE_FORMAT = 1
+ENDPOINTS_FILE = "endpoints.json"
+_ENDPOINTS_LOCK = threading.Lock()
+
+
+def endpoint_label(base_url: str | None) -> str:
+    """The name an endpoint is remembered under: its base URL without a trailing slash."""
+    return (base_url or "https://api.openai.com/v1").rstrip("/")
 
 
 def request_key(
@@ -51,6 +63,8 @@ class CachedAnswer:
     input_tokens: int
     output_tokens: int
     model: str | None
+    # the server reported no usage, so the token counts are the client's estimate
+    usage_estimated: bool = False
 
 
 class ResponseCache:
@@ -89,6 +103,7 @@ class ResponseCache:
                 input_tokens=int(answer.get("input_tokens", 0)),
                 output_tokens=int(answer.get("output_tokens", 0)),
                 model=answer.get("model"),
+                usage_estimated=bool(answer.get("usage_estimated", False)),
             )
         except (ValueError, KeyError, TypeError, AttributeError) as exc:
             raise llm_error(
@@ -119,6 +134,7 @@ class ResponseCache:
                 "input_tokens": answer.input_tokens,
                 "output_tokens": answer.output_tokens,
                 "model": answer.model,
+                "usage_estimated": answer.usage_estimated,
             },
         }
         try:
@@ -129,6 +145,46 @@ class ResponseCache:
                 file=str(self.path_for(key)), breadcrumb=(f"stage {stage}",),
                 expected="a writable cache directory",
             ) from None
+
+    # ------------------------------------------------------------ endpoint knowledge
+
+    @property
+    def endpoints_path(self) -> Path:
+        return self.directory / ENDPOINTS_FILE
+
+    def _endpoints(self) -> dict[str, Any]:
+        try:
+            data = json.loads(self.endpoints_path.read_text(encoding="utf-8"))
+        except FileNotFoundError:
+            return {}
+        except (OSError, ValueError):
+            return {}  # unreadable: forget it, the client negotiates again and rewrites it
+        endpoints = data.get("endpoints") if isinstance(data, dict) else None
+        return endpoints if isinstance(endpoints, dict) else {}
+
+    def structured_form(self, base_url: str | None) -> str | None:
+        """The structured-output form last accepted by the server at ``base_url``."""
+        entry = self._endpoints().get(endpoint_label(base_url))
+        form = entry.get("structured_output") if isinstance(entry, dict) else None
+        return form if isinstance(form, str) else None
+
+    def remember_structured_form(self, base_url: str | None, form: str) -> None:
+        """Record that the server at ``base_url`` accepted answer schemas sent as ``form``."""
+        with _ENDPOINTS_LOCK:
+            endpoints = self._endpoints()
+            label = endpoint_label(base_url)
+            entry = endpoints.get(label) if isinstance(endpoints.get(label), dict) else {}
+            if entry.get("structured_output") == form:
+                return
+            endpoints[label] = {**entry, "structured_output": form}
+            try:
+                atomic_write_json(self.endpoints_path, {"format": CACHE_FORMAT,
+                                                        "endpoints": endpoints})
+            except OSError as exc:
+                raise llm_error(
+                    "M042", f"cannot write the endpoint record: {exc.strerror or exc}",
+                    file=str(self.endpoints_path), expected="a writable cache directory",
+                ) from None
 
     def __len__(self) -> int:
         if not self.directory.is_dir():

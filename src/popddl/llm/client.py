@@ -2,19 +2,28 @@
 
 One call, :meth:`LLMClient.complete`, is one question: it is looked up in the cache, else
 sent (at most ``max_concurrency`` requests in flight, bounded retries with exponential
-backoff on timeouts, connection errors, 429 and 5xx), and its answer is cached and counted.
-:meth:`LLMClient.ask` adds structured answers: the pydantic schema is sent as
-``response_format`` when the server takes it (else stated in the prompt), the JSON object is
-pulled out of the answer text, validated, and on failure the validation problems are shown to
-the model for at most ``repair_attempts`` more turns before an M030 error.
+backoff on timeouts, connection errors, 429 and 5xx; a refused connection to a loopback
+address is not retried), and its answer is cached and counted, with the server's own token
+counts where it reports them.
+:meth:`LLMClient.ask` adds structured answers: the pydantic schema goes out in the first of
+the :data:`FORMS` the server accepts, the JSON object is pulled out of the answer text,
+validated, and on failure the validation problems are shown to the model for at most
+``repair_attempts`` more turns before an M030 error.
+
+Structured-output negotiation: a request the server rejects for its ``response_format`` (a
+400 or 422 naming it, or a 500 whose message names it) is sent again at once in the next
+form, never retried as a transient fault. The form that worked is remembered per base URL in
+the cache directory (``endpoints.json``), so later runs start with it.
 
 Errors are :class:`popddl.diagnostics.PopddlError` with the codes in :mod:`popddl.llm.errors`.
 """
 
 from __future__ import annotations
 
+import ipaddress
 import json
 import logging
+import math
 import re
 import threading
 import time
@@ -28,14 +37,15 @@ from pydantic import BaseModel, ValidationError
 
 from popddl.diagnostics import PopddlError
 from popddl.llm.accounting import Accounting
-from popddl.llm.cache import CachedAnswer, ResponseCache, request_key
+from popddl.llm.cache import CachedAnswer, ResponseCache, endpoint_label, request_key
 from popddl.llm.config import LLMConfig, Role, load_config
 from popddl.llm.errors import llm_error
-from popddl.llm.images import image_count
+from popddl.llm.images import hashed_messages, image_count
 from popddl.llm.messages import assistant_message, user_message
 from popddl.llm.prompts import render
 
 __all__ = [
+    "FORMS",
     "Answer",
     "LLMClient",
     "LLMConfig",
@@ -52,7 +62,19 @@ R = TypeVar("R")
 
 # Used only for local servers that ignore the key; hosted endpoints need a real one.
 _NO_KEY = "no-key"
-_DOWNGRADE = {"json_schema": "json_object", "json_object": "text"}
+# The ways to send an answer schema, tried in this order (see _payload):
+#   json_schema         response_format {"type": "json_schema", "json_schema": {...}} (OpenAI,
+#                       vLLM, Ollama >= 0.5, recent llama.cpp servers)
+#   json_object_schema  response_format {"type": "json_object", "schema": {...}} (llama-cpp-
+#                       python's server, llama.cpp's llama-server): a grammar from the schema
+#   json_object         response_format {"type": "json_object"}, the schema in the prompt
+#   text                no response_format, the schema in the prompt
+FORMS: tuple[str, ...] = ("json_schema", "json_object_schema", "json_object", "text")
+_NEXT_FORM = {FORMS[i]: FORMS[i + 1] for i in range(len(FORMS) - 1)}
+# what a rejection must name to count as one of the request's response_format
+_FORMAT_REJECTION = re.compile(r"response_format|json_schema|json_object|schema|grammar", re.I)
+# a rough four characters per token, for servers that report no usage
+_CHARS_PER_TOKEN = 4
 
 
 @dataclass(frozen=True, slots=True)
@@ -65,6 +87,8 @@ class Answer:
     from_cache: bool
     input_tokens: int
     output_tokens: int
+    # the server reported no usage: the token counts are the client's estimate
+    usage_estimated: bool = False
 
 
 class StructuredAnswerError(ValueError):
@@ -108,7 +132,13 @@ class LLMClient:
         self._rng_lock = threading.Lock()
         self._sleep = sleep
         self._semaphore = threading.BoundedSemaphore(self.config.max_concurrency)
-        self._mode = self.config.response_format
+        # the form schemas are sent in now: the configured start of the ladder, or the later
+        # form this server accepted last time (remembered in the cache directory)
+        self._mode_lock = threading.Lock()
+        self._remembered = None
+        if self.cache is not None:
+            self._remembered = self.cache.structured_form(self.config.base_url)
+        self._mode = _later_form(self.config.response_format, self._remembered)
         self._completion_tokens = False  # send max_tokens as max_completion_tokens
         self._openai = None
         self._openai_lock = threading.Lock()
@@ -124,7 +154,8 @@ class LLMClient:
 
     @property
     def response_mode(self) -> str:
-        """How schemas are sent now (``json_schema`` may have been downgraded)."""
+        """How schemas are sent now: one of :data:`FORMS` (negotiated down if the server
+        rejected the earlier ones)."""
         return self._mode
 
     # ------------------------------------------------------------------ structured answers
@@ -240,33 +271,42 @@ class LLMClient:
                 self.accounting.record(
                     stage, started=started, calls=1, cache_hits=1,
                     input_tokens=cached.input_tokens, output_tokens=cached.output_tokens,
-                    **extra,
+                    calls_without_usage=int(cached.usage_estimated), **extra,
                 )
                 return Answer(cached.text, cached.finish_reason, key, True,
-                              cached.input_tokens, cached.output_tokens)
+                              cached.input_tokens, cached.output_tokens, cached.usage_estimated)
             if self.cache.replay_only:
                 self.accounting.record(stage, started=started, failures=1)
                 raise self.cache.miss(stage, key)
-        counts = {"http_requests": 0, "retries": 0}
+        counts = {"http_requests": 0, "retries": 0, "format_fallbacks": 0}
         try:
-            completion = self._send(stage, model, messages, schema, params, counts)
-            answer = self._read(stage, key, completion)
+            completion, sent = self._send(stage, model, messages, schema, params, counts)
+            answer = self._read(stage, key, completion, sent)
         except PopddlError:
             self.accounting.record(stage, started=started, failures=1, **counts)
             raise
-        usage_known = getattr(completion, "usage", None) is not None
         self.accounting.record(
             stage, started=started, calls=1, **counts, **extra,
             input_tokens=answer.input_tokens, output_tokens=answer.output_tokens,
             sent_input_tokens=answer.input_tokens, sent_output_tokens=answer.output_tokens,
-            calls_without_usage=0 if usage_known else 1,
+            calls_without_usage=int(answer.usage_estimated),
         )
         if self.cache is not None:
             self.cache.put(key, stage, canonical, CachedAnswer(
                 answer.text, answer.finish_reason, answer.input_tokens, answer.output_tokens,
-                getattr(completion, "model", None),
+                getattr(completion, "model", None), answer.usage_estimated,
             ))
+            if schema is not None:
+                self._remember_form(sent["form"])
         return answer
+
+    def _remember_form(self, form: str) -> None:
+        """Note in the cache that this endpoint accepted schemas sent as ``form``."""
+        with self._mode_lock:
+            if form == self._remembered or self.cache is None:
+                return
+            self._remembered = form
+        self.cache.remember_structured_form(self.config.base_url, form)
 
     # ------------------------------------------------------------------ HTTP
 
@@ -292,25 +332,40 @@ class LLMClient:
                 )
             return self._openai
 
-    def _payload(self, model, messages, schema, params) -> dict[str, Any]:
+    def _payload(self, model, messages, schema, params, form) -> dict[str, Any]:
         payload: dict[str, Any] = {"model": model, "messages": messages}
         payload.update({k: v for k, v in params.items() if v is not None})
         if self._completion_tokens and "max_tokens" in payload:
             payload["max_completion_tokens"] = payload.pop("max_tokens")
         if schema is None:
             return payload
-        if self._mode == "json_schema":
+        if form == "json_schema":
             payload["response_format"] = {
                 "type": "json_schema",
                 "json_schema": {"name": _schema_name(schema), "schema": schema, "strict": False},
             }
             return payload
-        if self._mode == "json_object":
+        if form == "json_object_schema":
+            # the server turns the schema into a grammar: the answer keeps to it, so the
+            # prompt need not repeat it (small local models have small contexts)
+            payload["response_format"] = {"type": "json_object", "schema": schema}
+            return payload
+        if form == "json_object":
             payload["response_format"] = {"type": "json_object"}
         payload["messages"] = _append_to_last_user(
             messages, render("structured_suffix", schema=json.dumps(schema, indent=1))
         )
         return payload
+
+    def _fall_back(self, sent_form: str, why: str) -> None:
+        """The server rejected ``sent_form``: move on to the next form (once, even when
+        several requests in flight were rejected for the same form)."""
+        with self._mode_lock:
+            if FORMS.index(self._mode) > FORMS.index(sent_form):
+                return  # another request already moved past it
+            self._mode = _NEXT_FORM[sent_form]
+        log.warning("%s rejected response_format %s (%s); sending schemas as %s from now on",
+                    endpoint_label(self.config.base_url), sent_form, why[:120], self._mode)
 
     def _send(self, stage, model, messages, schema, params, counts):
         import openai
@@ -319,13 +374,16 @@ class LLMClient:
         attempt = 0
         last = ""
         while True:
-            payload = self._payload(model, messages, schema, params)
+            form = self._mode if schema is not None else "none"
+            payload = self._payload(model, messages, schema, params, form)
             try:
                 counts["http_requests"] += 1
                 with self._semaphore:
-                    log.debug("stage %s: POST chat/completions model=%s images=%d attempt=%d",
-                              stage, model, image_count(messages), attempt + 1)
-                    return client.chat.completions.create(**payload)
+                    log.debug("stage %s: POST chat/completions model=%s images=%d attempt=%d "
+                              "form=%s", stage, model, image_count(messages), attempt + 1, form)
+                    completion = client.chat.completions.create(**payload)
+                return completion, {"form": form, "messages": payload["messages"],
+                                    "schema": schema}
             except (json.JSONDecodeError, openai.APIResponseValidationError) as exc:
                 # a proxy or server bug, not a model mistake: repeating the request won't help
                 raise llm_error(
@@ -336,18 +394,28 @@ class LLMClient:
             except openai.APITimeoutError:
                 failure = _Retryable(f"no answer within {self.config.timeout_sec:g} s (timeout)")
             except openai.APIConnectionError as exc:
+                if _refused(exc) and _is_loopback(self.config.base_url):
+                    # nothing listens on this machine: waiting will not start a server
+                    raise llm_error(
+                        "M013", f"stage {stage!r}: nothing is listening at "
+                        f"{self.config.base_url} (connection refused, not retried)",
+                        breadcrumb=self._where(stage),
+                        expected="a running OpenAI-compatible server at base_url (start the "
+                        "packaged one with `popddl llm serve`, or set POPDDL_LLM_BASE_URL)",
+                        found="connection refused",
+                    ) from None
                 failure = _Retryable(f"connection error: {exc.__cause__ or exc}")
             except openai.APIStatusError as exc:
                 status = exc.status_code
-                if status == 429 or status >= 500:
-                    failure = _Retryable(f"HTTP {status}: {_error_text(exc)}", _retry_after(exc))
-                elif status in (400, 422) and schema is not None and self._mode in _DOWNGRADE \
-                        and re.search(r"response_format|json_schema|json_object", _error_text(exc)):
-                    # the server cannot take this way of sending the schema: use the next one
-                    log.warning("server rejected response_format %s; falling back to %s",
-                                self._mode, _DOWNGRADE[self._mode])
-                    self._mode = _DOWNGRADE[self._mode]
+                text = _error_text(exc)
+                if form in _NEXT_FORM and _rejects_format(status, text):
+                    # the server cannot take this way of sending the schema: the next one
+                    # goes out at once (this is not a transient fault, waiting won't help)
+                    counts["format_fallbacks"] += 1
+                    self._fall_back(form, f"HTTP {status}: {text}")
                     continue
+                if status == 429 or status >= 500:
+                    failure = _Retryable(f"HTTP {status}: {text}", _retry_after(exc))
                 elif status == 400 and params.get("max_tokens") is not None \
                         and not self._completion_tokens \
                         and "max_completion_tokens" in _error_text(exc):
@@ -375,7 +443,8 @@ class LLMClient:
                     expected="a chat completion", found=last,
                 )
             delay = self._backoff(attempt, failure.retry_after)
-            log.info("stage %s: %s; retry %d in %.2f s", stage, last, attempt + 1, delay)
+            log.warning("stage %s: %s; retry %d of %d in %.2f s", stage, last, attempt + 1,
+                        self.config.max_retries, delay)
             counts["retries"] += 1
             self._sleep(delay)
             attempt += 1
@@ -393,7 +462,7 @@ class LLMClient:
             delay = max(delay, min(retry_after, c.backoff_max_sec))
         return max(0.0, delay)
 
-    def _read(self, stage: str, key: str, completion) -> Answer:
+    def _read(self, stage: str, key: str, completion, sent: dict[str, Any]) -> Answer:
         choices = getattr(completion, "choices", None)
         if not choices or getattr(choices[0], "message", None) is None:
             raise llm_error(
@@ -411,14 +480,21 @@ class LLMClient:
                 breadcrumb=(f"stage {stage}",), expected="an answer",
                 found=f"refusal: {why}", extra={"stage": stage, "key": key},
             )
+        text = message.content or ""
         usage = getattr(completion, "usage", None)
+        prompt = getattr(usage, "prompt_tokens", None)
+        output = getattr(usage, "completion_tokens", None)
+        estimated = prompt is None or output is None
+        if estimated:  # the server reported no usage: estimate what was sent and received
+            prompt, output = _estimate_tokens(sent["messages"], sent["schema"], text)
         return Answer(
-            text=message.content or "",
+            text=text,
             finish_reason=choice.finish_reason,
             key=key,
             from_cache=False,
-            input_tokens=int(getattr(usage, "prompt_tokens", 0) or 0),
-            output_tokens=int(getattr(usage, "completion_tokens", 0) or 0),
+            input_tokens=int(prompt or 0),
+            output_tokens=int(output or 0),
+            usage_estimated=estimated,
         )
 
 
@@ -499,6 +575,53 @@ def _append_to_last_user(messages: list[dict[str, Any]], text: str) -> list[dict
         return out
     # no user turn to extend; strict chat templates still accept one trailing user turn
     return [*out, user_message(text)]
+
+
+def _later_form(a: str, b: str | None) -> str:
+    if b not in FORMS:
+        return a
+    return a if FORMS.index(a) >= FORMS.index(b) else b
+
+
+def _rejects_format(status: int, text: str) -> bool:
+    """Whether an error reply rejects the request's way of sending the schema: a 400/422,
+    or a 500 (llama-cpp-python's server reports its validation errors so), naming it."""
+    return (status in (400, 422) or status >= 500) and bool(_FORMAT_REJECTION.search(text))
+
+
+def _refused(exc: BaseException) -> bool:
+    seen = set()
+    current: BaseException | None = exc
+    while current is not None and id(current) not in seen:
+        if isinstance(current, ConnectionRefusedError):
+            return True
+        seen.add(id(current))
+        current = current.__cause__ or current.__context__
+    return False
+
+
+def _is_loopback(base_url: str | None) -> bool:
+    if not base_url:
+        return False
+    from urllib.parse import urlsplit
+
+    host = (urlsplit(base_url).hostname or "").strip("[]")
+    if host == "localhost" or host.endswith(".localhost"):
+        return True
+    try:
+        return ipaddress.ip_address(host).is_loopback
+    except ValueError:
+        return False
+
+
+def _estimate_tokens(messages, schema, text: str) -> tuple[int, int]:
+    """Input and output tokens at four characters per token: the request's messages (image
+    data replaced by hashes, so images count as a few tokens only) and schema, the answer."""
+    sent = json.dumps(hashed_messages(list(messages)), ensure_ascii=False)
+    if schema is not None:
+        sent += json.dumps(schema, ensure_ascii=False)
+    return (max(1, math.ceil(len(sent) / _CHARS_PER_TOKEN)),
+            math.ceil(len(text) / _CHARS_PER_TOKEN))
 
 
 def _error_text(exc) -> str:

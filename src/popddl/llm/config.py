@@ -21,7 +21,10 @@ from popddl.diagnostics import PopddlError
 from popddl.llm.errors import line_col, llm_error
 
 Role = Literal["text", "vision"]
-ResponseFormat = Literal["json_schema", "json_object", "text"]
+# How an answer schema is sent, in the order the client tries them (see client.FORMS):
+# OpenAI's json_schema; json_object with the schema beside it (llama.cpp, llama-cpp-python);
+# json_object with the schema in the prompt; plain text with the schema in the prompt.
+ResponseFormat = Literal["json_schema", "json_object_schema", "json_object", "text"]
 
 # environment variable -> config field; the first one set wins for fields named twice
 ENV_VARS: tuple[tuple[str, str], ...] = (

@@ -44,6 +44,7 @@ class Reply:
     headers: tuple[tuple[str, str], ...] = ()
     delay_sec: float = 0.0
     usage: tuple[int, int] | None = None  # (input, output); None: estimated
+    send_usage: bool = True  # False: the completion has no usage (as some servers send)
     body: bytes = b""
 
     @classmethod
@@ -90,14 +91,17 @@ def replay_key(body: Mapping[str, Any]) -> str:
 
 
 def cache_key(body: Mapping[str, Any]) -> str:
-    """The popddl cache key of a request body sent in ``json_schema`` (or schema-less) mode:
-    the same key :class:`popddl.llm.client.LLMClient` filed the answer under."""
+    """The popddl cache key of a request body sent in ``json_schema`` or ``json_object_schema``
+    form (or schema-less): the same key :class:`popddl.llm.client.LLMClient` filed the
+    answer under."""
     from popddl.llm.cache import request_key
 
     schema = None
     response_format = body.get("response_format") or {}
     if response_format.get("type") == "json_schema":
         schema = response_format.get("json_schema", {}).get("schema")
+    elif response_format.get("type") == "json_object":
+        schema = response_format.get("schema")
     params = {
         "temperature": body.get("temperature"),
         "max_tokens": body.get("max_tokens", body.get("max_completion_tokens")),
@@ -313,6 +317,8 @@ class ReplayServer:
             "usage": {"prompt_tokens": usage[0], "completion_tokens": usage[1],
                       "total_tokens": usage[0] + usage[1]},
         }
+        if not reply.send_usage:
+            del completion["usage"]
         _send(handler, 200, completion, reply.headers)
 
 
