@@ -38,3 +38,12 @@ def make_client(server, tmp_path):
         return client
 
     return make
+
+
+def pytest_terminal_summary(terminalreporter):
+    """Say why the real-server tests did not run (pytest -q lists no skip reasons)."""
+    for report in terminalreporter.stats.get("skipped", []):
+        if "test_local_server" in report.nodeid and isinstance(report.longrepr, tuple):
+            terminalreporter.write_line(f"tests/llm/test_local_server.py skipped: "
+                                        f"{report.longrepr[2]}")
+            return

@@ -36,6 +36,7 @@ ENV_VARS: tuple[tuple[str, str], ...] = (
     ("POPDDL_LLM_VISION_MODEL", "vision_model"),
     ("POPDDL_LLM_TEMPERATURE", "temperature"),
     ("POPDDL_LLM_TIMEOUT", "timeout_sec"),
+    ("POPDDL_LLM_MAX_TOKENS", "max_tokens"),
     ("POPDDL_LLM_MAX_RETRIES", "max_retries"),
     ("POPDDL_LLM_MAX_CONCURRENCY", "max_concurrency"),
     ("POPDDL_LLM_REPAIR_ATTEMPTS", "repair_attempts"),
