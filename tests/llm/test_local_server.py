@@ -39,7 +39,7 @@ from popddl.llm.config import load_config  # noqa: E402
 from popddl.llm.messages import system_message, user_message  # noqa: E402
 
 # generation is bounded so that a model looping inside a list still ends in time
-MAX_TOKENS = 384
+MAX_TOKENS = 256
 POST = re.compile(r'"POST /v1/chat/completions HTTP/1\.1" (\d+)')
 
 
@@ -112,7 +112,8 @@ def settings(served, tmp_path):
 
 def _run(args, config: Path, **env) -> subprocess.CompletedProcess:
     environ = {k: v for k, v in os.environ.items() if not k.startswith(("POPDDL_LLM_", "OPENAI_"))}
-    return subprocess.run([sys.executable, "-m", "popddl", *args], capture_output=True,
+    popddl = [sys.executable, "-c", "from popddl.cli import entry; entry()"]
+    return subprocess.run([*popddl, *args], capture_output=True,
                           text=True, timeout=1800,
                           env={**environ, "POPDDL_LLM_CONFIG": str(config), **env})
 
@@ -147,33 +148,38 @@ def test_ping_negotiates_the_form_the_server_takes(served, settings):
 
 
 def _schema_questions() -> list[tuple[str, type[BaseModel], str]]:
-    """One short question per answer schema the learning stages ask with."""
-    facts = "open(drawer)\nholding(cup)"
+    """One short question per answer schema the learning stages ask with. Each shows a short
+    answer to copy: a 135M model given free rein fills lists until the token limit, and the
+    point here is that every schema goes through the server's grammar and comes back valid."""
     return [
-        ("concepts", stages.ConceptsAnswer, "A robot opened a drawer and picked up a cup. "
-         "Name one type, the categories of drawer and cup, one predicate and one operator."),
-        ("grounding", stages.GroundingAnswer, "Step 1: 'open the drawer'. Operators: "
-         "open(container). Which operator and arguments is step 1?"),
-        ("goal", stages.GoalAnswer, "Instruction: 'open the drawer'. Predicates: "
-         "open(container). Objects: drawer. Give the goal facts."),
-        ("visual_state", stages.VisualStateAnswer,
-         f"Scene: the drawer is open, the hand is empty. Facts:\n{facts}\nGive 1, 0 or null "
-         "for each fact."),
-        ("visual_state", stages.VisualStatesAnswer,
-         f"Step 1: the drawer is open. Step 2: the cup is held. Facts:\n{facts}\nGive 1, 0 or "
-         "null for each fact at each step."),
-        ("effects", inference.EffectsAnswer, "Before: drawer closed. After: drawer open. "
-         f"Facts:\n{facts}\nWhich facts did the step add and delete?"),
-        ("initial_state", inference.InitialStateAnswer, "Episode: open the drawer. Facts:\n"
-         f"{facts}\nGive the initial value of each fact."),
-        ("review", inference.ReviewAnswer, "Operator open(?c): adds open(?c). Step: the drawer "
-         "was closed before and open after. Is the operator consistent with it?"),
-        ("contradiction_check", inference.ContradictionVerdict, "The drawer was read as closed "
-         "although it was opened a step before. Which kind of error is this?"),
-        ("observables", inference.ObservablesAnswer, "Candidate predicate: in_front_of. "
-         "Is it observable? Name it obs_in_front_of."),
-        ("active_observation", inference.IntentAnswer, "Action: 'look behind the cup'. "
-         "Candidate facts: in_front_of(cup, box). Which fact did it reveal, with what outcome?"),
+        ("concepts", stages.ConceptsAnswer, "A robot opened a drawer. Answer like "
+         '{"types": [{"name": "container", "parent": "object"}], "categories": '
+         '{"drawer": "container"}, "predicates": [{"name": "open", "param_types": '
+         '["container"]}], "operators": [{"name": "open", "param_types": ["container"], '
+         '"kind": "manipulation", "phrases": ["open the drawer"]}]}'),
+        ("grounding", stages.GroundingAnswer, "Step 1 was 'open the drawer'. Answer like "
+         '{"steps": [{"index": 1, "operator": "open", "args": ["drawer"]}]}'),
+        ("goal", stages.GoalAnswer, "Instruction: open the drawer. Answer like "
+         '{"goal": [{"fact": "open(drawer)", "value": true}]}'),
+        ("visual_state", stages.VisualStateAnswer, "Scene: the drawer is open. Is "
+         'open(drawer) true? Answer like {"facts": {"open(drawer)": 1}}'),
+        ("visual_state", stages.VisualStatesAnswer, "Step 1: the drawer is open. Answer like "
+         '{"steps": [{"step": 1, "facts": {"open(drawer)": 1}}]}'),
+        ("effects", inference.EffectsAnswer, "Before: the drawer is closed. After: it is "
+         'open. Answer like {"add": ["open(drawer)"], "delete": []}'),
+        ("initial_state", inference.InitialStateAnswer, "At the start the drawer was closed. "
+         'Answer like {"facts": {"open(drawer)": 0}, "sources": {"open(drawer)": "observed"}, '
+         '"revise_effects": [], "drop_goal": []}'),
+        ("review", inference.ReviewAnswer, "Operator open adds open(drawer); after the step "
+         'the drawer was open. Answer like {"consistent": true, "mismatches": []}'),
+        ("contradiction_check", inference.ContradictionVerdict, "The drawer was read as "
+         'closed right after it was opened. Answer like {"verdict": "perception_error", '
+         '"reason": "a misreading"}'),
+        ("observables", inference.ObservablesAnswer, "Candidate: in_front_of. Answer like "
+         '{"observables": [{"predicate": "in_front_of", "name": "obs_in_front_of", '
+         '"meaning": "seen in front"}]}'),
+        ("active_observation", inference.IntentAnswer, "The robot looked behind the cup and "
+         'saw the box. Answer like {"fact": "in_front_of(cup, box)", "outcome": "positive"}'),
     ]
 
 

@@ -154,12 +154,12 @@ def serve(port: int = DEFAULT_PORT, *, model: Path | None = None,
           context: int = DEFAULT_CONTEXT, threads: int | None = None,
           echo: Callable[[str], None] = print) -> int:
     """Run the server in the foreground until Ctrl-C (or SIGTERM); then stop it."""
-    previous = signal.getsignal(signal.SIGTERM)
-
     def interrupt(signum, frame):
         raise KeyboardInterrupt
 
-    signal.signal(signal.SIGTERM, interrupt)
+    # SIGINT explicitly too: a process started in the background by a shell inherits SIGINT
+    # ignored, and would then not stop on it
+    previous = {sig: signal.signal(sig, interrupt) for sig in (signal.SIGINT, signal.SIGTERM)}
     server = None
     try:
         server = start(port, model=model, context=context, threads=threads)
@@ -176,7 +176,8 @@ def serve(port: int = DEFAULT_PORT, *, model: Path | None = None,
     finally:
         if server is not None and server.process.poll() is None:
             server.stop()
-        signal.signal(signal.SIGTERM, previous)
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
 
 
 def _wait_ready(server: LocalServer, timeout_sec: float) -> None:
@@ -222,6 +223,9 @@ def _missing_extra(missing: list[str]):
 
 def _port_free(port: int) -> bool:
     with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as sock:
+        # as the server binds (uvicorn sets SO_REUSEADDR): connections of a server that just
+        # stopped, in TIME_WAIT, do not make the port busy
+        sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
         try:
             sock.bind((HOST, port))
         except OSError:
