@@ -200,3 +200,26 @@ def test_mixed_usage_is_reported_as_mixed(server, make_client):
     total = client.accounting.summary()["total"]
     assert total["token_counts"] == "mixed" and total["calls_without_usage"] == 1
     assert total["input_tokens"] > 10
+
+
+def test_an_answer_cut_off_inside_its_object_is_said_to_be_cut_off(server, make_client):
+    # a grammar-constrained answer stopped at max_tokens: the first inner object that parses
+    # ({"name": "container", ...}) must not be judged as the answer
+    from popddl.llm.client import StructuredAnswerError, parse_structured
+
+    class Types(BaseModel):
+        types: list[dict[str, str]]
+        predicates: list[str]
+
+    cut = '{"types": [{"name": "container", "parent": "object"}, {"name": "cup'
+    with pytest.raises(StructuredAnswerError, match="cut off at the token limit"):
+        parse_structured(cut, Types, finish_reason="length")
+    # a finished object followed by more text is still read
+    done = '{"types": [], "predicates": ["open"]} and then the model went on and on'
+    assert parse_structured(done, Types, finish_reason="length").predicates == ["open"]
+    server.on("types?", Reply.text(cut, finish_reason="length"), Reply.json(
+        {"types": [], "predicates": []}))
+    client = make_client()
+    assert client.ask("concepts", [user_message("types?")], Types).predicates == []
+    repair = server.requests[1].body["messages"][-1]["content"]
+    assert "cut off at the token limit" in repair and "Field required" not in repair

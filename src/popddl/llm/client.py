@@ -535,6 +535,12 @@ def extract_json(text: str) -> dict[str, Any]:
 
 
 def parse_structured(text: str, schema: type[T], *, finish_reason: str | None = None) -> T:
+    if finish_reason == "length" and _outer_object_unfinished(text):
+        # the object was cut off: an inner {...} that happens to parse is not the answer,
+        # and judging it against the schema would only confuse the repair turn
+        raise StructuredAnswerError(
+            "the answer was cut off at the token limit before its JSON object ended; "
+            "answer more briefly")
     try:
         value = extract_json(text)
     except StructuredAnswerError as exc:
@@ -556,6 +562,19 @@ def parse_structured(text: str, schema: type[T], *, finish_reason: str | None = 
 
 
 # ---------------------------------------------------------------------- helpers
+
+def _outer_object_unfinished(text: str) -> bool:
+    """Whether the first ``{`` of the answer opens an object that never closes."""
+    text = _THINK.sub("", text)
+    start = text.find("{")
+    if start < 0:
+        return False
+    try:
+        json.JSONDecoder().raw_decode(text, start)
+    except json.JSONDecodeError:
+        return True
+    return False
+
 
 def _schema_name(schema: dict[str, Any]) -> str:
     name = re.sub(r"[^A-Za-z0-9_-]", "_", str(schema.get("title", "answer")))
