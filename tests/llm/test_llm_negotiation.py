@@ -223,3 +223,20 @@ def test_an_answer_cut_off_inside_its_object_is_said_to_be_cut_off(server, make_
     assert client.ask("concepts", [user_message("types?")], Types).predicates == []
     repair = server.requests[1].body["messages"][-1]["content"]
     assert "cut off at the token limit" in repair and "Field required" not in repair
+
+
+def test_a_failed_llm_learn_run_still_writes_what_it_cost(server, make_client, tmp_path):
+    from popddl.diagnostics import PopddlError
+    from popddl.learn.synthetic import generate
+    from popddl.llm.stages import learn_with_llm
+
+    generate(tmp_path / "data", episodes=1, seed=0)
+    server.fallback = Reply.text("no idea", usage=(100, 3))
+    with pytest.raises(PopddlError) as exc:
+        learn_with_llm(tmp_path / "data", tmp_path / "run",
+                       client=make_client(repair_attempts=0), stages=("grounding",))
+    assert [d.code for d in exc.value.diagnostics] == ["M030"]
+    usage = json.loads((tmp_path / "run" / "llm_usage.json").read_text())
+    assert usage["failed"] is True and usage["total"]["http_requests"] == server.request_count
+    assert usage["total"]["input_tokens"] == 100 * server.request_count
+    assert not (tmp_path / "run" / "domain.pddl").exists()

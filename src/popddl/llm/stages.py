@@ -642,15 +642,25 @@ def learn_with_llm(dataset_dir, out, options=None, *, client: LLMClient | None =
     cost-equivalent tokens per stage), also written alone as ``llm_usage.json``."""
     import json
 
+    from popddl.diagnostics import PopddlError
     from popddl.learn import pipeline
     from popddl.util.io import atomic_write_json
 
     backend = LLMBackend(client if client is not None else LLMClient(), stages=stages,
                          **backend_options)
-    result = pipeline.learn(dataset_dir, out, options, backend=backend)
+    run = Path(out)
+    try:
+        result = pipeline.learn(dataset_dir, out, options, backend=backend)
+    except PopddlError:
+        # what the failed run cost is worth knowing too (no report.json: there is no domain)
+        if run.is_dir():
+            usage = backend.usage()
+            usage["stages_on_model"] = list(backend.stages)
+            usage["failed"] = True
+            atomic_write_json(run / "llm_usage.json", usage)
+        raise
     usage = backend.usage()
     usage["stages_on_model"] = list(backend.stages)
-    run = Path(out)
     atomic_write_json(run / "llm_usage.json", usage)
     report = json.loads((run / "report.json").read_text(encoding="utf-8"))
     report["llm_usage"] = usage
