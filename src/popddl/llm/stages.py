@@ -640,6 +640,7 @@ def learn_with_llm(dataset_dir, out, options=None, *, client: LLMClient | None =
     """The learning pipeline with these stages on the model, and the model's bill in the
     learning report: ``report.json`` gains ``llm_usage`` (calls, cache hits, tokens and
     cost-equivalent tokens per stage), also written alone as ``llm_usage.json``."""
+    import contextlib
     import json
 
     from popddl.diagnostics import PopddlError
@@ -653,10 +654,10 @@ def learn_with_llm(dataset_dir, out, options=None, *, client: LLMClient | None =
         result = pipeline.learn(dataset_dir, out, options, backend=backend)
     except PopddlError:
         # what the failed run cost is worth knowing too (no report.json: there is no domain)
-        if run.is_dir():
-            usage = backend.usage()
-            usage["stages_on_model"] = list(backend.stages)
-            usage["failed"] = True
+        usage = backend.usage()
+        usage["stages_on_model"] = list(backend.stages)
+        usage["failed"] = True
+        with contextlib.suppress(OSError):  # the run's own error matters more
             atomic_write_json(run / "llm_usage.json", usage)
         raise
     usage = backend.usage()
