@@ -480,21 +480,15 @@ class LLMClient:
                 breadcrumb=(f"stage {stage}",), expected="an answer",
                 found=f"refusal: {why}", extra={"stage": stage, "key": key},
             )
-        text = message.content or ""
         usage = getattr(completion, "usage", None)
-        prompt = getattr(usage, "prompt_tokens", None)
-        output = getattr(usage, "completion_tokens", None)
-        estimated = prompt is None or output is None
-        if estimated:  # the server reported no usage: estimate what was sent and received
-            prompt, output = _estimate_tokens(sent["messages"], sent["schema"], text)
         return Answer(
-            text=text,
+            text=message.content or "",
             finish_reason=choice.finish_reason,
             key=key,
             from_cache=False,
-            input_tokens=int(prompt or 0),
-            output_tokens=int(output or 0),
-            usage_estimated=estimated,
+            input_tokens=_token_count(usage, sent, message.content)[0],
+            output_tokens=_token_count(usage, sent, message.content)[1],
+            usage_estimated=_usage_missing(usage),
         )
 
 
@@ -631,6 +625,18 @@ def _is_loopback(base_url: str | None) -> bool:
         return ipaddress.ip_address(host).is_loopback
     except ValueError:
         return False
+
+
+def _usage_missing(usage) -> bool:
+    return getattr(usage, "prompt_tokens", None) is None or \
+        getattr(usage, "completion_tokens", None) is None
+
+
+def _token_count(usage, sent: dict[str, Any], text: str | None) -> tuple[int, int]:
+    """Input and output tokens: the server's ``usage``, else the estimate."""
+    if not _usage_missing(usage):
+        return int(usage.prompt_tokens), int(usage.completion_tokens)
+    return _estimate_tokens(sent["messages"], sent["schema"], text or "")
 
 
 def _estimate_tokens(messages, schema, text: str) -> tuple[int, int]:
