@@ -8,6 +8,7 @@ Requests:
     M011  request rejected by the server (4xx other than 429: bad key, unknown model, ...)
     M012  the server's answer is not a chat completion (no choices, no message)
     M013  nothing listens at a loopback endpoint (connection refused; not retried)
+    M014  ``popddl llm serve``: the ``local-llm`` extra is missing, or the server did not start
     M020  the model refused (``refusal`` field, or finish reason ``content_filter``)
     M030  structured answer still invalid after the repair budget
 Cache:
@@ -29,8 +30,6 @@ Baselines:
     M070  an LLM method needs an endpoint and none is configured
     M071  the LLM-written POMDP program failed while planning
     M072  a goal condition cannot be read
-Local model server (``popddl llm serve``):
-    M080  the ``local-llm`` extra is missing, or the local server did not start
 """
 
 from __future__ import annotations
@@ -44,6 +43,7 @@ CODES: dict[str, str] = {
     "M011": "request rejected by the server",
     "M012": "malformed chat completion from the server",
     "M013": "nothing listening at a loopback endpoint",
+    "M014": "local model server unavailable",
     "M020": "the model refused to answer",
     "M030": "structured answer invalid after the repair budget",
     "M040": "cache miss in replay-only mode",
@@ -61,7 +61,6 @@ CODES: dict[str, str] = {
     "M070": "no LLM endpoint for an LLM method",
     "M071": "LLM-written POMDP program failed",
     "M072": "goal condition unreadable",
-    "M080": "local model server unavailable",
 }
 
 
