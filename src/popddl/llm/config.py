@@ -21,7 +21,10 @@ from popddl.diagnostics import PopddlError
 from popddl.llm.errors import line_col, llm_error
 
 Role = Literal["text", "vision"]
-ResponseFormat = Literal["json_schema", "json_object", "text"]
+# How an answer schema is sent, in the order the client tries them (see client.FORMS):
+# OpenAI's json_schema; json_object with the schema beside it (llama.cpp, llama-cpp-python);
+# json_object with the schema in the prompt; plain text with the schema in the prompt.
+ResponseFormat = Literal["json_schema", "json_object_schema", "json_object", "text"]
 
 # environment variable -> config field; the first one set wins for fields named twice
 ENV_VARS: tuple[tuple[str, str], ...] = (
@@ -33,6 +36,7 @@ ENV_VARS: tuple[tuple[str, str], ...] = (
     ("POPDDL_LLM_VISION_MODEL", "vision_model"),
     ("POPDDL_LLM_TEMPERATURE", "temperature"),
     ("POPDDL_LLM_TIMEOUT", "timeout_sec"),
+    ("POPDDL_LLM_MAX_TOKENS", "max_tokens"),
     ("POPDDL_LLM_MAX_RETRIES", "max_retries"),
     ("POPDDL_LLM_MAX_CONCURRENCY", "max_concurrency"),
     ("POPDDL_LLM_REPAIR_ATTEMPTS", "repair_attempts"),

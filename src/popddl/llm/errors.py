@@ -7,6 +7,8 @@ Requests:
     M010  request failed after all retries (timeout, connection error, 429, 5xx)
     M011  request rejected by the server (4xx other than 429: bad key, unknown model, ...)
     M012  the server's answer is not a chat completion (no choices, no message)
+    M013  nothing listens at a loopback endpoint (connection refused; not retried)
+    M014  ``popddl llm serve``: the ``local-llm`` extra is missing, or the server did not start
     M020  the model refused (``refusal`` field, or finish reason ``content_filter``)
     M030  structured answer still invalid after the repair budget
 Cache:
@@ -42,6 +44,8 @@ CODES: dict[str, str] = {
     "M010": "request failed after all retries",
     "M011": "request rejected by the server",
     "M012": "malformed chat completion from the server",
+    "M013": "nothing listening at a loopback endpoint",
+    "M014": "local model server unavailable",
     "M020": "the model refused to answer",
     "M030": "structured answer invalid after the repair budget",
     "M040": "cache miss in replay-only mode",

@@ -640,17 +640,28 @@ def learn_with_llm(dataset_dir, out, options=None, *, client: LLMClient | None =
     """The learning pipeline with these stages on the model, and the model's bill in the
     learning report: ``report.json`` gains ``llm_usage`` (calls, cache hits, tokens and
     cost-equivalent tokens per stage), also written alone as ``llm_usage.json``."""
+    import contextlib
     import json
 
+    from popddl.diagnostics import PopddlError
     from popddl.learn import pipeline
     from popddl.util.io import atomic_write_json
 
     backend = LLMBackend(client if client is not None else LLMClient(), stages=stages,
                          **backend_options)
-    result = pipeline.learn(dataset_dir, out, options, backend=backend)
+    run = Path(out)
+    try:
+        result = pipeline.learn(dataset_dir, out, options, backend=backend)
+    except PopddlError:
+        # what the failed run cost is worth knowing too (no report.json: there is no domain)
+        usage = backend.usage()
+        usage["stages_on_model"] = list(backend.stages)
+        usage["failed"] = True
+        with contextlib.suppress(OSError):  # the run's own error matters more
+            atomic_write_json(run / "llm_usage.json", usage)
+        raise
     usage = backend.usage()
     usage["stages_on_model"] = list(backend.stages)
-    run = Path(out)
     atomic_write_json(run / "llm_usage.json", usage)
     report = json.loads((run / "report.json").read_text(encoding="utf-8"))
     report["llm_usage"] = usage
