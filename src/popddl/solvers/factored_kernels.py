@@ -65,13 +65,31 @@ def twin():
     return _twin_module
 
 
-# node fields, as in popddl.solvers.kernels
-V_DEPTH, V_FIRST_Q, V_NQ, V_START, V_COUNT = 0, 1, 2, 3, 4
-V_LOWER, V_UPPER, V_DEFAULT = 0, 1, 2
-Q_ACTION, Q_FIRST_V, Q_NV = 0, 1, 2
-Q_REWARD, Q_LOWER, Q_UPPER = 0, 1, 2
-C_NV, C_NQ, C_NPOOL, C_EXPANSIONS, C_TRIALS, C_VIOLATIONS = 0, 1, 2, 3, 4, 5
-POLICY_DRAW = 64  # the rollout policy's draw index (popddl.solvers.policies)
+# The tree's node fields, counters and the rollout policy's draw index are the tabular
+# kernel's: one layout for both (numba reads these module ints as constants).
+from popddl.solvers.kernels import (  # noqa: E402
+    C_EXPANSIONS,
+    C_NPOOL,
+    C_NQ,
+    C_NV,
+    C_TRIALS,
+    C_VIOLATIONS,
+    POLICY_DRAW,
+    Q_ACTION,
+    Q_FIRST_V,
+    Q_LOWER,
+    Q_NV,
+    Q_REWARD,
+    Q_UPPER,
+    V_COUNT,
+    V_DEFAULT,
+    V_DEPTH,
+    V_FIRST_Q,
+    V_LOWER,
+    V_NQ,
+    V_START,
+    V_UPPER,
+)
 
 
 @_jit_inline
