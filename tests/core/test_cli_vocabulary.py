@@ -33,16 +33,11 @@ def _commands():
     return list(walk(app, []))
 
 
-# options another issue owns and replaces (14: budget), and the llm group (issue 19)
-NOT_OURS = {("execute", "--time-per-move"), ("bench", "--trials")}
 
 
 def test_every_option_has_help_and_shared_names_are_spelt_alike():
     for name, cmd in _commands():
         for p in cmd.params:
-            flag = max(p.opts, key=len)
-            if (name, flag) in NOT_OURS or name.startswith("llm "):
-                continue
             if isinstance(p, click.Option) and not p.hidden:
                 assert p.help, f"{name} {p.opts} has no help text"
             if isinstance(p, click.Option) and p.name == "dialect":

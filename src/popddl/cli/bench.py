@@ -21,7 +21,8 @@ def _split(values: tuple[str, ...]) -> list[str] | None:
     "--tasks", multiple=True, help="task ids (comma-separated or repeated); default: all five"
 )
 @click.option("--methods", multiple=True, help="method ids; default: every offline method")
-@click.option("--trials", default=10, show_default=True, type=int)
+@click.option("--trials", default=10, show_default=True, type=count(1, 1_000_000),
+              help="episodes per task and method (each on its own seeded scene)")
 @seed_option("Seed of the demonstrations, learning and trials (a non-negative integer).")
 @click.option("--out", "out_dir", default="bench-results", show_default=True,
               type=click.Path(), help="Results folder (created if missing).")

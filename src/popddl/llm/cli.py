@@ -61,7 +61,8 @@ def _structured_output(config) -> dict[str, str]:
 
 @llm.command("ping")
 @_config_option
-@click.option("--role", type=click.Choice(["text", "vision"]), default="text", show_default=True)
+@click.option("--role", type=click.Choice(["text", "vision"]), default="text", show_default=True,
+              help="Which configured model to ask: the text model or the vision model.")
 def ping(config_path: Path | None, role: str) -> None:
     """Ask the endpoint one small structured question (not cached) and report on it."""
     from pydantic import BaseModel
@@ -154,11 +155,14 @@ def usage(cache_dir: Path, as_json: bool) -> None:
 
 @llm.command("frames")
 @click.argument("episode_dir", type=click.Path(file_okay=False, exists=True, path_type=Path))
-@click.option("--camera", default="head", show_default=True)
-@click.option("--per-step", type=click.IntRange(1, 32), default=2, show_default=True)
+@click.option("--camera", default="head", show_default=True,
+              help="Camera whose video or frames are cut into images.")
+@click.option("--per-step", type=click.IntRange(1, 32), default=2, show_default=True,
+              help="Images taken from each step of the episode.")
 @click.option("--format", "image_format", type=click.Choice(["jpeg", "png"]), default="jpeg",
-              show_default=True)
-@click.option("--max-side", type=click.IntRange(16, 8192), default=768, show_default=True)
+              show_default=True, help="Image encoding of the written frames.")
+@click.option("--max-side", type=click.IntRange(16, 8192), default=768, show_default=True,
+              help="Longest image side in pixels (frames are scaled down to it).")
 @click.option("--out", "out_dir", type=click.Path(file_okay=False, path_type=Path), default=None,
               help="Where to write (default: the episode folder).")
 def frames(episode_dir: Path, camera: str, per_step: int, image_format: str, max_side: int,
@@ -207,12 +211,14 @@ def frames(episode_dir: Path, camera: str, per_step: int, image_format: str, max
 @click.option("--stages", default="all", show_default=True,
               help="Comma-separated LLM stages, or 'all' (the rest run offline).")
 @click.option("--variant", type=click.Choice(["full", "open-pass", "no-active-obs",
-                                              "deterministic"]), default="full", show_default=True)
+                                              "deterministic"]), default="full", show_default=True,
+              help="The pipeline variant: the full method or one of the paper's ablations.")
 @click.option("--cameras", default="head,wrist", show_default=True,
               help="Cameras whose video_<camera>.mp4 or frames_<camera>.json the VLM is shown.")
 @click.option("--visual-batch", type=click.IntRange(1, 64), default=1, show_default=True,
               help="Steps per visual-state call.")
-@click.option("--review-rounds", type=click.IntRange(1, 20), default=3, show_default=True)
+@click.option("--review-rounds", type=click.IntRange(1, 20), default=3, show_default=True,
+              help="Rounds of domain review (replay and repair) before the domain is kept.")
 @click.option("--contradiction-limit", type=click.IntRange(0), default=None,
               help="VLM checks per predicate (default: every contradiction).")
 @click.option("--domain-name", default=None, help="Name of the learned domain.")
