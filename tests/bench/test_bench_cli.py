@@ -22,7 +22,6 @@ def toy_bench(monkeypatch):
     [
         (["--tasks", "push_box,fly_to_moon"], "unknown task id: fly_to_moon"),
         (["--methods", "po-pddl,magic"], "unknown method id: magic"),
-        (["--trials", "0"], "trials must be at least 1"),
     ],
 )
 def test_unknown_ids_list_what_is_valid(args, message, capsys, tmp_path):
@@ -33,6 +32,12 @@ def test_unknown_ids_list_what_is_valid(args, message, capsys, tmp_path):
         assert "push_box, block_in_drawer, cup_with_water, cups_then_blocks, box_cups_blocks" in err
     if "method" in message:
         assert "po-pddl, oracle, det-pddl, open-pass, no-active-obs" in err
+    assert not (tmp_path / "o").exists()
+
+
+def test_zero_trials_is_a_usage_error(capsys, tmp_path):
+    assert main(["bench", "--trials", "0", "--out", str(tmp_path / "o")]) == 2
+    assert "'--trials': 0 is not in the range 1<=x<=1000000" in capsys.readouterr().err
     assert not (tmp_path / "o").exists()
 
 
