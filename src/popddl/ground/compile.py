@@ -7,7 +7,8 @@ import itertools
 import numpy as np
 
 from popddl.ground.task import FactoredBelief, GroundTask, atom_text
-from popddl.model.compiled import CompiledBelief, CompiledModel, _DNFBlock, ids_to_words
+from popddl.model.compiled import CompiledBelief, CompiledModel, ids_to_words
+from popddl.model.compiled import DNFBlock as _DNFBlock
 
 _NOTHING = ("obs-nothing", "obs_nothing")
 

@@ -1,0 +1,169 @@
+"""Conjunctive clauses and DNFs over packed states, evaluated in batches.
+
+A DNF is a block of clauses ``(pos, neg)``; a clause holds when every ``pos`` bit is set
+and no ``neg`` bit is. :class:`ClauseSet` prepares one set of clauses for fast batched
+tests; :class:`DNFBlock` packs several DNFs (the preconditions of every action, the guards
+of conditional effects, the conditions of observation rules, the goal) into one array.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+
+class ClauseSet:
+    """Conjunctive clauses ``(pos, neg)`` prepared for batched evaluation.
+
+    A clause holds when ``s & (pos | neg) == pos`` on every word. With few state words the
+    test runs word by word and, per word, only over the clauses that mention it. With many
+    words (large problems) clauses are instead evaluated by gathering their literal bits
+    from the unpacked states, in buckets of similar length, so a clause of three literals
+    costs three lookups whatever the state width.
+    """
+
+    __slots__ = ("buckets", "dense_mask", "dense_pos", "never", "plan", "q", "words")
+
+    WORDWISE_MAX_WORDS = 4
+    _GATHER_BUDGET = 1 << 23  # elements of one (states, clauses, literals) temporary
+    _DENSE_MAX = 1 << 12  # (states x clauses x words) up to which one dense test is cheaper
+
+    def __init__(self, pos: np.ndarray, neg: np.ndarray):
+        self.q = pos.shape[0]
+        self.words = pos.shape[1]
+        # a clause requiring a bit both set and clear (the packed form of "false")
+        never = (pos & neg).any(axis=1) if self.q else np.zeros(0, dtype=bool)
+        self.never = never if never.any() else None
+        self.buckets = None
+        self.plan = []
+        self.dense_mask = self.dense_pos = None
+        if self.words <= self.WORDWISE_MAX_WORDS or self.q == 0:
+            self.plan = self._word_plan(pos, neg)
+            # small batches (one state in POMCP) are cheaper as a single dense test
+            self.dense_mask, self.dense_pos = pos | neg, pos.copy()
+            return
+        lit_p, lit_n = self._literals(pos), self._literals(neg)
+
+        def cap(count):
+            return np.maximum(2, 1 << np.ceil(np.log2(np.maximum(count, 1))).astype(np.int64))
+
+        cnt_p = np.bincount(lit_p[0], minlength=self.q)
+        cnt_n = np.bincount(lit_n[0], minlength=self.q)
+        cap_p, cap_n = cap(cnt_p), cap(cnt_n)
+        width = self.words * 64
+        self.buckets = []
+        key = cap_p * (1 << 32) + cap_n
+        for k in np.unique(key):
+            rows = np.flatnonzero(key == k)
+            # padding points at two extra columns: always true (pos) and always false (neg)
+            pids = self._padded(lit_p, rows, int(cap_p[rows[0]]), width)
+            nids = self._padded(lit_n, rows, int(cap_n[rows[0]]), width + 1)
+            self.buckets.append((rows, pids, nids))
+
+    @staticmethod
+    def _literals(masks: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(clause, atom id) of every set bit, sorted by clause; only nonzero words are
+        unpacked."""
+        r, w = np.nonzero(masks)
+        if len(r) == 0:
+            return np.zeros(0, np.int64), np.zeros(0, np.int64)
+        bits = np.unpackbits(np.ascontiguousarray(masks[r, w]).view(np.uint8).reshape(-1, 8), axis=1, bitorder="little")
+        pair, bit = np.nonzero(bits)
+        return r[pair].astype(np.int64), (w[pair] * 64 + bit).astype(np.int64)
+
+    @staticmethod
+    def _padded(lits, rows: np.ndarray, width: int, pad: int) -> np.ndarray:
+        """Row ``i``: the literal atoms of clause ``rows[i]``, padded with ``pad``."""
+        out = np.full((len(rows), width), pad, dtype=np.int64)
+        clause, atom = lits
+        where = np.full(int(rows.max()) + 1 if len(rows) else 0, -1, dtype=np.int64)
+        where[rows] = np.arange(len(rows))
+        keep = clause <= (len(where) - 1)
+        clause, atom = clause[keep], atom[keep]
+        slot = where[clause]
+        keep = slot >= 0
+        clause, atom, slot = clause[keep], atom[keep], slot[keep]
+        if len(clause):
+            first = np.searchsorted(clause, clause)  # sorted by clause: each clause's first entry
+            out[slot, np.arange(len(clause)) - first] = atom
+        return out
+
+    @staticmethod
+    def _word_plan(pos, neg):
+        q = pos.shape[0]
+        mask = pos | neg
+        plan = []
+        for k in range(pos.shape[1]):
+            col = mask[:, k]
+            nz = np.flatnonzero(col)
+            if len(nz) == 0:
+                continue
+            if len(nz) == q:
+                plan.append((k, None, col.copy(), pos[:, k].copy()))
+            else:
+                plan.append((k, nz, col[nz], pos[nz, k]))
+        return plan
+
+    def sat(self, states: np.ndarray) -> np.ndarray:
+        """``bool (n, q)``: clause ``j`` holds in state ``i``."""
+        n = states.shape[0]
+        if self.dense_mask is not None and n * self.q * self.words <= self._DENSE_MAX:
+            if self.words == 1:
+                ok = (states[:, :1] & self.dense_mask[:, 0]) == self.dense_pos[:, 0]
+            else:
+                ok = ((states[:, None, :] & self.dense_mask) == self.dense_pos).all(axis=2)
+        elif self.buckets is None:
+            bad = np.zeros((n, self.q), dtype=np.uint64)
+            for k, idx, m, p in self.plan:
+                sw = states[:, k:k + 1]
+                if idx is None:
+                    bad |= (sw & m) ^ p
+                else:
+                    bad[:, idx] |= (sw & m) ^ p
+            ok = bad == 0
+        else:
+            bits = np.unpackbits(np.ascontiguousarray(states).view(np.uint8), axis=1, bitorder="little")
+            bits = np.concatenate([bits, np.ones((n, 1), np.uint8), np.zeros((n, 1), np.uint8)], axis=1)
+            bits = bits.view(bool)
+            ok = np.empty((n, self.q), dtype=bool)
+            for rows, pids, nids in self.buckets:
+                step = max(1, self._GATHER_BUDGET // max(1, pids.size))
+                for i in range(0, n, step):
+                    b = bits[i:i + step]
+                    ok[i:i + step, rows] = b[:, pids].all(axis=2) & ~b[:, nids].any(axis=2)
+        if self.never is not None:
+            ok &= ~self.never
+        return ok
+
+
+def clause_sat(states: np.ndarray, pos: np.ndarray, neg: np.ndarray) -> np.ndarray:
+    """``bool (n, q)``: clause ``j`` holds in state ``i`` (unprepared, for one-off use)."""
+    return ClauseSet(pos, neg).sat(states)
+
+
+@dataclass(slots=True)
+class DNFBlock:
+    """Several DNFs packed together: clause arrays and the first clause of each DNF
+    (every DNF has at least one clause).
+
+    ``pos``/``neg`` are ``uint64 (clauses, words)``; ``starts`` holds the index of each
+    DNF's first clause; ``single`` is true when every DNF has exactly one clause (no
+    reduction needed); ``clauses`` is the prepared :class:`ClauseSet`, built on first
+    use. The grounder builds blocks (:mod:`popddl.ground.compile`); the kernels call
+    :meth:`eval`."""
+
+    pos: np.ndarray
+    neg: np.ndarray
+    starts: np.ndarray
+    single: bool
+    clauses: ClauseSet | None = None
+
+    def eval(self, states: np.ndarray) -> np.ndarray:
+        """``bool (n, groups)``: some clause of each DNF holds."""
+        if self.clauses is None:
+            self.clauses = ClauseSet(self.pos, self.neg)
+        sat = self.clauses.sat(states)
+        if self.single:
+            return sat
+        return np.logical_or.reduceat(sat, self.starts, axis=1)
