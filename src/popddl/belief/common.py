@@ -1,4 +1,5 @@
-"""What exact and particle beliefs share: zero-likelihood reporting, fact masks, merging."""
+"""What exact and particle beliefs share: zero-likelihood reporting, the evidence in words,
+fact masks, merging."""
 
 from __future__ import annotations
 
@@ -7,6 +8,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from popddl.diagnostics import Diagnostic, PopddlError
+from popddl.model.protocol import INIT
 
 ON_ZERO = ("recover", "raise")
 
@@ -66,3 +68,18 @@ def merge_duplicates(states: np.ndarray, weights: np.ndarray) -> tuple[np.ndarra
 def check_on_zero(on_zero: str) -> None:
     if on_zero not in ON_ZERO:
         raise ValueError(f"on_zero must be one of {ON_ZERO}, not {on_zero!r}")
+
+
+def evidence_text(model, action, observation, outcome, must_set, must_clear) -> str:
+    """The evidence of one update in words (for the zero-likelihood message and the
+    recovery record): the observation and the action it followed, the outcome, facts."""
+    parts = []
+    if observation is not None:
+        name = model.observation_name(observation) if hasattr(model, "observation_name") else ""
+        after = "init" if action == INIT else model.action_name(action)
+        parts.append(f"observation {observation} ({name}) after {after}")
+    if outcome is not None:
+        parts.append(f"outcome {outcome}")
+    if must_set is not None or must_clear is not None:
+        parts.append("facts seen for certain")
+    return " with ".join(parts) or "evidence"

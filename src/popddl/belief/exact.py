@@ -8,6 +8,7 @@ from popddl.belief.common import (
     Recovery,
     ZeroLikelihoodError,
     check_on_zero,
+    evidence_text,
     fact_filter,
     merge_duplicates,
 )
@@ -85,7 +86,7 @@ class ExactBelief:
         total = w.sum()
         if total > 0:
             return _normalized(predicted.states, w)
-        what = _evidence_text(model, action, observation, outcome, must_set, must_clear)
+        what = evidence_text(model, action, observation, outcome, must_set, must_clear)
         if on_zero == "raise":
             raise ZeroLikelihoodError(what, step)
         prior = ExactBelief.initial(model).predict(model, action)
@@ -143,16 +144,3 @@ def _normalized(states: np.ndarray, w: np.ndarray) -> ExactBelief:
     total = w.sum()
     keep = w > PRUNE * total
     return ExactBelief(states[keep], w[keep] / w[keep].sum())
-
-
-def _evidence_text(model, action, observation, outcome, must_set, must_clear) -> str:
-    parts = []
-    if observation is not None:
-        name = model.observation_name(observation) if hasattr(model, "observation_name") else ""
-        after = "init" if action == INIT else model.action_name(action)
-        parts.append(f"observation {observation} ({name}) after {after}")
-    if outcome is not None:
-        parts.append(f"outcome {outcome}")
-    if must_set is not None or must_clear is not None:
-        parts.append("facts seen for certain")
-    return " with ".join(parts) or "evidence"

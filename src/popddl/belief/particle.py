@@ -8,10 +8,10 @@ from popddl.belief.common import (
     Recovery,
     ZeroLikelihoodError,
     check_on_zero,
+    evidence_text,
     fact_filter,
     merge_duplicates,
 )
-from popddl.belief.exact import _evidence_text
 from popddl.model.protocol import INIT
 from popddl.model.random import draw_seeds
 
@@ -62,7 +62,7 @@ class ParticleBelief:
         w = self.weights * ok * _evidence(model, nxt, action, observation, must_set, must_clear)
         recovery = None
         if not w.sum() > 0:
-            what = _evidence_text(model, action, observation, outcome, must_set, must_clear)
+            what = evidence_text(model, action, observation, outcome, must_set, must_clear)
             if on_zero == "raise":
                 raise ZeroLikelihoodError(what, step)
             fresh = model.initial_belief().sample(len(self), rng)

@@ -41,7 +41,7 @@ def _takes_rng(belief) -> bool:
     return "rng" in inspect.signature(belief.update).parameters
 
 
-def _pddl_name(key: str) -> str:
+def pddl_name(key: str) -> str:
     """``"in(a,b)"`` -> ``"(in a b)"``, the compiled model's spelling."""
     from popddl.problems.scene import parse_fact
 
@@ -63,7 +63,7 @@ def _masks(model, true_names, false_names):
     for names, mask in ((true_names, must_set), (false_names, must_clear)):
         for name in names:
             try:
-                i = index(_pddl_name(name))
+                i = index(pddl_name(name))
             except (KeyError, ValueError, PopddlError):
                 continue  # a fact the model has no atom for carries no evidence
             if i is None or i < 0:
@@ -184,7 +184,7 @@ class Agent:
             assignment = {}
             for lit in observed:
                 positive, key = parse_literal(lit)
-                name = _pddl_name(key)
+                name = pddl_name(key)
                 if wanted is None or name in wanted:
                     assignment[name] = positive
             return int(to_id(assignment))

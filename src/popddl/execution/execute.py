@@ -220,11 +220,11 @@ def reported_likelihood(model, states, action: int, literals, wanted=None) -> np
     assign = getattr(model, "observation_assignment", None)
     if dist is None or assign is None:
         return None
-    from popddl.execution.agent import _pddl_name
+    from popddl.execution.agent import pddl_name
 
     wanted_lits = {}
     for positive, key in literals_of(literals):
-        name = _pddl_name(key)
+        name = pddl_name(key)
         if wanted is None or name in wanted:
             wanted_lits[name] = positive
     out = np.zeros(len(states))
@@ -267,10 +267,10 @@ def _observe(agent, model, action, literals, step, history, rng):
     notes = []
     wanted = getattr(agent, "_names", None)
     if wanted is not None:
-        from popddl.execution.agent import _pddl_name
+        from popddl.execution.agent import pddl_name
 
         dropped = [t for t, (_pos, key) in zip(literals, literals_of(literals), strict=True)
-                   if _pddl_name(key) not in wanted]
+                   if pddl_name(key) not in wanted]
         if dropped:
             notes.append(f"{step}: the model cannot observe {', '.join(dropped)} after this "
                          "action in the believed states (e.g. inside a closed drawer): logged, "
