@@ -292,7 +292,7 @@ def test_an_ordering_explained_by_a_later_step_or_by_the_operators_own_argument_
 
 
 def test_a_reading_a_rule_gives_likelihood_zero_is_repaired_and_listed(small_dataset):
-    from popddl.learn.offline import _replay_readings
+    from popddl.learn.observation_model import _replay_readings
 
     out = run_stages(small_dataset)
     replay = out["observation"].replay

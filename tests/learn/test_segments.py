@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from popddl.learn.offline import segment_values, segment_values_naive
+from popddl.learn.reconstruction import segment_values, segment_values_naive
 
 
 @pytest.mark.parametrize("seed", range(40))

@@ -260,3 +260,16 @@ class _RateTable(dict):
         )
         self[pred] = value
         return value
+
+
+def rounded_probabilities(counts: list[int]) -> list[float]:
+    """Empirical frequencies with six decimals that sum to exactly 1."""
+    total = sum(counts)
+    if total == 0:
+        return [round(1.0 / len(counts), 6)] * len(counts) if counts else []
+    probs = [round(c / total, 6) for c in counts]
+    drift = round(1.0 - sum(probs), 6)
+    if drift:
+        i = max(range(len(probs)), key=lambda k: probs[k])
+        probs[i] = round(probs[i] + drift, 6)
+    return probs

@@ -17,7 +17,8 @@ import re
 from dataclasses import dataclass
 from functools import lru_cache
 
-from popddl.learn.data import learn_error
+from popddl.learn.artifacts import LiftedLiteral
+from popddl.learn.data import Fact, learn_error
 
 ARTICLES = frozenset({"the", "a", "an"})
 # Words that cannot be an adjective in front of a category noun.
@@ -169,3 +170,33 @@ def is_perception(operator: str, step_name: str | None) -> bool:
     if step_name == "observe":
         return True
     return operator.split("_", 1)[0] in PERCEPTION_VERBS
+
+
+# ---------------------------------------------------------------------------------------
+# Literals over an action's arguments
+
+
+def lift_literal(fact: Fact, value: bool, args: list[str]) -> LiftedLiteral:
+    """The fact as a literal over the action's parameters (``?argK`` for its K-th object)."""
+    pos = {}
+    for k, a in enumerate(args):
+        pos.setdefault(a, f"?arg{k}")
+    return LiftedLiteral(predicate=fact[0], args=[pos[a] for a in fact[1]], value=value)
+
+
+def ground_literal(lit: LiftedLiteral, args: list[str]) -> Fact:
+    """The fact a lifted literal names for the action arguments ``args``."""
+    return lit.predicate, tuple(args[int(a[4:])] if a.startswith("?arg") else a for a in lit.args)
+
+
+def fact_pattern(fargs: tuple[str, ...], args: list[str]) -> tuple[str, ...]:
+    """The fact's arguments as a pattern over the action's: ``?argK`` for the action's K-th
+    argument, ``?obsN`` for the other objects in order of appearance."""
+    out = []
+    others: dict[str, str] = {}
+    for a in fargs:
+        if a in args:
+            out.append(f"?arg{args.index(a)}")
+        else:
+            out.append(others.setdefault(a, f"?obs{len(others)}"))
+    return tuple(out)

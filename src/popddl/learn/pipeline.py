@@ -172,7 +172,7 @@ def _is_root(parent: str | None) -> bool:
 
 def _merge_concepts(old: Concepts, new: Concepts) -> Concepts:
     """Union of two vocabularies; a parameter typed differently gets the common type."""
-    from popddl.learn.offline import TypeTree
+    from popddl.learn.concepts import TypeTree
 
     types = {t.name: t for t in old.types}
     for t in new.types:
@@ -242,7 +242,7 @@ def learn(
 
     ``backend`` overrides ``options.backend`` with a ready object (e.g. an LLM backend with
     its client); it must implement :class:`popddl.learn.backend.LearningBackend`."""
-    from popddl.learn.offline import clear_caches
+    from popddl.learn.readings import clear_caches
 
     try:
         with _fewer_collections():

@@ -266,13 +266,13 @@ def _effects(backend, vocab, moments, ep, t) -> dict[str, bool]:
 def _facts_of(ep, effects) -> list[str]:
     """The episode's fact universe in the base backend's order (the perceived facts, then
     goal facts never perceived), and any fact only an effect mentions."""
-    from popddl.learn.offline import _arrays
+    from popddl.learn.readings import episode_arrays
 
     goal = [g.fact for g in ep.goal]
     seen = set(ep.initial_visual or ())
     for s in ep.steps:
         seen.update(s.visual or ())
-    facts = list(_arrays(ep, goal if any(g not in seen for g in goal) else ()).facts)
+    facts = list(episode_arrays(ep, goal if any(g not in seen for g in goal) else ()).facts)
     known = set(facts)
     for eff in effects:
         for f in eff:
@@ -283,11 +283,11 @@ def _facts_of(ep, effects) -> list[str]:
 
 
 def _replayed(facts, initial: set[str], effects) -> list[set[str]]:
-    from popddl.learn.offline import _states_from
+    from popddl.learn.readings import states_from
 
     index = {f: j for j, f in enumerate(facts)}
     start = np.array([f in initial for f in facts], dtype=bool)
-    rows = _states_from(start, [{index[f]: v for f, v in eff.items()} for eff in effects])
+    rows = states_from(start, [{index[f]: v for f, v in eff.items()} for eff in effects])
     return [{facts[j] for j in np.nonzero(row)[0]} for row in rows]
 
 
@@ -472,9 +472,9 @@ def _review_one(backend, model, mode_label, sm, ep, traj) -> ReviewAnswer:
     k = next(i for i, s in enumerate(ep.steps) if s.index == sm.step)
     step = ep.steps[k]
     mode = next(m for m in model.modes if m.label == mode_label)
-    from popddl.learn.offline import _ground_literal
+    from popddl.learn.lifting import ground_literal
 
-    effect = [("" if lit.value else "not ") + _canonical_fact(_ground_literal(lit, step.args))
+    effect = [("" if lit.value else "not ") + _canonical_fact(ground_literal(lit, step.args))
               for lit in mode.effect]
     facts = set(traj.facts)
     scene_before, images_before = backend.moments.at(ep, k)
@@ -693,7 +693,7 @@ def _form_observables(backend, result, concepts):
 
 def observation(backend, grounding, review, observability, concepts, options):
     from popddl.learn.artifacts import Grounding
-    from popddl.learn.offline import _pattern
+    from popddl.learn.lifting import fact_pattern
     from popddl.llm.stages import _parse_fact, _Vocabulary
 
     hidden = set(observability.observables)
@@ -715,7 +715,7 @@ def observation(backend, grounding, review, observability, concepts, options):
     for (ep, t, _), answer in zip(asks, answers, strict=True):
         step = ep.steps[t - 1]
         pred, fargs = _parse_fact(answer.fact)
-        patterns.setdefault(step.operator, Counter())[(pred, *_pattern(tuple(fargs), step.args))] += 1
+        patterns.setdefault(step.operator, Counter())[(pred, *fact_pattern(tuple(fargs), step.args))] += 1
         visual = readings.setdefault((ep.name, t), dict(step.visual or {}))
         visual[_canonical(answer.fact)] = {"positive": 1, "negative": 0}.get(answer.outcome)
     intents = dict(observability.intents)

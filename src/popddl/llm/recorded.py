@@ -60,7 +60,7 @@ def record_correct_answers(server: ReplayServer, dataset: str | Path, options=No
     offline :class:`popddl.learn.pipeline.LearnResult`."""
     from popddl.learn import pipeline
     from popddl.learn.data import fact_key
-    from popddl.learn.offline import _ground_literal
+    from popddl.learn.lifting import ground_literal
     from popddl.learn.options import LearnOptions
 
     options = options or LearnOptions()
@@ -131,7 +131,7 @@ def record_correct_answers(server: ReplayServer, dataset: str | Path, options=No
             intent = intents.get(s.operator)
             fact = None
             if intent and all(not a.startswith("?obs") for a in intent[1:]):
-                fact = fact_key(_ground_literal(
+                fact = fact_key(ground_literal(
                     _Lifted(intent[0], list(intent[1:])), s.args))
             if fact is None:  # no offline intent: the first hidden fact about an argument
                 fact = next((f for f in (s.visual or {}) if f.split("(", 1)[0] in hidden

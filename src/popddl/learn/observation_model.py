@@ -1,0 +1,373 @@
+"""Stage 7, the observation model: passive, initial and active observation rules with
+likelihoods.
+"""
+
+from __future__ import annotations
+
+import itertools
+from collections import Counter, defaultdict
+
+from popddl.learn.artifacts import (
+    Concepts,
+    Grounding,
+    LiftedLiteral,
+    Observability,
+    ObservationModel,
+    ObservationRuleSpec,
+    OperatorModel,
+    Review,
+)
+from popddl.learn.evidence import rounded_probabilities
+from popddl.learn.misreading import CHI2_95, RATE_SAMPLE, condition_templates
+from popddl.learn.observability import observation_samples
+from popddl.learn.options import LearnOptions
+from popddl.learn.readings import replayed_episodes, truth_array
+
+
+def learn_observation_model(
+    grounding: Grounding,
+    review: Review,
+    observability: Observability,
+    concepts: Concepts,
+    options: LearnOptions,
+) -> ObservationModel:
+    """Stage 7 offline: for each operator (and the initial scene) and each partially
+    observable predicate, the rules of the best-known pattern with their likelihoods."""
+    hidden = set(observability.observables)
+    if not hidden or options.deterministic:
+        return ObservationModel(rules=[], skipped=[])
+    models = {m.name: m for m in review.operators}
+    pred_types = {p.name: p.param_types for p in concepts.predicates}
+    raw_truth = observability.method == "open-pass"
+    ctx_cache: dict = {}
+
+    def contexts(op, pattern):
+        key = (op, pattern)
+        if key not in ctx_cache:
+            ctx_cache[key] = _context(models[op], pattern) if op else []
+        return ctx_cache[key]
+
+    # a sample counts for a rule only where the rule applies: its context (what the
+    # action guarantees) holds in the replayed state after the step (a failed opening
+    # leaves the drawer closed, and the rule for a look into an open drawer says nothing
+    # about a closed one)
+    conditions, tests = ({}, {}) if raw_truth else condition_templates(
+        itertools.islice(replayed_episodes(grounding, review), RATE_SAMPLE), hidden,
+        lambda ep, t: t == 0 or models[ep.steps[t - 1].operator].kind == "manipulation",
+        concepts,
+    )
+    samples = observation_samples(
+        grounding, review, hidden, raw_truth, None if raw_truth else contexts, conditions
+    )
+    pooled = {True: Counter(), False: Counter()}  # passive evidence per predicate
+    for (op, p, _), (_, _, by, _) in samples.items():
+        if op is None or models[op].kind == "manipulation":
+            for truth in (True, False):
+                pooled[truth][(p, "n")] += by[truth][0]
+                pooled[truth][(p, "pos")] += by[truth][1]
+                pooled[truth][(p, "none")] += by[truth][2]
+    noisy, persistent = _error_persistence(grounding, review, hidden, models)
+    rules: list[ObservationRuleSpec] = []
+    skipped: list[str] = []
+    raw: dict = {}
+    uninformative: list[str] = []
+    # does a passive report depend on the truth at all? Tested once per predicate and
+    # condition value over every passive reading (the perceiver's property, like the
+    # pooling below): where it does not, both rules of a pattern get the pooled counts
+    group: dict = defaultdict(lambda: {True: [0, 0, 0], False: [0, 0, 0]})
+    for (o, p, _pat), (_n, _k, by, by_cond) in samples.items():
+        if o is not None and models[o].kind != "manipulation":
+            continue
+        for cv, src in ((None, by), (True, by_cond[True]), (False, by_cond[False])):
+            for truth in (True, False):
+                for i in range(3):
+                    group[p, cv][truth][i] += src[truth][i]
+    no_truth = set()
+    dependence = {}
+    for key, counts in group.items():
+        stat, df, informative = _truth_dependence(counts)
+        if df:
+            dependence[f"{key[0]}" + ("" if key[1] is None else f" {key[1]}")] = {
+                "statistic": round(stat, 3), "df": df, "informative": informative}
+        if df and not informative:
+            no_truth.add(key)
+    ops = [None, *sorted(models)]
+    for op in ops:
+        for p in sorted(hidden):
+            if op is not None and models[op].kind == "manipulation" and p in persistent:
+                skipped.append(
+                    f"{op}/{p}: a misreading persists after the step (the perceiver "
+                    "repeats its judgement), so a passive report there is no new evidence"
+                )
+                continue
+            cands = [(k, v) for k, v in samples.items() if k[0] == op and k[1] == p]
+            if not cands:
+                continue
+            active = op is not None and models[op].kind == "perception"
+            as_passive = active and options.no_active_obs
+            cands.sort(key=lambda kv: (-sum(a.startswith("?arg") for a in kv[0][2]), -kv[1][0]))
+            chosen = None
+            intent = observability.intents.get(op) if active and not as_passive else None
+            for key, (n, k, *_) in cands:
+                if active and not as_passive and not any(a.startswith("?arg") for a in key[2]):
+                    continue
+                if intent is not None and (key[1], *key[2]) != tuple(intent):
+                    continue
+                if n and k / n >= options.known_fraction:
+                    chosen = (key, samples[key])
+                    break
+            label = op or "init"
+            if chosen is None:
+                skipped.append(
+                    f"{label}/{p}: no pattern has a known reading in "
+                    f"{options.known_fraction:.0%} of its steps"
+                )
+                continue
+            (_, _, pattern), (_, _, by, by_cond) = chosen
+            kind = "init" if op is None else ("active" if active and not as_passive else "passive")
+            var_types = _var_types(pattern, pred_types[p], models.get(op))
+            context = _context(models[op], pattern) if op else []
+            for lit in context:
+                for a in lit.args:
+                    if a not in var_types:
+                        var_types[a] = models[op].param_types[int(a[4:])]
+            # the rule is split by its predicate's chosen condition (passive and initial
+            # rules): each value of the condition atom gets its own likelihoods, and a
+            # value the data never shows gets no rule (no claim without samples)
+            variants: list[tuple[list[LiftedLiteral], dict, str, bool | None]] = [
+                ([], by, "", None)]
+            if kind != "active" and not as_passive and p in conditions:
+                q, idx = conditions[p]
+                atom_args = [pattern[i] for i in idx]
+                in_ctx = {(c.predicate, tuple(c.args)): c.value for c in context}
+                variants = []
+                for cv in (True, False):
+                    fixed = in_ctx.get((q, tuple(atom_args)))
+                    if fixed is not None and fixed != cv:
+                        continue  # the action guarantees the other value
+                    cond = [] if fixed is not None else [
+                        LiftedLiteral(predicate=q, args=atom_args, value=cv)]
+                    variants.append((cond, by_cond[cv], ("_" if cv else "_not_") + q, cv))
+            for cond, vby, suffix, cv in variants:
+                if not as_passive and min(vby[True][0] + vby[True][2],
+                                          vby[False][0] + vby[False][2]) == 0:
+                    n_true = vby[True][0] + vby[True][2]
+                    n_false = vby[False][0] + vby[False][2]
+                    if not n_true and not n_false:
+                        skipped.append(f"{label}/{p}{suffix}: no samples")
+                    else:
+                        skipped.append(
+                            f"{label}/{p}{suffix}: samples only where the fact is "
+                            f"{'true' if n_true else 'false'}; a one-sided rule would "
+                            "claim evidence the data cannot support"
+                        )
+                    continue
+                if kind != "active" and not as_passive and (p, cv) in no_truth:
+                    both = [vby[True][i] + vby[False][i] for i in range(3)]
+                    vby = {True: list(both), False: list(both)}
+                    uninformative.append(f"{label}/{p}{suffix}")
+                _emit_rules(rules, skipped, kind, label, op, p, pattern, var_types,
+                                 context, cond, suffix, vby, as_passive, pooled,
+                                 kind != "active" and p not in noisy and not raw_truth,
+                                 raw)
+    pooling = {}
+    if not raw_truth and not options.no_active_obs:
+        rules, pooling = _shrink_rules(rules, raw)
+    if uninformative or dependence:
+        tests = {**tests, "truth_dependence": dependence,
+                 "uninformative": {"rules": uninformative}}
+    rules, replay = _replay_readings(rules, raw)
+    return ObservationModel(
+        rules=rules, skipped=skipped, conditions=tests, pooling=pooling, replay=replay
+    )
+
+
+def _emit_rules(rules, skipped, kind, label, op, p, pattern, var_types, context, cond,
+                suffix, by, as_passive, pooled, smooth, raw):
+    """The two rules (fact true, fact false) of one pattern and condition value.
+
+    ``smooth``: a predicate partially observable only because a look is used to reveal
+    it, with no misreading in the data, gets add-one smoothing for its passive reports,
+    so the model does not claim a glance that the demonstrator did not trust."""
+    for truth in (True, False):
+        n, pos, none = by[truth]
+        if as_passive:
+            n, pos, none = (pooled[truth][(p, k)] for k in ("n", "pos", "none"))
+        if n + none == 0:
+            skipped.append(f"{label}/{p}{suffix}/{'true' if truth else 'false'}: no samples")
+            continue
+        if smooth:
+            pos, n = pos + 1, n + 2
+        # reported true / reported false / not reported (an unknown reading): the rule's
+        # three branches, so an observation without the report keeps the likelihood the
+        # data gave it
+        p_pos, _p_neg, p_none = rounded_probabilities([pos, n - pos, none])
+        raw[f"{kind}_{label}_{p}{suffix}_{'true' if truth else 'false'}"] = (
+            [pos, n - pos, none],
+            ("active" if kind == "active" else "passive", p, truth,
+             tuple((c.predicate, c.value) for c in cond)),
+        )
+        rules.append(
+            ObservationRuleSpec(
+                name=f"{kind}_{label}_{p}{suffix}_{'true' if truth else 'false'}",
+                kind=kind,
+                operator=op,
+                predicate=p,
+                pattern=list(pattern),
+                var_types=dict(sorted(var_types.items())),
+                context=context,
+                truth=truth,
+                condition=cond,
+                p_positive=p_pos,
+                p_unreported=p_none,
+                samples=n + none,
+            )
+        )
+
+
+def _error_persistence(grounding, review, hidden, models):
+    """Which hidden predicates are ever misread passively (``noisy``), and which repeat a
+    misreading after a manipulation step that did not change the fact (``persistent``: in
+    at least 90% of the cases seen)."""
+    wrong = Counter()
+    again = Counter()
+    noisy = set()
+    for ep, traj, arr in replayed_episodes(grounding, review):
+        truth = truth_array(arr, traj)
+        R = arr.readings
+        for j, (p, _) in enumerate(arr.parsed):
+            if p not in hidden:
+                continue
+            for t in range(R.shape[0]):
+                passive = t == 0 or models[ep.steps[t - 1].operator].kind == "manipulation"
+                bad = R[t, j] >= 0 and bool(R[t, j]) != truth[t, j]
+                if bad and passive:
+                    noisy.add(p)
+                if t == 0 or not passive or truth[t, j] != truth[t - 1, j]:
+                    continue
+                if R[t - 1, j] >= 0 and bool(R[t - 1, j]) != truth[t - 1, j] and R[t, j] >= 0:
+                    wrong[p] += 1
+                    again[p] += bad
+    persistent = {p for p in wrong if again[p] >= 0.9 * wrong[p]}
+    return noisy, persistent
+
+
+def _var_types(pattern, types, model) -> dict[str, str]:
+    out = {}
+    for v, t in zip(pattern, types, strict=True):
+        if v.startswith("?arg") and model is not None:
+            out[v] = model.param_types[int(v[4:])]
+        else:
+            out[v] = t
+    return out
+
+
+def _context(model: OperatorModel, pattern) -> list[LiftedLiteral]:
+    """Successor-state literals the operator guarantees, connected to the pattern's
+    parameters: what lets a ``:last-action`` rule pick out the objects the action used."""
+    changed = {(lit.predicate, tuple(lit.args)) for m in model.modes for lit in m.effect}
+    common = None
+    for m in model.modes:
+        lits = {(lit.predicate, tuple(lit.args), lit.value) for lit in m.effect}
+        common = lits if common is None else common & lits
+    pool = [
+        lit for lit in model.precondition if (lit.predicate, tuple(lit.args)) not in changed
+    ] + [LiftedLiteral(predicate=p, args=list(a), value=v) for p, a, v in sorted(common or ())]
+    pool = [lit for lit in pool if lit.args and lit.value]
+    vars_ = {v for v in pattern if v.startswith("?arg")}
+    if not vars_:
+        return []
+    chosen: list[LiftedLiteral] = []
+    grew = True
+    while grew:
+        grew = False
+        for lit in pool:
+            if lit in chosen:
+                continue
+            if vars_ & set(lit.args):
+                chosen.append(lit)
+                vars_ |= set(lit.args)
+                grew = True
+    return sorted(chosen, key=lambda lit: (lit.predicate, lit.args))
+
+
+def _shrink_rules(rules, raw):
+    """Rules that describe the same perception (same predicate, truth, condition value;
+    active and passive apart) share a Dirichlet prior centred on their pooled counts, whose
+    strength is fitted by empirical Bayes (Dirichlet-multinomial maximum marginal
+    likelihood over a grid; 0 = no pooling). A rule with few samples moves towards the
+    pooled perception; one with many keeps its own frequencies. Returns the new rules and
+    the fitted strength per group."""
+    from popddl.learn.evidence import fit_dirichlet_strength
+
+    groups: dict = defaultdict(list)
+    for r in rules:
+        if r.name in raw:
+            groups[raw[r.name][1]].append(r.name)
+    new_p: dict[str, list[float]] = {}
+    figures = {}
+    for key, names in sorted(groups.items(), key=lambda kv: str(kv[0])):
+        counts = [raw[n][0] for n in names]
+        kappa, center = fit_dirichlet_strength(counts)
+        label = f"{key[0]} {key[1]} {'true' if key[2] else 'false'}" + "".join(
+            f" {'' if v else 'not '}{q}" for q, v in key[3])
+        figures[label] = {"rules": len(names), "strength": kappa,
+                          "pooled": [round(x, 6) for x in center]}
+        for n, c in zip(names, counts, strict=True):
+            mass = [x + kappa * m for x, m in zip(c, center, strict=True)]
+            new_p[n] = rounded_probabilities(mass)
+    out = []
+    for r in rules:
+        if r.name in new_p:
+            p_pos, _, p_none = new_p[r.name]
+            r = r.model_copy(update={"p_positive": p_pos, "p_unreported": p_none})
+        out.append(r)
+    return out, figures
+
+
+def _truth_dependence(by):
+    """Does a passive report depend on the truth? The likelihood-ratio test of the
+    (reported true, reported false, unreported) counts under the fact true against false
+    (degrees of freedom: the categories used, less one; 95%). Returns (statistic, degrees of
+    freedom, significant); no test (df 0) without samples on both sides. Where it is not
+    significant the reading says nothing, as for a block in a closed drawer that is
+    reported absent whatever the truth."""
+    from popddl.learn.evidence import multinomial_ll
+
+    t, f = by[True], by[False]
+    a = [t[1], t[0] - t[1], t[2]]
+    b = [f[1], f[0] - f[1], f[2]]
+    pooled = [x + y for x, y in zip(a, b, strict=True)]
+    used = sum(1 for x in pooled if x)
+    if used < 2 or not sum(a) or not sum(b):
+        return 0.0, 0, True
+    stat = 2.0 * (multinomial_ll(a) + multinomial_ll(b) - multinomial_ll(pooled))
+    return stat, used - 1, stat > CHI2_95[used - 1]
+
+
+def _replay_readings(rules, raw):
+    """Every reading a rule was estimated from, replayed against the rule: a reading the
+    rule gives likelihood 0 (a category its final probabilities drop) is repaired by
+    Jeffreys smoothing of that rule (half a pseudo-count per category), and the repair is
+    listed. Returns the rules and the replay figures."""
+    checked = zero = 0
+    repaired = []
+    out = []
+    for r in rules:
+        counts = raw.get(r.name, ([], None))[0]
+        if not counts:
+            out.append(r)
+            continue
+        probs = [r.p_positive, round(1.0 - r.p_positive - r.p_unreported, 6), r.p_unreported]
+        checked += sum(counts)
+        bad = sum(c for c, q in zip(counts, probs, strict=True) if c and q <= 0.0)
+        if bad:
+            zero += bad
+            p_pos, _, p_none = rounded_probabilities([c + 0.5 for c in counts])
+            if not counts[2]:
+                p_pos, _ = rounded_probabilities([counts[0] + 0.5, counts[1] + 0.5])
+                p_none = 0.0
+            r = r.model_copy(update={"p_positive": p_pos, "p_unreported": p_none})
+            repaired.append(f"{r.name}: {bad} reading(s) had likelihood 0; Jeffreys-smoothed")
+        out.append(r)
+    return out, {"readings": checked, "zero_likelihood": zero, "repaired": repaired}
