@@ -51,7 +51,7 @@ def test_comparable_drops_exactly_the_measured_fields():
 
 
 def test_scenes_that_satisfy_the_goal_are_redrawn():
-    from popddl.bench.episode import sample_scene
+    from popddl.tabletop.environment import sample_scene
     from popddl.tabletop.tasks import get_task
 
     task = get_task("cups_then_blocks")

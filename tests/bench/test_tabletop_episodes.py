@@ -10,8 +10,8 @@ import pytest
 
 from popddl.bench.episode import prepare, run_trial
 from popddl.bench.methods import resolve_methods
-from popddl.bench.metrics import OUTCOMES
 from popddl.bench.runner import BenchConfig, plan_jobs
+from popddl.execution.outcome import OUTCOMES
 
 TASKS = ["push_box", "block_in_drawer", "cup_with_water", "cups_then_blocks", "box_cups_blocks"]
 

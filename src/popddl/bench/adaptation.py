@@ -40,7 +40,7 @@ def run_adaptation(
     default the bench's calibrated work for PO-PDDL on the task (reproducible);
     ``time_per_move`` is the deprecated ``time:S``."""
     from popddl.belief import ParticleBelief
-    from popddl.bench.episode import TabletopEnvironment, _need
+    from popddl.bench.episode import _need
     from popddl.bench.latency import auto_trials
     from popddl.bench.planners import make_despot
     from popddl.execution import Agent, run_episode
@@ -48,6 +48,7 @@ def run_adaptation(
     from popddl.lang import parse_file
     from popddl.problems import Scene, generate_problem, load_prior
     from popddl.solvers.budget import Budget, parse_budget
+    from popddl.tabletop.environment import TabletopEnvironment
     from popddl.tabletop.perception import HIDDEN_PREDICATES
     from popddl.tabletop.skills import right_drawer_grasps_unreliable
     from popddl.tabletop.tasks import RewardScheme, get_task

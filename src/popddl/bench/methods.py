@@ -5,12 +5,15 @@ pipeline, one of its ablations, its deterministic variant, or the world's true m
 how it plans (``planner``: ``despot`` on the PO-PDDL belief, or ``det-mcts``: Monte Carlo tree
 search over deterministic effects with the problem rebuilt from the current perception
 every step, no observation model). LLM methods (VLM-Planner, pomdp_coder*) are registered
-with ``needs_llm=True``: selecting one without a configured endpoint is a clear error, and
-their implementation arrives with the LLM backend.
+with ``needs_llm=True``: selecting one without a configured endpoint is a clear error. Their
+implementation (:mod:`popddl.llm.methods`) is named here, ``"module:function"`` for the
+preparation and the trial hook, and imported only when a run uses it: the bench imports no
+LLM code, and the LLM package never imports the bench.
 """
 
 from __future__ import annotations
 
+import importlib
 from dataclasses import dataclass
 
 from popddl.diagnostics import Diagnostic, PopddlError
@@ -24,7 +27,15 @@ class Method:
     planner: str  # "despot", "det-mcts", "llm"
     description: str
     needs_llm: bool = False
+    # planner "llm": "module:function" of the preparation (once per run) and of one trial
+    prepare_hook: str | None = None
+    trial_hook: str | None = None
 
+
+_LLM_PREPARE = "popddl.llm.methods:prepare_llm_method"
+_LLM_TRIAL = "popddl.llm.methods:run_llm_trial"
+# whether an LLM endpoint is configured (environment or config file, docs/llm.md)
+_LLM_ENDPOINT_CHECK = ("popddl.llm.config", "endpoint_configured")
 
 METHODS: dict[str, Method] = {
     m.id: m
@@ -71,6 +82,8 @@ METHODS: dict[str, Method] = {
             "llm",
             "a VLM picks the next action from image, history and demonstrations",
             needs_llm=True,
+            prepare_hook=_LLM_PREPARE,
+            trial_hook=_LLM_TRIAL,
         ),
         Method(
             "pomdp-coder",
@@ -79,6 +92,8 @@ METHODS: dict[str, Method] = {
             "llm",
             "LLM-written POMDP programs with coverage repair",
             needs_llm=True,
+            prepare_hook=_LLM_PREPARE,
+            trial_hook=_LLM_TRIAL,
         ),
     )
 }
@@ -87,9 +102,10 @@ OFFLINE_METHODS = tuple(m for m, spec in METHODS.items() if not spec.needs_llm)
 
 
 def _llm_configured() -> bool:
+    module, attr = _LLM_ENDPOINT_CHECK
     try:
-        from popddl.llm.config import endpoint_configured
-    except ImportError:
+        endpoint_configured = getattr(importlib.import_module(module), attr)
+    except (ImportError, AttributeError):
         return False
     return endpoint_configured()
 

@@ -1,4 +1,4 @@
-"""The backend interface: one method per learning stage.
+"""The backend interface: one method per learning stage, and the backends by name.
 
 The offline backend (:mod:`popddl.learn.offline`) implements every stage with deterministic
 algorithms over the structured scene data. An LLM backend implements the same methods by
@@ -6,10 +6,16 @@ prompting for the same JSON artifacts; the pipeline (:mod:`popddl.learn.pipeline
 care which one produced a stage's output, and it may mix them (e.g. LLM concepts and goals,
 offline reconstruction), because every boundary is one of the models in
 :mod:`popddl.learn.artifacts`.
+
+Backends are registered by name as ``"module:factory"`` (:data:`BACKENDS`,
+:func:`register_backend`) and imported only when :func:`get_backend` is asked for one, so
+``learn/`` never imports the packages built on it: the ``llm`` backend lives in
+:mod:`popddl.llm.stages`, which imports ``learn/``, never the reverse.
 """
 
 from __future__ import annotations
 
+import importlib
 from typing import Protocol, runtime_checkable
 
 from popddl.dataset.schema import EpisodeRecord
@@ -84,20 +90,31 @@ class LearningBackend(Protocol):
         ...
 
 
+# name -> "module:factory"; the factory takes no argument and returns a LearningBackend
+BACKENDS: dict[str, str] = {
+    "offline": "popddl.learn.offline:OfflineBackend",
+    # every stage the paper gives a model; the endpoint comes from the LLM configuration
+    # (environment or config file, see docs/llm.md)
+    "llm": "popddl.llm.stages:default_backend",
+}
+
+
+def register_backend(name: str, target: str) -> None:
+    """Make ``get_backend(name)`` call ``target`` (``"package.module:factory"``)."""
+    module, sep, attr = target.partition(":")
+    if not (module and sep and attr):
+        raise ValueError(f"a backend target is 'module:factory', not {target!r}")
+    BACKENDS[name] = target
+
+
 def get_backend(name: str) -> LearningBackend:
+    """A fresh backend registered as ``name``; its module is imported only now."""
     from popddl.learn.data import learn_error
 
-    if name == "offline":
-        from popddl.learn.offline import OfflineBackend
-
-        return OfflineBackend()
-    if name == "llm":
-        # Every stage the paper gives a model; the endpoint comes from the LLM configuration
-        # (environment or config file, see docs/llm.md).
-        from popddl.llm.client import LLMClient
-        from popddl.llm.stages import ALL_STAGES, LLMBackend
-
-        return LLMBackend(LLMClient(), stages=ALL_STAGES)
-    raise learn_error(
-        "L002", "unknown learning backend", expected="offline or llm", found=repr(name)
-    )
+    target = BACKENDS.get(name)
+    if target is None:
+        raise learn_error(
+            "L002", "unknown learning backend", expected=" or ".join(BACKENDS), found=repr(name)
+        )
+    module, _, attr = target.partition(":")
+    return getattr(importlib.import_module(module), attr)()

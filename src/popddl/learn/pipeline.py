@@ -19,7 +19,7 @@ import gc
 import json
 import re
 import time
-from contextlib import contextmanager
+from contextlib import contextmanager, suppress
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -244,23 +244,50 @@ def learn(
     its client); it must implement :class:`popddl.learn.backend.LearningBackend`."""
     from popddl.learn.readings import clear_caches
 
+    used: list[LearningBackend] = []  # the backend the run settled on, once it has one
     try:
-        with _fewer_collections():
-            return _learn(
-                dataset_dir, out, options, from_stage=from_stage, extend=extend, backend=backend
-            )
-    except OSError as exc:
-        # an unwritable or impossible run directory (or a disk that fills up): every file
-        # is written atomically, so what exists is whole; say which path failed
-        raise learn_error(
-            "L004",
-            f"cannot write the run directory: {exc.strerror or exc}",
-            file=str(exc.filename or out),
-            expected="a run directory that can be created and written",
-            found=type(exc).__name__,
-        ) from None
+        try:
+            with _fewer_collections():
+                return _learn(dataset_dir, out, options, from_stage=from_stage, extend=extend,
+                              backend=backend, used=used)
+        except OSError as exc:
+            # an unwritable or impossible run directory (or a disk that fills up): every file
+            # is written atomically, so what exists is whole; say which path failed
+            raise learn_error(
+                "L004",
+                f"cannot write the run directory: {exc.strerror or exc}",
+                file=str(exc.filename or out),
+                expected="a run directory that can be created and written",
+                found=type(exc).__name__,
+            ) from None
+    except Exception:
+        # what a failed run cost on the model is worth knowing too (there is no report)
+        if used:
+            _write_usage(Path(out), used[0], failed=True)
+        raise
     finally:
         clear_caches()  # a long process (the bench) learns many runs: keep no episode alive
+
+
+# a backend with ``usage()`` (the LLM backend: calls, cache hits and tokens per stage) has
+# it written here, on success and on failure
+USAGE_FILE = "llm_usage.json"
+
+
+def _write_usage(run_dir: Path, backend, *, failed: bool = False) -> dict | None:
+    """Write ``backend.usage()`` atomically to the run's usage file (``failed``: marked so,
+    and a write error is swallowed, since the run's own error matters more)."""
+    usage = getattr(backend, "usage", None)
+    if not callable(usage):
+        return None
+    data = dict(usage())
+    if failed:
+        data["failed"] = True
+        with suppress(OSError):
+            atomic_write_json(run_dir / USAGE_FILE, data)
+        return data
+    atomic_write_json(run_dir / USAGE_FILE, data)
+    return data
 
 
 def _learn(
@@ -271,6 +298,7 @@ def _learn(
     from_stage: str | None = None,
     extend: str | Path | None = None,
     backend: LearningBackend | None = None,
+    used: list | None = None,
 ) -> LearnResult:
     options = options or LearnOptions()
     run_dir = Path(out)
@@ -346,6 +374,8 @@ def _learn(
             expected="an object with the LearningBackend methods",
             found=type(backend).__name__,
         )
+    if used is not None:
+        used.append(backend)
     start = STAGES.index(from_stage) if from_stage else 0
     timings: dict[str, float] = {}
     ran: list[str] = []
@@ -458,14 +488,17 @@ def _learn(
         artifacts, options, timings, ran, reloaded, not_run, diagnostics, source_run, renamed
     )
     report["backend"] = getattr(backend, "name", options.backend)
-    usage = getattr(backend, "usage", None)
-    if callable(usage):
-        report["llm_usage"] = usage()
     if "review" in artifacts:
         atomic_write_json(run_dir / "initial_state_prior.json", initial_state_prior(artifacts))
         report["outputs"].append("initial_state_prior.json")
     else:  # no reconstructed states, no prior: do not leave an older run's behind
         (run_dir / "initial_state_prior.json").unlink(missing_ok=True)
+    usage = _write_usage(run_dir, backend)
+    if usage is not None:
+        report["llm_usage"] = usage
+        report["outputs"].append(USAGE_FILE)
+    else:  # an offline run: do not leave an earlier LLM run's usage behind
+        (run_dir / USAGE_FILE).unlink(missing_ok=True)
     atomic_write_text(run_dir / "domain.pddl", text)
     atomic_write_json(run_dir / "report.json", report)
     mark_complete(run_dir)

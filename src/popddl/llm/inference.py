@@ -147,10 +147,10 @@ class Moments:
             return step.scene_description, []
         with self._lock:
             if ep.source not in self._frames:
-                from popddl.llm.stages import _LazyFrames
+                from popddl.llm.stages import LazyFrames
 
                 self._frames[ep.source] = (threading.Lock(),
-                                           _LazyFrames(self.backend, record, ep.source))
+                                           LazyFrames(self.backend, record, ep.source))
             lock, frames = self._frames[ep.source]
         # one decoder per episode, even when its steps are asked in parallel; episodes decode
         # side by side
@@ -177,9 +177,9 @@ def perceived_text(visual) -> str:
 
 
 def _canonical(text: str) -> str | None:
-    from popddl.llm.stages import _parse_fact
+    from popddl.llm.stages import read_fact
 
-    parsed = _parse_fact(text)
+    parsed = read_fact(text)
     return f"{parsed[0]}({','.join(parsed[1])})" if parsed else None
 
 
@@ -199,9 +199,9 @@ def reconstruction(backend, grounding, concepts, options):
     """Stage 3 with the model's effects (``effects``) and initial states (``initial_state``);
     the other part, when not on the model, comes from the base backend's reconstruction."""
     from popddl.learn.artifacts import Reconstruction
-    from popddl.llm.stages import _Vocabulary
+    from popddl.llm.stages import Vocabulary
 
-    vocab = _Vocabulary(concepts)
+    vocab = Vocabulary(concepts)
     base = None
     if "effects" not in backend.stages or "initial_state" not in backend.stages:
         base = {t.name: t for t in backend.base.reconstruction(grounding, concepts, options).episodes}
@@ -694,10 +694,10 @@ def _form_observables(backend, result, concepts):
 def observation(backend, grounding, review, observability, concepts, options):
     from popddl.learn.artifacts import Grounding
     from popddl.learn.lifting import fact_pattern
-    from popddl.llm.stages import _parse_fact, _Vocabulary
+    from popddl.llm.stages import Vocabulary, read_fact
 
     hidden = set(observability.observables)
-    vocab = _Vocabulary(concepts)
+    vocab = Vocabulary(concepts)
     asks = []
     for ep in grounding.episodes:
         universe = vocab.universe(ep.objects)
@@ -706,7 +706,7 @@ def observation(backend, grounding, review, observability, concepts, options):
                 continue
             args = set(step.args)
             candidates = [f for f in universe if f.split("(", 1)[0] in hidden
-                          and args & set(_parse_fact(f)[1])]
+                          and args & set(read_fact(f)[1])]
             if candidates:
                 asks.append((ep, t, candidates))
     answers = backend.client.map(lambda a: _intent(backend, *a), asks)
@@ -714,7 +714,7 @@ def observation(backend, grounding, review, observability, concepts, options):
     readings: dict[tuple[str, int], dict] = {}
     for (ep, t, _), answer in zip(asks, answers, strict=True):
         step = ep.steps[t - 1]
-        pred, fargs = _parse_fact(answer.fact)
+        pred, fargs = read_fact(answer.fact)
         patterns.setdefault(step.operator, Counter())[(pred, *fact_pattern(tuple(fargs), step.args))] += 1
         visual = readings.setdefault((ep.name, t), dict(step.visual or {}))
         visual[_canonical(answer.fact)] = {"positive": 1, "negative": 0}.get(answer.outcome)

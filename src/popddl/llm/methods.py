@@ -1,13 +1,13 @@
 """The two bench methods that need a model: VLM-Planner and pomdp_coder*.
 
-Both follow the bench's method interface (:mod:`popddl.bench.methods`): a
-:class:`~popddl.bench.methods.Method` spec (``spec``), ``prepare(dataset_dir, work_dir)``
-once per bench run (its result must be JSON-friendly; it is handed back to every trial),
-and ``run_trial(job, prepared)`` for one (task, trial) on the simulated tabletop, returning
-the bench's :class:`~popddl.bench.metrics.EpisodeResult`. The bench registers them with
-one line (see ``docs/llm.md``)::
-
-    from popddl.llm.methods import run_llm_trial, prepare_llm_method, LLM_METHOD_IDS
+Both follow the bench's method interface: ``prepare(dataset_dir, work_dir)`` once per
+bench run (its result must be JSON-friendly; it is handed back to every trial), and
+``run_trial(job, prepared)`` for one (task, trial) on the simulated tabletop
+(:class:`popddl.tabletop.environment.TabletopEnvironment`), returning an
+:class:`popddl.execution.outcome.EpisodeResult`. The bench's method registry
+(:mod:`popddl.bench.methods`) names :func:`prepare_llm_method` and :func:`run_llm_trial` as
+``"popddl.llm.methods:..."`` and imports them only when a run selects one of
+``LLM_METHOD_IDS``; this module never imports the bench (see ``docs/architecture.md``).
 
 ``VLMPlannerMethod``
     At every step the model picks the next skill from the current scene description, the
@@ -38,22 +38,12 @@ LLM_METHOD_IDS = ("vlm-planner", "pomdp-coder")
 log = logging.getLogger("popddl.llm")
 
 
-def _spec(method_id: str):
-    from popddl.bench.methods import METHODS
-
-    return METHODS[method_id]
-
-
 class _LLMMethod:
     id = ""
 
     def __init__(self, client=None, **settings):
         self._client = client
         self.settings = settings
-
-    @property
-    def spec(self):
-        return _spec(self.id)
 
     @property
     def client(self):
@@ -73,7 +63,7 @@ class _LLMMethod:
 
     # ---------------------------------------------------------------- one tabletop trial
     def run_trial(self, job, prepared: dict):
-        from popddl.bench.episode import TabletopEnvironment
+        from popddl.tabletop.environment import TabletopEnvironment, sample_scene
         from popddl.tabletop.perception import HIDDEN_PREDICATES
         from popddl.tabletop.tasks import RewardScheme, get_task
         from popddl.tabletop.world import World
@@ -81,8 +71,6 @@ class _LLMMethod:
         client = self.client  # M070 before the world is built
         task = get_task(job.task.id)
         world_rng = np.random.default_rng(job.world_seed)
-        from popddl.bench.episode import sample_scene
-
         world = World(sample_scene(task, world_rng, job.settings), world_rng)
         scene = world.observe_initial()
         env = TabletopEnvironment(world, task, RewardScheme(), HIDDEN_PREDICATES, scene)
@@ -114,7 +102,7 @@ class _LLMMethod:
             actions.append(action)
             if feedback.terminal:
                 break
-        from popddl.bench.metrics import EpisodeResult, episode_outcome
+        from popddl.execution.outcome import EpisodeResult, episode_outcome
 
         goal = task.goal_holds(world.state)
         outcome, why = episode_outcome(env.reported, goal, env.irreversible, job.task.max_steps)

@@ -121,7 +121,7 @@ STAGES = ("concepts", "grounding", "goal", "visual_state", "effects", "initial_s
 ALL_STAGES = STAGES
 
 
-class _Vocabulary:
+class Vocabulary:
     """What stage 1 allows, with the type hierarchy for argument checks."""
 
     def __init__(self, concepts):
@@ -161,7 +161,8 @@ class _Vocabulary:
         return out
 
 
-def _parse_fact(text: str) -> tuple[str, list[str]] | None:
+def read_fact(text: str) -> tuple[str, list[str]] | None:
+    """A model's fact ``pred(a,b)`` as (name, args), or None when it cannot be read."""
     from popddl.learn.data import parse_fact
 
     try:
@@ -234,8 +235,9 @@ class LLMBackend:
         self.moments = Moments(self)
 
     def usage(self) -> dict:
-        """The client's accounting summary (calls and tokens per stage), for the report."""
-        return self.client.accounting.summary()
+        """The client's accounting summary (calls and tokens per stage) and the stages on
+        the model, for the report and the run's ``llm_usage.json``."""
+        return {**self.client.accounting.summary(), "stages_on_model": list(self.stages)}
 
     # stages 3-7: the model's judgements where chosen, the base backend's counting around them
     def reconstruction(self, grounding, concepts, options):
@@ -335,7 +337,7 @@ class LLMBackend:
     def grounding(self, episodes, concepts, options):
         from popddl.learn.artifacts import Grounding, GroundLiteral
 
-        vocab = _Vocabulary(concepts)
+        vocab = Vocabulary(concepts)
         self.moments.remember(episodes)
         records = {rec.episode_name: rec for rec, _ in episodes}
         if "concepts" in self.stages:
@@ -355,7 +357,7 @@ class LLMBackend:
                          for s, c in zip(steps, choices, strict=True)]
             if "visual_state" in self.stages:
                 by_index = {s.step_index: s for s in record.steps}
-                frames = _LazyFrames(self, record, episode.source)
+                frames = LazyFrames(self, record, episode.source)
                 wanted = [s.index for s in steps if s.visual is None]
                 if episode.initial_visual is None and 0 in by_index:
                     wanted.insert(0, 0)
@@ -375,7 +377,7 @@ class LLMBackend:
 
         return Grounding(episodes=self.client.map(one, skeletons))
 
-    def _visuals(self, episode, records, vocab: _Vocabulary, frames) -> dict[int, dict | None]:
+    def _visuals(self, episode, records, vocab: Vocabulary, frames) -> dict[int, dict | None]:
         """Perceived states for these step records, ``visual_batch`` steps per call."""
         if self.visual_batch == 1:
             return {r.step_index: self._visual(episode, r, vocab, frames) for r in records}
@@ -393,7 +395,7 @@ class LLMBackend:
                                           vocab, frames))
         return out
 
-    def _visual_batch(self, episode, records, vocab: _Vocabulary, frames) -> dict[int, dict]:
+    def _visual_batch(self, episode, records, vocab: Vocabulary, frames) -> dict[int, dict]:
         universe = vocab.universe(episode.objects)
         known = set(universe)
         images: list = []
@@ -416,7 +418,7 @@ class LLMBackend:
             problems = []
             for entry in answer.steps:
                 for key in entry.facts:
-                    parsed = _parse_fact(key)
+                    parsed = read_fact(key)
                     if parsed is None or f"{parsed[0]}({','.join(parsed[1])})" not in known:
                         problems.append(f"step {entry.step}: {key!r} is not one of the facts")
             return problems
@@ -431,7 +433,7 @@ class LLMBackend:
         )
         return {entry.step: _normalized(entry.facts) for entry in answer.steps}
 
-    def _visual(self, episode, step, vocab: _Vocabulary, frames) -> dict[str, int | None] | None:
+    def _visual(self, episode, step, vocab: Vocabulary, frames) -> dict[str, int | None] | None:
         """The perceived state after ``step``: parsed from its scene description, else by
         the VLM from the frames at the end of the step (step 0: the first frame)."""
         if step.visual_state is not None:
@@ -451,7 +453,7 @@ class LLMBackend:
         def check(answer: VisualStateAnswer) -> list[str]:
             problems = []
             for key in answer.facts:
-                parsed = _parse_fact(key)
+                parsed = read_fact(key)
                 canonical = f"{parsed[0]}({','.join(parsed[1])})" if parsed else None
                 if canonical not in universe:
                     problems.append(f"{key!r} is not one of the facts to judge")
@@ -468,7 +470,7 @@ class LLMBackend:
         # a fact the answer leaves out counts as not perceived, like an unknown reading
         return _normalized(answer.facts)
 
-    def _ground_steps(self, episode, vocab: _Vocabulary) -> list[StepChoice]:
+    def _ground_steps(self, episode, vocab: Vocabulary) -> list[StepChoice]:
         operators = "\n".join(
             f"- {o.name}({', '.join(o.param_types)}) [{o.kind}]: "
             + "; ".join(f'"{p}"' for p in o.phrases)
@@ -503,7 +505,7 @@ class LLMBackend:
         )
         return answer.steps
 
-    def _goal(self, episode, vocab: _Vocabulary) -> list[GoalLiteral]:
+    def _goal(self, episode, vocab: Vocabulary) -> list[GoalLiteral]:
         predicates = "\n".join(
             f"- {p.name}({', '.join(p.param_types)})" for p in vocab.predicates.values()
         )
@@ -516,7 +518,7 @@ class LLMBackend:
             if not answer.goal:
                 problems.append("the goal is empty")
             for g in answer.goal:
-                parsed = _parse_fact(g.fact)
+                parsed = read_fact(g.fact)
                 if parsed is None:
                     problems.append(f"{g.fact!r} is not written predicate(object,...)")
                     continue
@@ -540,7 +542,7 @@ class LLMBackend:
         # the canonical spelling the rest of the pipeline compares with
         out = []
         for g in answer.goal:
-            name, args = _parse_fact(g.fact)  # type: ignore[misc]
+            name, args = read_fact(g.fact)  # type: ignore[misc]
             out.append(GoalLiteral(fact=f"{name}({','.join(args)})", value=g.value))
         return out
 
@@ -549,7 +551,7 @@ def _objects_text(objects: dict[str, str]) -> str:
     return "\n".join(f"- {name} - {category}" for name, category in sorted(objects.items()))
 
 
-class _LazyFrames:
+class LazyFrames:
     """An episode's frames per step, decoded on first use (a text-only dataset never opens
     a video)."""
 
@@ -586,7 +588,7 @@ def _normalized(visual) -> dict[str, int | None] | None:
         return None
     out = {}
     for key, value in visual.items():
-        parsed = _parse_fact(key)
+        parsed = read_fact(key)
         out[f"{parsed[0]}({','.join(parsed[1])})" if parsed else key] = value
     return out
 
@@ -635,37 +637,21 @@ def describe_episodes(episodes) -> str:
     return "\n\n".join(blocks)
 
 
+def default_backend() -> LLMBackend:
+    """The ``llm`` learning backend (:func:`popddl.learn.backend.get_backend`): every stage
+    the paper gives a model, with a client for the configured endpoint (docs/llm.md)."""
+    return LLMBackend(LLMClient(), stages=ALL_STAGES)
+
+
 def learn_with_llm(dataset_dir, out, options=None, *, client: LLMClient | None = None,
                    stages: Sequence[str] = ALL_STAGES, **backend_options):
     """The learning pipeline with these stages on the model, and the model's bill in the
     learning report: ``report.json`` gains ``llm_usage`` (calls, cache hits, tokens and
-    cost-equivalent tokens per stage), also written alone as ``llm_usage.json``."""
-    import contextlib
-    import json
-
-    from popddl.diagnostics import PopddlError
+    cost-equivalent tokens per stage, the stages on the model), also written alone as
+    ``llm_usage.json``, which a failed run writes too (with ``"failed": true``); the pipeline
+    writes both for any backend with ``usage()``."""
     from popddl.learn import pipeline
-    from popddl.util.io import atomic_write_json
 
     backend = LLMBackend(client if client is not None else LLMClient(), stages=stages,
                          **backend_options)
-    run = Path(out)
-    try:
-        result = pipeline.learn(dataset_dir, out, options, backend=backend)
-    except PopddlError:
-        # what the failed run cost is worth knowing too (no report.json: there is no domain)
-        usage = backend.usage()
-        usage["stages_on_model"] = list(backend.stages)
-        usage["failed"] = True
-        with contextlib.suppress(OSError):  # the run's own error matters more
-            atomic_write_json(run / "llm_usage.json", usage)
-        raise
-    usage = backend.usage()
-    usage["stages_on_model"] = list(backend.stages)
-    atomic_write_json(run / "llm_usage.json", usage)
-    report = json.loads((run / "report.json").read_text(encoding="utf-8"))
-    report["llm_usage"] = usage
-    report["outputs"] = [*report.get("outputs", []), "llm_usage.json"]
-    atomic_write_json(run / "report.json", report)
-    result.report = report
-    return result
+    return pipeline.learn(dataset_dir, out, options, backend=backend)
