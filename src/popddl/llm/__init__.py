@@ -11,7 +11,8 @@
                 ``recorded``: right answers from offline artifacts, and a run's cost
 ``problem``     problem inputs from an image and an instruction (section 5.1)
 ``planner``     the VLM-Planner decision step; ``coder``: pomdp_coder*'s programs;
-                ``methods``: both baselines as bench methods
+                ``methods``: both baselines as bench methods (the bench finds them by
+                name; this package imports ``learn`` and ``tabletop``, never ``bench``)
 ``testing``     :class:`~popddl.llm.testing.ReplayServer`, a local OpenAI-compatible server
 ``cli``         ``python -m popddl.llm`` (config, ping, learn, usage, frames)
 
