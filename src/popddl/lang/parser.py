@@ -36,6 +36,7 @@ from lark.exceptions import (
 from popddl.diagnostics import Diagnostic, PopddlError
 from popddl.lang import ast
 from popddl.lang.writer import RESERVED
+from popddl.util.gcpause import gc_paused
 
 DIALECTS = ("auto", "po-pddl", "ppddl")
 
@@ -911,13 +912,35 @@ def parse_text(text: str, file: str = "<string>", dialect: str = "auto") -> ast.
         text = text[1:]
     if text.count("(") > MAX_DEPTH:
         _check_depth(text, file)
+    with gc_paused():
+        defs = None
+        if FAST_READER:
+            from popddl.lang import fastparse
+
+            builder = _Builder(file, text)
+            defs = fastparse.read(builder, text)
+        if defs is None:
+            builder = _Builder(file, text)
+            defs = _lark_definitions(builder, text, file)
+    warnings = builder.warnings
+    defs = _choose_dialects(defs, dialect, file, warnings)
+    return ast.PddlFile(defs, path=file, diagnostics=tuple(warnings))
+
+
+# Plain input is read by :mod:`popddl.lang.fastparse` (the same AST, several times faster);
+# anything it does not accept verbatim, errors and warnings included, goes through lark.
+# The differential tests switch it off to compare both paths.
+FAST_READER = True
+
+
+def _lark_definitions(builder: _Builder, text: str, file: str) -> tuple:
+    """The grammar's own path: lark's LALR parse, then the tree builder."""
     try:
         tree = grammar().parse(text)
     except UnexpectedInput as exc:
         raise _syntax_error(exc, text, file) from None
-    builder = _Builder(file, text)
     try:
-        defs = builder.transform(tree)[0]
+        return builder.transform(tree)[0]
     except _BuildError as inner:
         line, col = _line_col(text, inner.pos)
         raise PopddlError(
@@ -933,9 +956,6 @@ def parse_text(text: str, file: str = "<string>", dialect: str = "auto") -> ast.
                 found=inner.found,
             )
         ) from None
-    warnings = builder.warnings
-    defs = _choose_dialects(defs, dialect, file, warnings)
-    return ast.PddlFile(defs, path=file, diagnostics=tuple(warnings))
 
 
 MAX_DEPTH = 200  # nesting limit: the tree passes are recursive, and no real model nests deeper
