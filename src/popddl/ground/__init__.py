@@ -19,6 +19,7 @@ from popddl.ground.reachability import ground_task
 from popddl.ground.task import GroundTask
 from popddl.lang import ast
 from popddl.model.compiled import CompiledModel, check_model
+from popddl.util.gcpause import gc_paused
 
 
 def normalize_task(domain: ast.Domain, problem: ast.Problem | None, config: GroundConfig | None = None) -> NormTask:
@@ -53,7 +54,8 @@ def ground_naive(domain: ast.Domain, problem: ast.Problem | None, config: Ground
 def compile_model(task: GroundTask, config: GroundConfig | None = None) -> CompiledModel:
     config = config or getattr(task, "config", None) or DEFAULT_CONFIG
     t0 = time.perf_counter()
-    model = compile_task(task, config)
+    with gc_paused():
+        model = compile_task(task, config)
     task.timings["compile"] = time.perf_counter() - t0
     model.timings = dict(task.timings)  # type: ignore[attr-defined]
     model.task = task  # type: ignore[attr-defined]
@@ -64,10 +66,11 @@ def load_task(domain_path, problem_path=None, dialect: str = "auto", config: Gro
     """Parse and check the files (``PopddlError`` on errors), then ground."""
     from popddl.lang import load
 
-    t0 = time.perf_counter()
-    domain, problem, diags = load(domain_path, problem_path, dialect=dialect)
-    parse_time = time.perf_counter() - t0
-    task = ground(domain, problem, config)
+    with gc_paused():  # many small objects, no cycles: see popddl.util.gcpause
+        t0 = time.perf_counter()
+        domain, problem, diags = load(domain_path, problem_path, dialect=dialect)
+        parse_time = time.perf_counter() - t0
+        task = ground(domain, problem, config)
     task.timings = {"parse+check": parse_time, **task.timings}
     task.diagnostics = list(diags) + task.diagnostics
     return task

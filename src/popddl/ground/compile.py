@@ -19,10 +19,16 @@ def _masks(id_lists, words: int) -> np.ndarray:
     total = int(lens.sum())
     if total == 0:
         return out
-    rows = np.repeat(np.arange(len(id_lists)), lens)
+    rows = np.repeat(np.arange(len(id_lists), dtype=np.int64), lens)
     ids = np.fromiter(itertools.chain.from_iterable(id_lists), dtype=np.int64, count=total)
     bits = np.left_shift(np.uint64(1), (ids & 63).astype(np.uint64))
-    np.bitwise_or.at(out, (rows, ids >> 6), bits)
+    # OR the bits of each (row, word) cell: sort by cell, reduce each run (ufunc.at is
+    # about 100x slower on 10^5 rows)
+    cell = rows * words + (ids >> 6)
+    order = np.argsort(cell, kind="stable")
+    cell, bits = cell[order], bits[order]
+    first = np.flatnonzero(np.concatenate(([True], cell[1:] != cell[:-1])))
+    out.reshape(-1)[cell[first]] = np.bitwise_or.reduceat(bits, first)
     return out
 
 

@@ -22,11 +22,16 @@ from __future__ import annotations
 from popddl.ground.task import GroundTask, MutexGroup
 
 
-def _bits(ids) -> int:
-    x = 0
-    for i in ids:
-        x |= 1 << i
-    return x
+def _bits(ids) -> frozenset:
+    """The atom set of ``ids``. Sets, not bit-packed ints: on a large task (50,000 atoms)
+    every int mask would be 6 KB wide however few atoms it holds, and building them for
+    every ground action took longer than grounding itself."""
+    return frozenset(ids)
+
+
+def _within(group: frozenset, a: frozenset, b: frozenset) -> bool:
+    """``group`` is a subset of ``a | b``."""
+    return len(group) <= len(a) + len(b) and group <= (a | b)
 
 
 class _Checker:
@@ -52,12 +57,12 @@ class _Checker:
                     touched.setdefault(i, []).append(k)
             self.init_data.append((_bits(b.certain), rows, touched))
 
-    def holds(self, group: int, members: list[int]) -> bool:
+    def holds(self, group: frozenset, members: list[int]) -> bool:
         for certain, rows, touched in self.init_data:
-            count = (certain & group).bit_count()
+            count = len(certain & group)
             factors = {k for i in members for k in touched.get(i, ())}
             for k in factors:
-                count += max(((r & group).bit_count() for r in rows[k]), default=0)
+                count += max((len(r & group) for r in rows[k]), default=0)
             if count > 1:
                 return False
         seen = set()
@@ -70,18 +75,18 @@ class _Checker:
                 seen.add(id(entry))
                 adds, dels, clauses = entry
                 added = adds & group
-                if added.bit_count() > 1:
+                if len(added) > 1:
                     return False
-                others = group & ~added
-                if others & ~dels == 0:
+                # the rest of the group (all but the added atom) is deleted
+                if _within(group, added, dels):
                     continue
                 for pos, neg in clauses:
                     req = pos & group
-                    if req & (dels | added):
+                    if not (req.isdisjoint(dels) and req.isdisjoint(added)):
                         continue
-                    if others & ~neg == 0:
-                        continue
-                    if req.bit_count() > 1:
+                    if _within(group, added, neg):
+                        continue  # the clause requires the rest of the group false
+                    if len(req) > 1:
                         continue  # the clause contradicts the invariant: never applicable
                     return False
         return True
