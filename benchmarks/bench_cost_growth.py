@@ -1,6 +1,6 @@
 """Cost growth with the model: load time, time per planning step and peak memory against the
 number of fluent atoms, for RockSample(N, K) and a tabletop with more and more objects,
-factored engine against tabular engine (where ``--engine auto`` would pick it) against the
+factored engine against tabular engine (where the states can be enumerated) against the
 C++ DESPOT built from source (RockSample only).
 
     nice -n 5 python benchmarks/bench_cost_growth.py [--budget 0.1] [--steps 8]
@@ -12,14 +12,14 @@ Every point runs in processes of its own (peak memory is the child's ``ru_maxrss
 
 - ``load``: ``popddl.ground.load_model`` alone (parse, check, ground, compile) in a fresh
   interpreter: wall and CPU seconds, fluent atoms, ground actions, observation rules, and
-  whether ``--engine auto`` would take the tabular engine (a capped count of reachable
-  states that finishes within 1 s);
+  the reachable states counted up to ``--tabular-cap`` (the cap of ``--engine auto``, but
+  without its 1 s clock, which a loaded machine misses on RockSample(7,8));
 - ``factored`` / ``tabular``: ``popddl run DOMAIN PROBLEM --engine E --budget cpu:S
   --episodes 1 --max-steps M --true-state init --json``: the median planning time per
   step (wall), the command's wall time and its peak memory. ``cpu:`` because the C++
   DESPOT's ``-t`` counts ``clock()`` (CPU) seconds, so both sides get the same search on a
   loaded machine (``--clock time`` for wall budgets). The tabular engine runs only where
-  ``auto`` picks it;
+  the count finished under the cap;
 - ``C++``: ``despot_rock_sample --size N --number K -t S -s M --runs 1 -u BOUND``: time per
   step from its step markers, start-up (start to the first step) and peak memory. Its
   rocks are placed by its own seeded layout for sizes other than (7,8) and (11,11), so
@@ -59,13 +59,13 @@ t0, c0 = time.perf_counter(), time.process_time()
 from popddl.ground import load_model
 m = load_model(sys.argv[1], sys.argv[2])
 wall, cpu = time.perf_counter() - t0, time.process_time() - c0
-from popddl.solvers.factored import choose_engine
+from popddl.solvers.factored import bounded_reachable_count
 t1 = time.perf_counter()
-auto = choose_engine(m)
+states = bounded_reachable_count(m, {cap}, 120.0)
 print(json.dumps({"atoms": len(m.atom_names), "actions": m.num_actions,
                   "rules": len(m.rule_names), "words": m.state_words, "load_wall": wall,
-                  "load_cpu": cpu, "timings": m.timings, "auto": auto,
-                  "auto_seconds": time.perf_counter() - t1}))
+                  "load_cpu": cpu, "timings": m.timings, "states": states,
+                  "count_seconds": time.perf_counter() - t1}))
 """
 
 
@@ -161,8 +161,8 @@ def last_json(text: str):
     return None
 
 
-def measure_load(dom: str, prob: str) -> dict:
-    r = timed_process([sys.executable, "-c", LOAD_CHILD, dom, prob])
+def measure_load(dom: str, prob: str, cap: int) -> dict:
+    r = timed_process([sys.executable, "-c", LOAD_CHILD.replace("{cap}", str(cap)), dom, prob])
     info = last_json(r["out"])
     if info is None or r["code"] != 0:
         return {"error": r["out"][-400:].strip()}
@@ -213,19 +213,20 @@ def table(rows: list[dict], args) -> str:
     out = [f"Budget `{args.clock}:{args.budget:g}` per step, {args.steps} steps at most, 1 episode, "
            f"seed {args.seed}; C++ with `-u {args.cpp_bound}`. Load average "
            f"{args.load_start:.1f} at the start, {args.load_end:.1f} at the end.", "",
-           "| model | fluent atoms | ground actions | rules | load (s) | engine | "
-           "step, median (s) | step, max (s) | command wall (s) | peak RSS (MB) |",
-           "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
+           "| model | fluent atoms | reachable states | ground actions | rules | load (s) | "
+           "engine | step, median (s) | step, max (s) | command wall (s) | peak RSS (MB) |",
+           "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
     for row in rows:
         ld = row["load"]
         if "error" in ld:
-            out.append(f"| {row['label']} | | | | failed: {ld['error'][:80]!r} | | | | | |")
+            out.append(f"| {row['label']} | | | | | failed: {ld['error'][:80]!r} | | | | | |")
             continue
-        head = (f"| {row['label']} | {ld['atoms']:,} | {ld['actions']:,} | {ld['rules']:,} | "
-                f"{ld['load_wall']:.2f} |")
+        states = f"{ld['states']:,}" if ld["states"] is not None else f"> {args.tabular_cap:,}"
+        head = (f"| {row['label']} | {ld['atoms']:,} | {states} | {ld['actions']:,} | "
+                f"{ld['rules']:,} | {ld['load_wall']:.2f} |")
         for engine, r in row["runs"].items():
             if r is None:
-                out.append(f"{head} {engine} | not run: auto picks factored | | | | |")
+                out.append(f"{head} {engine} | not run: over {args.tabular_cap:,} states | | | | |")
             elif "error" in r:
                 out.append(f"{head} {engine} | failed: {r['error'][-80:]!r} | | | | |")
             else:
@@ -234,7 +235,7 @@ def table(rows: list[dict], args) -> str:
                     wall += f" (start-up {r['startup']:.1f})"
                 out.append(f"{head} {engine} | {r['step_median']:.3f} | {r['step_max']:.3f} | "
                            f"{wall} | {r['rss_mb']:.0f} |")
-            head = "| | | | | |"
+            head = "| | | | | | |"
     return "\n".join(out) + "\n"
 
 
@@ -309,6 +310,9 @@ def main(argv=None) -> int:
     ap.add_argument("--rocksample", default="7,8;11,11;15,15;20,20;25,25", help="N,K;...")
     ap.add_argument("--tabletop", default="2,1,2;2,2,4;3,4,8;4,8,16;5,15,30;6,30,70",
                     help="drawers,cups,blocks;...")
+    ap.add_argument("--tabular-cap", type=int, default=100_000,
+                    help="run the tabular engine where at most this many states are reachable "
+                         "(the cap of --engine auto; counted without its 1 s clock)")
     ap.add_argument("--cpp-dir", default="/work/ext/despot-src/build")
     ap.add_argument("--cpp-bound", default="APPROX")
     ap.add_argument("--out", default=str(ROOT / "docs" / "figures" / "cost-growth.png"))
@@ -330,12 +334,12 @@ def main(argv=None) -> int:
                    for dr, c, b in parse_grid(args.tabletop)]
         for family, label, size in points:
             dom, prob = rocksample(*size, tmp) if family == "rocksample" else tabletop(*size, tmp)
-            load = measure_load(dom, prob)
+            load = measure_load(dom, prob, args.tabular_cap)
             runs: dict[str, dict | None] = {}
             if "error" not in load:
                 runs["factored"] = measure_run(dom, prob, "factored", args)
                 runs["tabular"] = (measure_run(dom, prob, "tabular", args)
-                                   if load["auto"] == "tabular" else None)
+                                   if load["states"] is not None else None)
             if family == "rocksample":
                 runs["C++"] = measure_cpp(*size, args)
             rows.append({"family": family, "label": label, "size": size, "load": load,
