@@ -1,15 +1,20 @@
 """Parse, ground and compile times for every reference file and example that grounds, for a
-generated large tabletop-like problem (about 10,000 ground actions), and kernel throughput.
+generated large tabletop-like problem (about 10,000 ground actions), for a generated
+logistics problem with about 100,000 ground actions, and kernel throughput.
 
-    python benchmarks/bench_ground.py [--blocks 82 --drawers 30] [--repeat 3]
+    python benchmarks/bench_ground.py [--blocks 82 --drawers 30] [--logistics 10,91,10]
+        [--repeat 3]
 
-Figures are wall-clock on whatever machine runs this; the goal is grounding 10,000 ground
-actions in under 1 second.
+Figures are wall-clock (and CPU) on whatever machine runs this; the goals are grounding
+10,000 ground actions in under 1 second and loading 100,000 in under 5 seconds.
+``--blocks 250 --drawers 100`` gives a tabletop with 100,300 ground actions, but also 50,355
+fluent atoms: the compiled model's dense masks (actions x atoms bits) then dominate.
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import re
 import sys
 import tempfile
@@ -94,6 +99,59 @@ def tabletop_problem(blocks: int, drawers: int, cups: int = 4) -> str:
             f" (:goal (and {goal} (forall (?d - drawer) (not (open ?d)))))\n (:goal-reward 500))\n")
 
 
+def logistics_domain() -> str:
+    """Trucks, packages and places with hidden package locations: ground actions grow as
+    trucks x places^2 while fluent atoms grow as (trucks + packages) x places, so 100,000
+    ground actions come with about 2,000 atoms (the tabletop's grow together)."""
+    return """
+(define (domain big_logistics)
+  (:requirements :typing :probabilistic-effects :negative-preconditions :equality
+    :existential-preconditions)
+  (:types truck package place)
+  (:predicates (at ?t - truck ?l - place) (pkg_at ?p - package ?l - place)
+    (in ?p - package ?t - truck))
+  (:observables (obs_pkg ?p - package ?l - place))
+  (:functions (total-reward))
+  (:action drive :parameters (?t - truck ?from - place ?to - place)
+    :precondition (and (at ?t ?from) (not (= ?from ?to)))
+    :effect (and (decrease (total-reward) 1)
+      (probabilistic 0.9 (and (not (at ?t ?from)) (at ?t ?to)))))
+  (:action load :parameters (?p - package ?t - truck ?l - place)
+    :precondition (and (at ?t ?l) (pkg_at ?p ?l))
+    :effect (and (decrease (total-reward) 1)
+      (probabilistic 0.8 (and (not (pkg_at ?p ?l)) (in ?p ?t)))))
+  (:action unload :parameters (?p - package ?t - truck ?l - place)
+    :precondition (and (at ?t ?l) (in ?p ?t))
+    :effect (and (decrease (total-reward) 1) (not (in ?p ?t)) (pkg_at ?p ?l)))
+  (:action look :parameters (?t - truck ?l - place)
+    :precondition (at ?t ?l)
+    :effect (decrease (total-reward) 1))
+  (:observation see :last-action look :parameters (?p - package ?l - place)
+    :condition (and (pkg_at ?p ?l) (exists (?t - truck) (at ?t ?l)))
+    :distribution (probabilistic 0.9 (obs_pkg ?p ?l) 0.1 (not (obs_pkg ?p ?l))))
+  (:observation see_not :last-action look :parameters (?p - package ?l - place)
+    :condition (and (not (pkg_at ?p ?l)) (exists (?t - truck) (at ?t ?l)))
+    :distribution (not (obs_pkg ?p ?l)))
+)
+"""
+
+
+def logistics_problem(trucks: int, places: int, packages: int) -> str:
+    ts = [f"truck{i}" for i in range(trucks)]
+    ls = [f"place{i}" for i in range(places)]
+    ps = [f"pkg{i}" for i in range(packages)]
+    belief = [f"(at {t} {ls[i % places]})" for i, t in enumerate(ts)]
+    for i, p in enumerate(ps):
+        # each package is at one of three places (a oneof factor per package)
+        belief.append("(oneof " + " ".join(f"(pkg_at {p} {ls[(3 * i + k) % places]})"
+                                          for k in range(3)) + ")")
+    goal = " ".join(f"(pkg_at {p} {ls[0]})" for p in ps)
+    return (f"(define (problem big_logistics_{trucks}_{places}_{packages})\n"
+            f" (:domain big_logistics)\n (:objects {' '.join(ts)} - truck {' '.join(ls)} - place "
+            f"{' '.join(ps)} - package)\n (:init-belief {' '.join(belief)})\n"
+            f" (:goal (and {goal}))\n (:goal-reward 100))\n")
+
+
 def pairs():
     out = []
     for d in sorted(REF.glob("ppddl/**/domain.pddl")):
@@ -166,6 +224,8 @@ def main(argv=None) -> int:
     ap.add_argument("--blocks", type=int, default=82)
     ap.add_argument("--drawers", type=int, default=30)
     ap.add_argument("--repeat", type=int, default=3)
+    ap.add_argument("--logistics", default="10,91,10",
+                    help="trucks,places,packages of the logistics problem, or none")
     args = ap.parse_args(argv)
     print("Figures from a shared machine (2 cores, other jobs running): treat them as indicative.")
     print(f"{'file':58s} {'parse':>8s} {'ground':>8s} {'compile':>8s} {'atoms':>6s} {'actions':>7s} {'rules':>6s}")
@@ -205,6 +265,24 @@ def main(argv=None) -> int:
         no_mutex = task.timings["normalize"] + task.timings["ground"]
         print(f"  grounding without mutex synthesis: {no_mutex * 1e3:.1f} ms "
               f"({'under' if no_mutex < 1 else 'OVER'} the 1 s goal for {len(task.actions)} actions)")
+        if args.logistics != "none":
+            trucks, places, packages = (int(x) for x in args.logistics.split(","))
+            dpath.write_text(logistics_domain())
+            ppath.write_text(logistics_problem(trucks, places, packages))
+            c0 = time.process_time()
+            tp, tg, tc, task, _ = timed(dpath, ppath, 1)
+            cpu = time.process_time() - c0
+            total = tp + tg + tc
+            print()
+            print(f"generated logistics: {trucks} trucks, {places} places, {packages} packages")
+            print(f"  {len(task.actions)} ground actions, {len(task.atoms)} fluent atoms, "
+                  f"{len(task.rules)} rules")
+            print(f"  parse+check {tp:.2f} s, normalize {task.timings['normalize']:.2f} s, "
+                  f"reachability+instantiation {task.timings['ground']:.2f} s, mutex "
+                  f"{task.timings['mutex']:.2f} s, compile {tc:.2f} s")
+            print(f"  load {total:.2f} s wall, {cpu:.2f} s CPU "
+                  f"({'under' if total < 5 else 'OVER'} the 5 s goal for "
+                  f"{len(task.actions):,} actions; load average {os.getloadavg()[0]:.1f})")
         rng = np.random.default_rng(0)
         for label, m, n in (
                 ("official (corrected)", models.get("po_pddl_official/problem_online.pddl (on_left removed)"), 10_000),
