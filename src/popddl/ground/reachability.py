@@ -350,6 +350,16 @@ def _plan(pos_lits: list[Lit]) -> list[Lit]:
 def bindings(params, clause, facts: _Facts, objects_of, type_sets):
     """Parameter tuples under which every positive literal of ``clause`` is possibly true
     (negative literals and patterns are relaxed away; equalities are checked)."""
+    if not params and all(not a.startswith("?") for lit in clause if isinstance(lit, Lit)
+                          for a in lit.args):
+        # a ground schema (RockSample's 6,750 rules): one membership test per literal
+        for lit in clause:
+            if isinstance(lit, Lit) and lit.positive and lit.pred != "=" and \
+                    not facts.contains((lit.pred, *lit.args)):
+                return
+        if all(_eq_holds(lit, {}) for lit in clause if isinstance(lit, Lit) and lit.pred == "="):
+            yield ()
+        return
     ptype = dict(params)
     pos = [lit for lit in clause if isinstance(lit, Lit) and lit.positive and lit.pred != "="]
     eqs = [lit for lit in clause if isinstance(lit, Lit) and lit.pred == "="]
@@ -587,14 +597,24 @@ def _ground_action(act: NormAction, args, folder: _Folder, names: tuple | None =
     args = tuple(args)
     pre = folder.dnf(act.pre, names, args)
     outcomes = []
+    effect_ids = folder.effect_ids
     for o in act.outcomes:
-        base = _ground_part(o.base, names, args, folder)
-        parts = []
-        for p in o.conditional:
-            g = _ground_part(p, names, args, folder)
-            if g is not None and (g.adds or g.dels or g.reward):
-                parts.append(g)
-        outcomes.append(GOutcome(o.prob, base.adds, base.dels, base.reward, tuple(parts), o.label))
+        base = o.base
+        if base.cond == TRUE:  # the usual case: no GPart for the base, only its ids
+            adds = effect_ids(base.adds, names, args)
+            dels = effect_ids(base.dels, names, args)
+        else:
+            g = _ground_part(base, names, args, folder)
+            adds, dels = g.adds, g.dels
+        parts = ()
+        if o.conditional:
+            kept = []
+            for p in o.conditional:
+                g = _ground_part(p, names, args, folder)
+                if g is not None and (g.adds or g.dels or g.reward):
+                    kept.append(g)
+            parts = tuple(kept)
+        outcomes.append(GOutcome(o.prob, adds, dels, base.reward, parts, o.label))
     return GAction(act.name, args, pre, tuple(outcomes), act.span)
 
 
