@@ -12,8 +12,8 @@ Every point runs in processes of its own (peak memory is the child's ``ru_maxrss
 
 - ``load``: ``popddl.ground.load_model`` alone (parse, check, ground, compile) in a fresh
   interpreter: wall and CPU seconds, fluent atoms, ground actions, observation rules, and
-  the reachable states counted up to ``--tabular-cap`` (the cap of ``--engine auto``, but
-  without its 1 s clock, which a loaded machine misses on RockSample(7,8));
+  the reachable states counted up to ``--tabular-cap`` (the cap of ``--engine auto``, with
+  20 s instead of its 1 s clock, which a loaded machine misses on RockSample(7,8));
 - ``factored`` / ``tabular``: ``popddl run DOMAIN PROBLEM --engine E --budget cpu:S
   --episodes 1 --max-steps M --true-state init --json``: the median planning time per
   step (wall), the command's wall time and its peak memory. ``cpu:`` because the C++
@@ -61,7 +61,7 @@ m = load_model(sys.argv[1], sys.argv[2])
 wall, cpu = time.perf_counter() - t0, time.process_time() - c0
 from popddl.solvers.factored import bounded_reachable_count
 t1 = time.perf_counter()
-states = bounded_reachable_count(m, {cap}, 120.0)
+states = bounded_reachable_count(m, {cap}, 20.0)
 print(json.dumps({"atoms": len(m.atom_names), "actions": m.num_actions,
                   "rules": len(m.rule_names), "words": m.state_words, "load_wall": wall,
                   "load_cpu": cpu, "timings": m.timings, "states": states,
@@ -213,8 +213,9 @@ def table(rows: list[dict], args) -> str:
     out = [f"Budget `{args.clock}:{args.budget:g}` per step, {args.steps} steps at most, 1 episode, "
            f"seed {args.seed}; C++ with `-u {args.cpp_bound}`. Load average "
            f"{args.load_start:.1f} at the start, {args.load_end:.1f} at the end.", "",
-           "| model | fluent atoms | reachable states | ground actions | rules | load (s) | "
-           "engine | step, median (s) | step, max (s) | command wall (s) | peak RSS (MB) |",
+           "| model | fluent atoms | reachable states | ground actions | rules | "
+           "load, wall / CPU (s) | engine | step, median (s) | step, max (s) | "
+           "command wall (s) | peak RSS (MB) |",
            "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
     for row in rows:
         ld = row["load"]
@@ -223,7 +224,7 @@ def table(rows: list[dict], args) -> str:
             continue
         states = f"{ld['states']:,}" if ld["states"] is not None else f"> {args.tabular_cap:,}"
         head = (f"| {row['label']} | {ld['atoms']:,} | {states} | {ld['actions']:,} | "
-                f"{ld['rules']:,} | {ld['load_wall']:.2f} |")
+                f"{ld['rules']:,} | {ld['load_wall']:.2f} / {ld['load_cpu']:.2f} |")
         for engine, r in row["runs"].items():
             if r is None:
                 out.append(f"{head} {engine} | not run: over {args.tabular_cap:,} states | | | | |")
@@ -266,12 +267,15 @@ def plot(rows: list[dict], path: Path, args) -> None:
         axes[2].plot(x, [r["rss_mb"] for _, _, r in ok], marker=marker, ls=line, color=color,
                      label=label)
     for family, line in (("rocksample", "-"), ("tabletop", "--")):
-        pts = [(row["load"]["atoms"], row["load"]["load_wall"]) for row in rows
-               if row["family"] == family and "error" not in row["load"]]
+        pts = [(row["load"]["atoms"], row["load"]["load_wall"], row["load"]["load_cpu"])
+               for row in rows if row["family"] == family and "error" not in row["load"]]
         if pts:
-            axes[0].plot(*zip(*pts, strict=True), marker="o", ls=line, color="black",
-                         label=f"{family} (popddl)")
-    titles = ("load: parse, check, ground, compile (s)",
+            x = [p[0] for p in pts]
+            axes[0].plot(x, [p[1] for p in pts], marker="o", ls=line, color="black",
+                         label=f"{family}, wall")
+            axes[0].plot(x, [p[2] for p in pts], marker="x", ls=line, color="grey",
+                         label=f"{family}, CPU")
+    titles = ("popddl load: parse, check, ground, compile (s)",
               f"planning time per step, median (s), budget {args.clock}:{args.budget:g}",
               "peak memory of the run (MB)")
     for ax, title in zip(axes, titles, strict=True):
