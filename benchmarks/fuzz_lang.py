@@ -1,12 +1,14 @@
 """Fuzz the language front end far beyond the test suite's budget and print the counts.
 
-    python benchmarks/fuzz_lang.py [--inputs 20000] [--seed 0]
+    python benchmarks/fuzz_lang.py [--inputs 20000] [--seed 0] [--differential]
 
 Each input is a reference or example file with 1-3 random mutations (deleted, duplicated,
 swapped or replaced tokens, truncation, odd bytes), drawn from a seeded numpy Generator so
 a run is reproducible. Every outcome must be a successful parse (then a check) or a
 PopddlError whose diagnostics carry a line and a column; anything else is printed with the
-seed and operations that produced it, and the script exits 1.
+seed and operations that produced it, and the script exits 1. ``--differential`` also
+parses each input with the fast reader off (lark only) and counts any difference in the
+AST, its spans, the warnings or the diagnostics as a failure.
 """
 
 from __future__ import annotations
@@ -24,12 +26,37 @@ sys.path.insert(0, str(ROOT))
 
 from tests.lang.conftest import EXAMPLE_PDDL, REFERENCE_PDDL, dialect_of  # noqa: E402
 from tests.lang.mutations import KINDS, mutate, outcome  # noqa: E402
+from tests.lang.test_spans import spans  # noqa: E402
+
+
+def both_paths(data: bytes, dialect: str) -> bool:
+    """True when the fast reader and lark agree on ``data`` (or it is not UTF-8)."""
+    from popddl.diagnostics import PopddlError
+    from popddl.lang import parser as P
+
+    try:
+        text = P._decode(data, "fuzz.pddl")
+    except PopddlError:
+        return True
+    results = []
+    for fast in (True, False):
+        P.FAST_READER = fast
+        try:
+            pf = P.parse_text(text, file="fuzz.pddl", dialect=dialect)
+            results.append(("ok", pf.definitions, spans(pf.definitions, []), pf.diagnostics))
+        except PopddlError as exc:
+            results.append(("error", exc.diagnostics))
+        finally:
+            P.FAST_READER = True
+    return results[0] == results[1]
 
 
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--inputs", type=int, default=20000)
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--differential", action="store_true",
+                    help="also compare the fast reader with lark on every input")
     args = ap.parse_args()
     rng = np.random.default_rng(args.seed)
     paths = REFERENCE_PDDL + EXAMPLE_PDDL
@@ -44,7 +71,10 @@ def main() -> int:
             for _ in range(int(rng.integers(1, 4)))
         ]
         try:
-            counts[outcome(mutate(data, ops), dialect)] += 1
+            mutant = mutate(data, ops)
+            counts[outcome(mutant, dialect)] += 1
+            if args.differential and not both_paths(mutant, dialect):
+                raise AssertionError("the fast reader and lark disagree")
         except Exception:  # the failures we are looking for
             counts["failure"] += 1
             print(f"FAILURE on input {n}: {path.name} ops={ops}")

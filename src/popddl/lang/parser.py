@@ -24,19 +24,16 @@ import re
 from dataclasses import replace
 from functools import lru_cache
 from pathlib import Path
-
-from lark import Lark, Token, Tree
-from lark.exceptions import (
-    UnexpectedCharacters,
-    UnexpectedEOF,
-    UnexpectedInput,
-    UnexpectedToken,
-)
+from typing import TYPE_CHECKING
 
 from popddl.diagnostics import Diagnostic, PopddlError
 from popddl.lang import ast
 from popddl.lang.writer import RESERVED
 from popddl.util.gcpause import gc_paused
+
+if TYPE_CHECKING:  # lark is imported when a file needs it (the fast reader does not)
+    from lark import Lark, Token, Tree
+    from lark.exceptions import UnexpectedInput
 
 DIALECTS = ("auto", "po-pddl", "ppddl")
 
@@ -47,6 +44,8 @@ DIALECTS = ("auto", "po-pddl", "ppddl")
 @lru_cache(maxsize=1)
 def grammar() -> Lark:
     """The shared LALR parser (building the tables costs ~50 ms, so do it once)."""
+    from lark import Lark
+
     text = (Path(__file__).with_name("grammar.lark")).read_text(encoding="utf-8")
     return Lark(
         text,
@@ -261,7 +260,7 @@ class _Builder:
         kids = []
         first = last = None
         for c in tree.children:
-            if type(c) is Tree:
+            if not isinstance(c, str):  # a subtree (lark's tokens are strings)
                 value, f, t = self.transform(c)
                 if f is not None:
                     first = first or f
@@ -836,6 +835,8 @@ def _dialect_warning(d, file: str, why: str) -> Diagnostic:
 
 
 def _syntax_error(exc: UnexpectedInput, text: str, file: str) -> PopddlError:
+    from lark.exceptions import UnexpectedCharacters, UnexpectedEOF, UnexpectedToken
+
     if isinstance(exc, UnexpectedToken):
         tok = exc.token
         expected = _expected_words(exc.accepts or exc.expected)
@@ -935,6 +936,8 @@ FAST_READER = True
 
 def _lark_definitions(builder: _Builder, text: str, file: str) -> tuple:
     """The grammar's own path: lark's LALR parse, then the tree builder."""
+    from lark.exceptions import UnexpectedInput
+
     try:
         tree = grammar().parse(text)
     except UnexpectedInput as exc:
