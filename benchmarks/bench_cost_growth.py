@@ -25,7 +25,8 @@ Every point runs in processes of its own (peak memory is the child's ``ru_maxrss
   rocks are placed by its own seeded layout for sizes other than (7,8) and (11,11), so
   the two sides solve the same-sized, not the same, instance there.
 
-A warm-up run first fills numba's on-disk cache, so no point pays for JIT compilation.
+A warm-up run first fills numba's on-disk cache, so no point pays for JIT compilation. A
+run still going after ``--run-timeout`` seconds is killed and reported as timed out.
 The tabletop is the world's true domain (``popddl.tabletop.domain.reference_domain``)
 with D drawers (alternately on the left and the right), C cups and B blocks; each block is
 hidden in one of the drawers (uniform ``oneof``), each cup holds liquid with probability
@@ -44,6 +45,7 @@ import resource
 import subprocess
 import sys
 import tempfile
+import threading
 import time
 from pathlib import Path
 
@@ -131,23 +133,29 @@ def tabletop(drawers: int, cups: int, blocks: int, tmp: Path) -> tuple[str, str]
 
 def timed_process(cmd: list[str], markers: str | None = None, timeout: float = 900) -> dict:
     """Run ``cmd``: wall, CPU, peak RSS (MB), output, and the times of lines matching
-    ``markers`` (a regular expression)."""
+    ``markers`` (a regular expression). Killed after ``timeout`` seconds (``timed_out``)."""
     t0 = time.perf_counter()
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    killer = threading.Timer(timeout, proc.kill)
+    killer.start()
     marks: list[float] = []
     lines: list[str] = []
     pattern = re.compile(markers) if markers else None
-    for line in proc.stdout:
-        if pattern is not None and pattern.search(line):
-            marks.append(time.perf_counter() - t0)
-        lines.append(line)
-        if time.perf_counter() - t0 > timeout:
-            proc.kill()
-            break
-    _, status, usage = os.wait4(proc.pid, 0)
-    return {"wall": time.perf_counter() - t0, "cpu": usage.ru_utime + usage.ru_stime,
-            "rss_mb": usage.ru_maxrss / 1024, "out": "".join(lines), "marks": marks,
-            "code": os.waitstatus_to_exitcode(status)}
+    try:
+        for line in proc.stdout:
+            if pattern is not None and pattern.search(line):
+                marks.append(time.perf_counter() - t0)
+            lines.append(line)
+        _, status, usage = os.wait4(proc.pid, 0)
+    finally:
+        killer.cancel()
+    wall = time.perf_counter() - t0
+    out = "".join(lines)
+    if wall >= timeout:
+        out += f"\ntimed out after {timeout:g} s"
+    return {"wall": wall, "cpu": usage.ru_utime + usage.ru_stime,
+            "rss_mb": usage.ru_maxrss / 1024, "out": out, "marks": marks,
+            "code": os.waitstatus_to_exitcode(status), "timed_out": wall >= timeout}
 
 
 def last_json(text: str):
@@ -175,7 +183,9 @@ def measure_run(dom: str, prob: str, engine: str, args) -> dict:
            "--budget", f"{args.clock}:{args.budget:g}", "--episodes", "1", "--max-steps",
            str(args.steps), "--seed", str(args.seed), "--true-state", "init", "--json",
            "--no-progress"]
-    r = timed_process(cmd)
+    r = timed_process(cmd, timeout=args.run_timeout)
+    if r["timed_out"]:
+        return {"error": f"timed out after {args.run_timeout:g} s ({r['rss_mb']:.0f} MB)"}
     out = last_json(r["out"])
     if out is None or r["code"] != 0:
         return {"error": r["out"][-400:].strip().replace("\n", " | ")}
@@ -191,7 +201,10 @@ def measure_cpp(n: int, k: int, args) -> dict:
     cmd = [str(exe), "--size", str(n), "--number", str(k), "-t", f"{args.budget:g}",
            "-s", str(args.steps), "--runs", "1", "-r", str(args.seed + 1), "-u",
            args.cpp_bound, "--silence"]
-    r = timed_process(cmd, markers=r"Round 0 Step \d+|Completed \d+ run")
+    r = timed_process(cmd, markers=r"Round 0 Step \d+|Completed \d+ run",
+                      timeout=args.run_timeout)
+    if r["timed_out"]:
+        return {"error": f"timed out after {args.run_timeout:g} s ({r['rss_mb']:.0f} MB)"}
     if r["code"] != 0 or len(r["marks"]) < 2:
         return {"error": r["out"][-300:].strip().replace("\n", " | ")}
     marks = r["marks"]
@@ -229,7 +242,9 @@ def table(rows: list[dict], args) -> str:
             if r is None:
                 out.append(f"{head} {engine} | not run: over {args.tabular_cap:,} states | | | | |")
             elif "error" in r:
-                out.append(f"{head} {engine} | failed: {r['error'][-80:]!r} | | | | |")
+                what = r["error"] if r["error"].startswith("timed out") else \
+                    f"failed: {r['error'][-80:]!r}"
+                out.append(f"{head} {engine} | {what} | | | | |")
             else:
                 wall = fmt(r.get("wall"), ".1f")
                 if engine == "C++":
@@ -317,6 +332,8 @@ def main(argv=None) -> int:
     ap.add_argument("--tabular-cap", type=int, default=100_000,
                     help="run the tabular engine where at most this many states are reachable "
                          "(the cap of --engine auto; counted without its 1 s clock)")
+    ap.add_argument("--run-timeout", type=float, default=240,
+                    help="seconds before a planning run is killed (reported as timed out)")
     ap.add_argument("--cpp-dir", default="/work/ext/despot-src/build")
     ap.add_argument("--cpp-bound", default="APPROX")
     ap.add_argument("--out", default=str(ROOT / "docs" / "figures" / "cost-growth.png"))
