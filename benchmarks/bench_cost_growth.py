@@ -4,7 +4,7 @@ factored engine against tabular engine (where the states can be enumerated) agai
 C++ DESPOT built from source (RockSample only).
 
     nice -n 5 python benchmarks/bench_cost_growth.py [--budget 0.1] [--steps 8]
-        [--rocksample "7,8;11,11;15,15;20,20;25,25"] [--tabletop "2,1,2;2,3,5;..."]
+        [--rocksample "7,8;11,11;15,15;25,25"] [--run-timeout 180] [--tabletop "2,1,2;2,3,5;..."]
         [--cpp-dir /work/ext/despot-src/build] [--cpp-bound APPROX]
         [--out docs/figures/cost-growth.png] [--table FILE.md] [--json FILE.json]
 
@@ -326,13 +326,13 @@ def main(argv=None) -> int:
                          "seconds) or time (wall)")
     ap.add_argument("--steps", type=int, default=8, help="steps per run at most")
     ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--rocksample", default="7,8;11,11;15,15;20,20;25,25", help="N,K;...")
+    ap.add_argument("--rocksample", default="7,8;11,11;15,15;25,25", help="N,K;...")
     ap.add_argument("--tabletop", default="2,1,2;2,2,4;3,4,8;4,8,16;5,15,30;6,30,70",
                     help="drawers,cups,blocks;...")
     ap.add_argument("--tabular-cap", type=int, default=100_000,
                     help="run the tabular engine where at most this many states are reachable "
                          "(the cap of --engine auto; counted without its 1 s clock)")
-    ap.add_argument("--run-timeout", type=float, default=240,
+    ap.add_argument("--run-timeout", type=float, default=180,
                     help="seconds before a planning run is killed (reported as timed out)")
     ap.add_argument("--cpp-dir", default="/work/ext/despot-src/build")
     ap.add_argument("--cpp-bound", default="APPROX")
