@@ -293,9 +293,17 @@ def plot(rows: list[dict], path: Path, args) -> None:
     titles = ("popddl load: parse, check, ground, compile (s)",
               f"planning time per step, median (s), budget {args.clock}:{args.budget:g}",
               "peak memory of the run (MB)")
-    for ax, title in zip(axes, titles, strict=True):
+    from matplotlib.ticker import NullFormatter, ScalarFormatter
+
+    for k, (ax, title) in enumerate(zip(axes, titles, strict=True)):
         ax.set_xscale("log")
-        ax.set_yscale("log")
+        if k == 0:
+            ax.set_yscale("log")
+        else:
+            ax.set_ylim(bottom=0)
+        for axis in (ax.xaxis, ax.yaxis):
+            axis.set_major_formatter(ScalarFormatter())
+            axis.set_minor_formatter(NullFormatter())
         ax.set_xlabel("fluent atoms")
         ax.set_title(title, fontsize=10)
         ax.grid(True, which="both", alpha=0.3)
@@ -339,7 +347,22 @@ def main(argv=None) -> int:
     ap.add_argument("--out", default=str(ROOT / "docs" / "figures" / "cost-growth.png"))
     ap.add_argument("--table", default=None, help="also write the markdown table here")
     ap.add_argument("--json", default=None, help="also write every figure here")
+    ap.add_argument("--from-json", default=None,
+                    help="print the table and draw the plot of an earlier --json file")
     args = ap.parse_args(argv)
+    if args.from_json:
+        data = json.loads(Path(args.from_json).read_text(encoding="utf-8"))
+        args.budget, args.steps = data["budget"], data["steps"]
+        args.load_start, args.load_end = data["load"]
+        args.clock, args.seed = data.get("clock", "cpu"), data.get("seed", 0)
+        args.cpp_bound = data.get("cpp_bound", "APPROX")
+        args.tabular_cap = data.get("tabular_cap", 100_000)
+        rows = data["rows"]
+        print(table(rows, args))
+        if args.out:
+            plot(rows, Path(args.out), args)
+            print(f"plot: {args.out}")
+        return 0
     resource.setrlimit(resource.RLIMIT_CORE, (0, 0))
     args.load_start = os.getloadavg()[0]
     rows: list[dict] = []
@@ -377,10 +400,10 @@ def main(argv=None) -> int:
     if args.table:
         atomic_write_text(args.table, text)
     if args.json:
-        atomic_write_text(args.json, json.dumps({"rows": rows, "budget": args.budget,
-                                                 "steps": args.steps,
-                                                 "load": [args.load_start, args.load_end]},
-                                                indent=1))
+        atomic_write_text(args.json, json.dumps({
+            "rows": rows, "budget": args.budget, "steps": args.steps, "clock": args.clock,
+            "seed": args.seed, "cpp_bound": args.cpp_bound, "tabular_cap": args.tabular_cap,
+            "load": [args.load_start, args.load_end]}, indent=1))
     if args.out:
         plot(rows, Path(args.out), args)
         print(f"plot: {args.out}")
