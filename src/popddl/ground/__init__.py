@@ -28,14 +28,15 @@ def normalize_task(domain: ast.Domain, problem: ast.Problem | None, config: Grou
 
 def _run(domain, problem, config, naive: bool) -> GroundTask:
     config = config or DEFAULT_CONFIG
-    t0 = time.perf_counter()
-    norm = normalize(domain, problem, config)
-    t1 = time.perf_counter()
-    task = ground_task(norm, config, naive=naive)
-    t2 = time.perf_counter()
-    if config.find_mutex_groups:
-        task.mutex_groups = find_mutex_groups(task)
-    t3 = time.perf_counter()
+    with gc_paused():  # many small objects, no cycles: see popddl.util.gcpause
+        t0 = time.perf_counter()
+        norm = normalize(domain, problem, config)
+        t1 = time.perf_counter()
+        task = ground_task(norm, config, naive=naive)
+        t2 = time.perf_counter()
+        if config.find_mutex_groups:
+            task.mutex_groups = find_mutex_groups(task)
+        t3 = time.perf_counter()
     task.timings.update({"normalize": t1 - t0, "ground": t2 - t1, "mutex": t3 - t2})
     task.config = config
     return task
