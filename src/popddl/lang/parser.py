@@ -24,18 +24,16 @@ import re
 from dataclasses import replace
 from functools import lru_cache
 from pathlib import Path
-
-from lark import Lark, Token, Tree
-from lark.exceptions import (
-    UnexpectedCharacters,
-    UnexpectedEOF,
-    UnexpectedInput,
-    UnexpectedToken,
-)
+from typing import TYPE_CHECKING
 
 from popddl.diagnostics import Diagnostic, PopddlError
 from popddl.lang import ast
 from popddl.lang.writer import RESERVED
+from popddl.util.gcpause import gc_paused
+
+if TYPE_CHECKING:  # lark is imported when a file needs it (the fast reader does not)
+    from lark import Lark, Token, Tree
+    from lark.exceptions import UnexpectedInput
 
 DIALECTS = ("auto", "po-pddl", "ppddl")
 
@@ -46,6 +44,8 @@ DIALECTS = ("auto", "po-pddl", "ppddl")
 @lru_cache(maxsize=1)
 def grammar() -> Lark:
     """The shared LALR parser (building the tables costs ~50 ms, so do it once)."""
+    from lark import Lark
+
     text = (Path(__file__).with_name("grammar.lark")).read_text(encoding="utf-8")
     return Lark(
         text,
@@ -260,7 +260,7 @@ class _Builder:
         kids = []
         first = last = None
         for c in tree.children:
-            if type(c) is Tree:
+            if not isinstance(c, str):  # a subtree (lark's tokens are strings)
                 value, f, t = self.transform(c)
                 if f is not None:
                     first = first or f
@@ -835,6 +835,8 @@ def _dialect_warning(d, file: str, why: str) -> Diagnostic:
 
 
 def _syntax_error(exc: UnexpectedInput, text: str, file: str) -> PopddlError:
+    from lark.exceptions import UnexpectedCharacters, UnexpectedEOF, UnexpectedToken
+
     if isinstance(exc, UnexpectedToken):
         tok = exc.token
         expected = _expected_words(exc.accepts or exc.expected)
@@ -911,13 +913,37 @@ def parse_text(text: str, file: str = "<string>", dialect: str = "auto") -> ast.
         text = text[1:]
     if text.count("(") > MAX_DEPTH:
         _check_depth(text, file)
+    with gc_paused():
+        defs = None
+        if FAST_READER:
+            from popddl.lang import fastparse
+
+            builder = _Builder(file, text)
+            defs = fastparse.read(builder, text)
+        if defs is None:
+            builder = _Builder(file, text)
+            defs = _lark_definitions(builder, text, file)
+    warnings = builder.warnings
+    defs = _choose_dialects(defs, dialect, file, warnings)
+    return ast.PddlFile(defs, path=file, diagnostics=tuple(warnings))
+
+
+# Plain input is read by :mod:`popddl.lang.fastparse` (the same AST, several times faster);
+# anything it does not accept verbatim, errors and warnings included, goes through lark.
+# The differential tests switch it off to compare both paths.
+FAST_READER = True
+
+
+def _lark_definitions(builder: _Builder, text: str, file: str) -> tuple:
+    """The grammar's own path: lark's LALR parse, then the tree builder."""
+    from lark.exceptions import UnexpectedInput
+
     try:
         tree = grammar().parse(text)
     except UnexpectedInput as exc:
         raise _syntax_error(exc, text, file) from None
-    builder = _Builder(file, text)
     try:
-        defs = builder.transform(tree)[0]
+        return builder.transform(tree)[0]
     except _BuildError as inner:
         line, col = _line_col(text, inner.pos)
         raise PopddlError(
@@ -933,9 +959,6 @@ def parse_text(text: str, file: str = "<string>", dialect: str = "auto") -> ast.
                 found=inner.found,
             )
         ) from None
-    warnings = builder.warnings
-    defs = _choose_dialects(defs, dialect, file, warnings)
-    return ast.PddlFile(defs, path=file, diagnostics=tuple(warnings))
 
 
 MAX_DEPTH = 200  # nesting limit: the tree passes are recursive, and no real model nests deeper
