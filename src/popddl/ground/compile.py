@@ -7,8 +7,7 @@ import itertools
 import numpy as np
 
 from popddl.ground.task import FactoredBelief, GroundTask, atom_text
-from popddl.model.compiled import CompiledBelief, CompiledModel, ids_to_words
-from popddl.model.compiled import DNFBlock as _DNFBlock
+from popddl.model.compiled import CompiledBelief, CompiledModel, DNFBlock, ids_to_words
 
 _NOTHING = ("obs-nothing", "obs_nothing")
 
@@ -33,7 +32,7 @@ def _masks(id_lists, words: int) -> np.ndarray:
     return out
 
 
-def _block(dnfs, words: int) -> _DNFBlock:
+def _block(dnfs, words: int) -> DNFBlock:
     """Pack DNFs; an empty DNF (false) gets one clause that can never hold."""
     pos, neg, starts = [], [], []
     for d in dnfs:
@@ -46,7 +45,7 @@ def _block(dnfs, words: int) -> _DNFBlock:
             pos.append(p)
             neg.append(n)
     single = all(len(d) <= 1 for d in dnfs)
-    return _DNFBlock(_masks(pos, words), _masks(neg, words), np.asarray(starts, dtype=np.int64), single)
+    return DNFBlock(_masks(pos, words), _masks(neg, words), np.asarray(starts, dtype=np.int64), single)
 
 
 def _belief(fb: FactoredBelief, words: int) -> CompiledBelief:
