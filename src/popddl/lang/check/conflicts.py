@@ -215,24 +215,28 @@ class _ObservationConflicts:
             _conjuncts(r.condition, "", a)
             _conjuncts(r.condition, "'", b)
             conds.append((a, b))
-        # Only rules that emit a common predicate under contexts that meet can contradict:
-        # index them by (predicate, :last-action) so a large model (RockSample(15,15): 6,750
-        # rules over 15 actions) never visits its n^2 pairs.
+        # Only rules that emit one predicate with opposite signs under contexts that meet
+        # can contradict: index them by (predicate, sign, :last-action), so a large model
+        # (RockSample(15,15): 6,750 rules over 15 actions, every emitted literal positive)
+        # never visits its n^2 pairs.
         bucket: dict[tuple, list[int]] = {}
         for j, em in enumerate(emitted):
-            for predicate in {a.predicate for _, a, _ in em}:
-                bucket.setdefault((predicate, rules[j].last_action), []).append(j)
-        contexts: dict[str, set] = {}
-        for predicate, context in bucket:
-            contexts.setdefault(predicate, set()).add(context)
+            for sign, predicate in {(s, a.predicate) for s, a, _ in em}:
+                bucket.setdefault((predicate, sign, rules[j].last_action), []).append(j)
+        contexts: dict[tuple, set] = {}
+        for predicate, sign, context in bucket:
+            contexts.setdefault((predicate, sign), set()).add(context)
         reported = set()
         for i, r1 in enumerate(rules):
             partners: set[int] = set()
-            for predicate in {a.predicate for _, a, _ in emitted[i]}:
-                meet = contexts[predicate] if r1.last_action is None else \
-                    contexts[predicate] & {r1.last_action, None}
+            for sign, predicate in {(s, a.predicate) for s, a, _ in emitted[i]}:
+                other = (predicate, not sign)
+                if other not in contexts:
+                    continue
+                meet = contexts[other] if r1.last_action is None else \
+                    contexts[other] & {r1.last_action, None}
                 for context in meet:
-                    partners.update(bucket[(predicate, context)])
+                    partners.update(bucket[(predicate, not sign, context)])
             for j in sorted(k for k in partners if k >= i):
                 r2 = rules[j]
                 if not _contexts_meet(r1.last_action, r2.last_action):
