@@ -147,7 +147,11 @@ def test_a_rare_failure_mode_is_kept_with_a_posterior_probability(tmp_path):
     fail = next(m for m in pick.modes if not m.success)
     assert fail.count == 1
     prior = out["operators"].prior
-    assert fail.probability == pytest.approx((1 + prior["a"]) / (9 + prior["a"] + prior["b"]), abs=2e-6)
+    # the posterior mean lies between the most likely prior point's (strongest pooling)
+    # and the operator's own Jeffreys estimate (1.5 / 10), averaged over the prior's grid
+    assert prior["grid_points_averaged"] > 1
+    pooled_most = min((1 + prior["a"]) / (9 + prior["a"] + prior["b"]), 1.5 / 10)
+    assert pooled_most - 2e-6 <= fail.probability <= 1.5 / 10 + 2e-6
     # an operator never seen failing still gets a failure mode (count 0), smaller
     opener = op(out["review"], "open_object_on_left")
     never = next(m for m in opener.modes if not m.success)
@@ -265,7 +269,7 @@ def test_learn_prints_and_reports_the_support_of_every_operator_and_rule(small_d
     pick = next(o for o in sup["operators"] if o["name"] == "pick_up_object_in_object_on_left")
     assert (pick["steps"], pick["successes"], pick["failures"]) == (7, 4, 3)
     assert all(lo <= m["probability"] <= hi for m in pick["modes"] for lo, hi in [m["interval90"]])
-    assert sup["prior"]["how"].startswith("empirical Bayes")
+    assert sup["prior"]["how"].startswith("hierarchical Bayes")
     stage = json.loads((tmp_path / "run" / "stages" / "07_observation.json").read_text())
     assert {r["name"] for r in sup["observation_rules"]} == {r["name"] for r in stage["data"]["rules"]}
     assert sup["rules_not_learned"] == stage["data"]["skipped"]

@@ -190,8 +190,11 @@ def test_operator_preconditions_constraints_modes_and_reward(small_dataset):
               "pick_up_object_in_object_on_left")
     assert {m.label: (m.probability, m.count) for m in freq.modes} == {
         "success_0": (0.571429, 4), "fail_0": (0.428571, 3)}
-    prior = o.prior
-    expected = round((3 + prior["a"]) / (7 + prior["a"] + prior["b"]), 6)
+    from popddl.learn.evidence import fit_failure_prior  # the prior, refitted to the counts
+
+    counts = [(sum(m.count for m in x.modes), sum(m.count for m in x.modes if not m.success))
+              for x in o.operators]
+    expected = round(fit_failure_prior(counts).posterior_failure(7, 3), 6)
     modes = {m.label: (m.probability, m.count) for m in pick.modes}
     assert modes["fail_0"] == (pytest.approx(expected, abs=2e-6), 3)
     assert sum(m.probability for m in pick.modes) == pytest.approx(1.0, abs=1e-9)

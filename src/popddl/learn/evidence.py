@@ -38,34 +38,54 @@ class BetaPrior:
     like the others (Beta(a, b), fitted to all operators), otherwise it is its own
     (Jeffreys' Beta(1/2, 1/2)). Each operator's data decide, through their marginal
     likelihood under each part, how much it borrows from the others: a rarely tried skill
-    borrows much, a skill that clearly fails more often than the rest keeps its own rate."""
+    borrows much, a skill that clearly fails more often than the rest keeps its own rate.
+
+    ``components``, when given, are ``(weight, a, b, w)``: the grid points of the
+    hyperparameters with their posterior weights given every operator's data (a uniform
+    hyperprior over the grid). The posterior mean is then averaged over them, so a
+    heterogeneity the data cannot rule out is not ruled out by picking one point
+    (``a``, ``b``, ``w`` are the most likely point, for the report's intervals)."""
 
     a: float  # pseudo-failures of the shared part
     b: float  # pseudo-successes of the shared part
     how: str  # how it was chosen, for the report
     w: float = 1.0  # weight of the shared part
+    components: tuple[tuple[float, float, float, float], ...] = ()
 
     @property
     def mean(self) -> float:
+        if self.components:
+            return sum(p * a / (a + b) for p, a, b, _ in self.components)
         return self.a / (self.a + self.b)
 
     def posterior_failure(self, n: int, f: int) -> float:
         """Posterior mean failure probability after ``f`` failures in ``n`` attempts."""
-        shared = (f + self.a) / (n + self.a + self.b)
-        if self.w >= 1.0:
-            return shared
-        own = (f + JEFFREYS[0]) / (n + sum(JEFFREYS))
-        l1 = _log_beta(f + self.a, n - f + self.b) - _log_beta(self.a, self.b)
-        l2 = _log_beta(f + JEFFREYS[0], n - f + JEFFREYS[1]) - _log_beta(*JEFFREYS)
-        top = max(l1, l2)
-        p1 = self.w * math.exp(l1 - top)
-        p2 = (1 - self.w) * math.exp(l2 - top)
-        return (p1 * shared + p2 * own) / (p1 + p2)
+        if self.components:
+            return sum(p * _two_part_mean(a, b, w, n, f) for p, a, b, w in self.components)
+        return _two_part_mean(self.a, self.b, self.w, n, f)
 
     def to_json(self) -> dict:
-        return {"a": round(self.a, 6), "b": round(self.b, 6), "mean": round(self.mean, 6),
-                "strength": round(self.a + self.b, 6), "shared_weight": self.w,
-                "how": self.how}
+        out = {"a": round(self.a, 6), "b": round(self.b, 6), "mean": round(self.mean, 6),
+               "strength": round(self.a + self.b, 6), "shared_weight": self.w,
+               "how": self.how}
+        if self.components:
+            out["grid_points_averaged"] = len(self.components)
+            out["expected_strength"] = round(sum(p * (a + b) for p, a, b, _ in self.components), 3)
+            out["expected_shared_weight"] = round(sum(p * w for p, _, _, w in self.components), 4)
+        return out
+
+
+def _two_part_mean(a: float, b: float, w: float, n: int, f: int) -> float:
+    shared = (f + a) / (n + a + b)
+    if w >= 1.0:
+        return shared
+    own = (f + JEFFREYS[0]) / (n + sum(JEFFREYS))
+    l1 = _log_beta(f + a, n - f + b) - _log_beta(a, b)
+    l2 = _log_beta(f + JEFFREYS[0], n - f + JEFFREYS[1]) - _log_beta(*JEFFREYS)
+    top = max(l1, l2)
+    p1 = w * math.exp(l1 - top)
+    p2 = (1 - w) * math.exp(l2 - top)
+    return (p1 * shared + p2 * own) / (p1 + p2)
 
 
 def _log_beta(a: float, b: float) -> float:
@@ -75,14 +95,22 @@ def _log_beta(a: float, b: float) -> float:
 def fit_failure_prior(counts: list[tuple[int, int]]) -> BetaPrior:
     """Beta prior on failure probability from ``(attempts, failures)`` per operator.
 
-    Maximum marginal likelihood of the beta-binomial model over the grids above (ties go to
-    the weaker prior). With fewer than two operators that have attempts, Jeffreys' prior."""
+    The marginal likelihood of the two-part beta-binomial model at every point of the grids
+    above (mean, strength, shared weight) gives, with a uniform hyperprior over the grid,
+    the posterior weight of each point; :meth:`BetaPrior.posterior_failure` averages over
+    them (points below 1e-9 of the largest weight are dropped). The most likely point (ties
+    to the simpler, then the weaker prior) is reported as ``a``, ``b``, ``w``. A single
+    most likely point is not used alone: with 16 skills that rarely fail and one that often
+    does, it is often the strongest prior on the grid (Beta(10, 246) on one seed), which
+    pulls the outlier's 2 failures in 9 down to 0.05. With fewer than two operators that
+    have attempts, Jeffreys' prior."""
     data = [(n, f) for n, f in counts if n > 0]
     if len(data) < 2:
         return BetaPrior(*JEFFREYS, how="Jeffreys (fewer than two operators with attempts)")
     own = [_log_beta(f + JEFFREYS[0], n - f + JEFFREYS[1]) - _log_beta(*JEFFREYS)
            for n, f in data]
     best = None
+    points: list[tuple[float, float, float, float]] = []  # (log-likelihood, a, b, w)
     for k in _STRENGTHS:
         for m in _MEANS:
             a, b = float(m) * k, (1 - float(m)) * k
@@ -95,14 +123,22 @@ def fit_failure_prior(counts: list[tuple[int, int]]) -> BetaPrior:
                     for l1, l2 in zip(shared, own, strict=True):
                         top = max(l1, l2)
                         ll += top + math.log(w * math.exp(l1 - top) + (1 - w) * math.exp(l2 - top))
+                points.append((ll, a, b, w))
                 # ties: the simpler prior (no second part), then the weaker one
                 key = (round(ll, 9), w, -k)
                 if best is None or key > best[0]:
                     best = (key, a, b, w)
     _, a, b, w = best
-    return BetaPrior(a, b, w=w, how=f"empirical Bayes over {len(data)} operators (maximum "
-                     "marginal likelihood of a two-part beta-binomial: shared Beta(a, b) "
-                     "with weight w, Jeffreys otherwise)")
+    top = max(p[0] for p in points)
+    kept = [(math.exp(ll - top), pa, pb, pw) for ll, pa, pb, pw in points
+            if ll - top > math.log(1e-9)]
+    total = math.fsum(x[0] for x in kept)
+    components = tuple((x / total, pa, pb, pw) for x, pa, pb, pw in kept)
+    return BetaPrior(a, b, w=w, components=components,
+                     how=f"hierarchical Bayes over {len(data)} operators (two-part "
+                     "beta-binomial: shared Beta(a, b) with weight w, Jeffreys otherwise; "
+                     "posterior means averaged over the grid of (mean, strength, w) under a "
+                     "uniform hyperprior; a, b, w: the most likely point)")
 
 
 def beta_interval(a: float, b: float, level: float = 0.9) -> tuple[float, float]:

@@ -69,6 +69,7 @@ def learn_observation_model(
     noisy, persistent = _error_persistence(grounding, review, hidden, models)
     rules: list[ObservationRuleSpec] = []
     skipped: list[str] = []
+    borrowed: list[str] = []  # active rules with a side taken from the passive readings
     raw: dict = {}
     uninformative: list[str] = []
     # does a passive report depend on the truth at all? Tested once per predicate and
@@ -149,33 +150,52 @@ def learn_observation_model(
                         LiftedLiteral(predicate=q, args=atom_args, value=cv)]
                     variants.append((cond, by_cond[cv], ("_" if cv else "_not_") + q, cv))
             for cond, vby, suffix, cv in variants:
+                borrowed_side = None
                 if not as_passive and min(vby[True][0] + vby[True][2],
                                           vby[False][0] + vby[False][2]) == 0:
                     n_true = vby[True][0] + vby[True][2]
                     n_false = vby[False][0] + vby[False][2]
-                    if not n_true and not n_false:
+                    lent = (_borrowed_side(group, no_truth, conditions, p, pattern, context,
+                                           not n_true)
+                            if kind == "active" and (n_true or n_false) else None)
+                    if lent is not None:
+                        # a look never made where the fact was the other way: that side is
+                        # the passive perception's, for the same predicate, truth and
+                        # condition value (a look that only ever confirmed a block still
+                        # tells its absence; without the rule it would tell nothing)
+                        borrowed_side = not n_true
+                        vby = {**vby, borrowed_side: lent}
+                        borrowed.append(
+                            f"{label}/{p}{suffix}/{'true' if borrowed_side else 'false'}: "
+                            f"no own sample; {lent[0] + lent[2]} passive reading(s) of {p} "
+                            f"{'true' if borrowed_side else 'false'}"
+                            + ("" if p not in conditions else " in the same condition"))
+                    elif not n_true and not n_false:
                         skipped.append(f"{label}/{p}{suffix}: no samples")
+                        continue
                     else:
                         skipped.append(
                             f"{label}/{p}{suffix}: samples only where the fact is "
                             f"{'true' if n_true else 'false'}; a one-sided rule would "
                             "claim evidence the data cannot support"
                         )
-                    continue
+                        continue
                 if kind != "active" and not as_passive and (p, cv) in no_truth:
                     both = [vby[True][i] + vby[False][i] for i in range(3)]
                     vby = {True: list(both), False: list(both)}
                     uninformative.append(f"{label}/{p}{suffix}")
                 _emit_rules(rules, skipped, kind, label, op, p, pattern, var_types,
-                                 context, cond, suffix, vby, as_passive, pooled,
-                                 kind != "active" and p not in noisy and not raw_truth,
-                                 raw)
+                            context, cond, suffix, vby, as_passive, pooled,
+                            kind != "active" and p not in noisy and not raw_truth,
+                            raw, borrowed_side)
     pooling = {}
     if not raw_truth and not options.no_active_obs:
         rules, pooling = _shrink_rules(rules, raw)
     if uninformative or dependence:
         tests = {**tests, "truth_dependence": dependence,
                  "uninformative": {"rules": uninformative}}
+    if borrowed:
+        tests = {**tests, "borrowed": {"rules": borrowed}}
     rules, replay = _replay_readings(rules, raw)
     return ObservationModel(
         rules=rules, skipped=skipped, conditions=tests, pooling=pooling, replay=replay
@@ -183,12 +203,14 @@ def learn_observation_model(
 
 
 def _emit_rules(rules, skipped, kind, label, op, p, pattern, var_types, context, cond,
-                suffix, by, as_passive, pooled, smooth, raw):
+                suffix, by, as_passive, pooled, smooth, raw, borrowed_side=None):
     """The two rules (fact true, fact false) of one pattern and condition value.
 
     ``smooth``: a predicate partially observable only because a look is used to reveal
     it, with no misreading in the data, gets add-one smoothing for its passive reports,
-    so the model does not claim a glance that the demonstrator did not trust."""
+    so the model does not claim a glance that the demonstrator did not trust.
+    ``borrowed_side``: the truth value whose counts are another perception's (0 samples of
+    its own; kept out of ``raw``, so out of the pooling and of the replay of readings)."""
     for truth in (True, False):
         n, pos, none = by[truth]
         if as_passive:
@@ -202,11 +224,13 @@ def _emit_rules(rules, skipped, kind, label, op, p, pattern, var_types, context,
         # three branches, so an observation without the report keeps the likelihood the
         # data gave it
         p_pos, _p_neg, p_none = rounded_probabilities([pos, n - pos, none])
-        raw[f"{kind}_{label}_{p}{suffix}_{'true' if truth else 'false'}"] = (
-            [pos, n - pos, none],
-            ("active" if kind == "active" else "passive", p, truth,
-             tuple((c.predicate, c.value) for c in cond)),
-        )
+        own = truth is not borrowed_side
+        if own:
+            raw[f"{kind}_{label}_{p}{suffix}_{'true' if truth else 'false'}"] = (
+                [pos, n - pos, none],
+                ("active" if kind == "active" else "passive", p, truth,
+                 tuple((c.predicate, c.value) for c in cond)),
+            )
         rules.append(
             ObservationRuleSpec(
                 name=f"{kind}_{label}_{p}{suffix}_{'true' if truth else 'false'}",
@@ -220,9 +244,29 @@ def _emit_rules(rules, skipped, kind, label, op, p, pattern, var_types, context,
                 condition=cond,
                 p_positive=p_pos,
                 p_unreported=p_none,
-                samples=n + none,
+                samples=n + none if own else 0,
             )
         )
+
+
+# a borrowed side needs at least this many passive readings behind it
+MIN_BORROWED = 5
+
+
+def _borrowed_side(group, no_truth, conditions, p, pattern, context, truth):
+    """The passive readings ``[n, reported true, unreported]`` of ``p`` with the given truth
+    value, in the condition value the rule's context fixes (all of them if the predicate has
+    no chosen condition or the context leaves it open); None where there are fewer than
+    :data:`MIN_BORROWED` such readings or where passive reports do not depend on the truth."""
+    cv = None
+    if p in conditions:
+        q, idx = conditions[p]
+        atom = (q, tuple(pattern[i] for i in idx))
+        cv = next((c.value for c in context if (c.predicate, tuple(c.args)) == atom), None)
+    if (p, cv) in no_truth or (p, cv) not in group:
+        return None
+    counts = list(group[p, cv][truth])
+    return counts if counts[0] + counts[2] >= MIN_BORROWED else None
 
 
 def _error_persistence(grounding, review, hidden, models):

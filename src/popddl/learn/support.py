@@ -29,11 +29,20 @@ def operator_support(op, prior: dict | None) -> dict:
     n_succ_modes = sum(m.success for m in op.modes) or 1
     modes = []
     uncertain = []
+    strength = prior.get("expected_strength") if prior else None
     for m in op.modes:
-        # each mode as a Beta posterior: its count against the others, with the prior's
-        # pseudo-counts shared evenly by the modes of its kind (success or failure)
-        pa = (b / n_succ_modes) if m.success else (a / n_fail_modes)
-        lo, hi = beta_interval(m.count + pa, n - m.count + (a + b - pa))
+        if strength is not None and 0.0 < m.probability < 1.0:
+            # the prior is averaged over its grid: the interval is that of the Beta with the
+            # mode's posterior mean and n + the expected prior strength observations (a
+            # moment-style summary of the averaged posterior, which has no closed form)
+            k = n + strength
+            lo, hi = beta_interval(m.probability * k, (1.0 - m.probability) * k)
+            lo, hi = min(lo, m.probability), max(hi, m.probability)
+        else:
+            # each mode as a Beta posterior: its count against the others, with the prior's
+            # pseudo-counts shared evenly by the modes of its kind (success or failure)
+            pa = (b / n_succ_modes) if m.success else (a / n_fail_modes)
+            lo, hi = beta_interval(m.count + pa, n - m.count + (a + b - pa))
         modes.append({"label": m.label, "count": m.count, "probability": m.probability,
                       "interval90": [lo, hi]})
         if hi - lo > WIDE:
