@@ -85,7 +85,7 @@ def test_a_look_made_only_where_the_block_was_still_tells_its_absence(tmp_path):
     # the report flags it: no sample of its own
     sup = support_report(out["review"].operators, out["operators"].prior, obs)
     flagged = {r["name"]: r["uncertain"] for r in sup["observation_rules"]}
-    assert flagged[look[False].name]
+    assert any("borrowed" in u for u in flagged[look[False].name])
 
 
 def test_a_look_is_not_given_a_side_without_passive_evidence_for_it(tmp_path):

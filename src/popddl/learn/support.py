@@ -79,7 +79,13 @@ def rule_support(rule) -> dict:
     pos = round(rule.p_positive * n)
     lo, hi = beta_interval(pos + 0.5, n - pos + 0.5)
     uncertain = []
-    if n < FEW_STEPS:
+    if n == 0:
+        # a look's side that the demonstrations never showed, borrowed from the passive
+        # readings (report.json observation_conditions.borrowed); the interval is that of
+        # no evidence of its own
+        uncertain.append("no sample of its own: likelihoods borrowed from the passive "
+                         "readings of the same fact")
+    elif n < FEW_STEPS:
         uncertain.append(f"only {n} sample(s)")
     if hi - lo > WIDE:
         uncertain.append(f"Z(obs+) 90% interval [{lo:.2f}, {hi:.2f}]")
