@@ -251,7 +251,8 @@ def figure(rows: list[dict], tasks: list[str], path: Path) -> None:
     axes[0].set_xscale("log")
     axes[0].set_xticks(counts, [str(n) for n in counts])
     axes[0].set_xlabel("demonstration episodes")
-    axes[0].set_ylabel("error (mean ± sd over seeds)")
+    n_err = len({r["seed"] for r in rows if r.get("max_probability_error") is not None})
+    axes[0].set_ylabel(f"error (mean ± sd over {n_err} seeds)")
     axes[0].legend(fontsize=8)
     if planned:
         for t in tasks:
@@ -265,7 +266,8 @@ def figure(rows: list[dict], tasks: list[str], path: Path) -> None:
         axes[1].set_xticks(counts, [str(n) for n in counts])
         axes[1].set_ylim(0, 105)
         axes[1].set_xlabel("demonstration episodes")
-        axes[1].set_ylabel("PO-PDDL success % (mean over seeds)")
+        n_seeds = len({r["seed"] for r in rows if r.get("success")})
+        axes[1].set_ylabel(f"PO-PDDL success % (mean over {n_seeds} seeds)")
         axes[1].legend(fontsize=8)
     fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)
