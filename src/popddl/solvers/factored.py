@@ -57,9 +57,13 @@ class FactoredArrays:
         part_cstart = np.append(np.asarray(pc.starts, dtype=np.int64), pc.pos.shape[0])
         out_start = np.asarray(model.out_start, dtype=np.int64)
         part_start = np.asarray(model.part_start, dtype=np.int64)
+        self.freq = _atom_frequencies(model)
+        part_key = _key_atoms(pc.pos, part_cstart, self.freq)
+        part_owner = np.repeat(np.arange(A, dtype=np.int64), np.diff(part_start))
+        pk = _key_index(part_key, part_owner, A, W)
         self.tr_i = (pre_start, out_start, part_start,
                      np.asarray(model.part_outcome, dtype=np.int64), part_cstart,
-                     _key_atoms(pc.pos, part_cstart))
+                     part_key, *pk[:5])
         self.tr_f = (np.asarray(model._out_cum, dtype=np.float64),
                      np.asarray(model.out_reward, dtype=np.float64),
                      np.asarray(model.part_reward, dtype=np.float64),
@@ -71,7 +75,7 @@ class FactoredArrays:
             return x.reshape(-1, W) if x.size else np.zeros((0, W), dtype=u)
 
         self.tr_u = (rows(model.out_add), rows(model.out_del), rows(model.part_add),
-                     rows(model.part_del), rows(pc.pos), rows(pc.neg))
+                     rows(model.part_del), rows(pc.pos), rows(pc.neg), pk[5])
         if model._goal is not None:
             self.goal_pos, self.goal_neg = rows(model._goal.pos), rows(model._goal.neg)
         else:
@@ -110,13 +114,16 @@ class FactoredArrays:
             return (np.ascontiguousarray(np.concatenate(parts), dtype=dtype) if parts
                     else np.zeros(shape, dtype=dtype))
 
-        self.ob_i = (np.asarray(model.action_schema, dtype=np.int64),
-                     np.asarray(ctx_start, dtype=np.int64), np.asarray(cstart, dtype=np.int64),
-                     np.array([model._nothing], dtype=np.int64),
-                     _key_atoms(cat(pos, (0, W), np.uint64), np.asarray(cstart, dtype=np.int64)))
+        ctx_start = np.asarray(ctx_start, dtype=np.int64)
+        cstart = np.asarray(cstart, dtype=np.int64)
+        rule_key = _key_atoms(cat(pos, (0, W), np.uint64), cstart, self.freq)
+        rule_owner = np.repeat(np.arange(len(ctxs), dtype=np.int64), np.diff(ctx_start))
+        rk = _key_index(rule_key, rule_owner, len(ctxs), W)
+        self.ob_i = (np.asarray(model.action_schema, dtype=np.int64), ctx_start, cstart,
+                     np.array([model._nothing], dtype=np.int64), rule_key, *rk[:5])
         self.ob_f = cat(cum, (0, B), np.float64)
         self.ob_u = (cat(pos, (0, W), np.uint64), cat(neg, (0, W), np.uint64),
-                     cat(rep, (0, B, Wo), np.uint64), cat(val, (0, B, Wo), np.uint64))
+                     cat(rep, (0, B, Wo), np.uint64), cat(val, (0, B, Wo), np.uint64), rk[5])
         self.obs_words = Wo
 
     def kernel_args(self):
@@ -210,7 +217,7 @@ class FactoredArrays:
         P = np.bitwise_or.reduce(s, axis=0)
         N = np.bitwise_or.reduce(~s & atom_mask, axis=0)
         pre_start, out_start, part_start = self.tr_i[:3]
-        out_add, out_del, part_add, part_del, _, _ = self.tr_u
+        out_add, out_del, part_add, part_del = self.tr_u[:4]
         gr, inapp = self.tr_f[3]
         always = self._always_terminal()
         out_owner = np.repeat(np.arange(self.A), np.diff(out_start))
@@ -240,9 +247,34 @@ class FactoredArrays:
         return m, g
 
 
-def _key_atoms(pos: np.ndarray, cstart: np.ndarray) -> np.ndarray:
+def _atom_frequencies(model, n: int = 256, steps: int = 8) -> np.ndarray:
+    """How often each atom is true in states near b0: ``n`` draws from b0 and ``steps``
+    uniformly random actions after them (a fixed seed, so the index below, and with it the
+    order in which the kernels visit conditional parts, is the same on every run)."""
+    nat = len(model.atom_names)
+    W = model.state_words
+    rng = np.random.default_rng(0)
+    try:
+        s = np.ascontiguousarray(model.initial_belief().sample(n, rng), dtype=np.uint64)
+    except Exception:  # a belief that cannot be sampled: every atom equally likely
+        return np.full(nat, 0.5)
+    seen = [s]
+    for _ in range(steps):
+        a = int(rng.integers(model.num_actions))
+        b = model.step(s, a, draw_seeds(rng, len(s)))
+        s = np.where(b.terminal[:, None], s, b.next_states).astype(np.uint64)
+        seen.append(s)
+    x = np.concatenate(seen)
+    bits = np.unpackbits(x.reshape(-1, W).view(np.uint8), axis=1, bitorder="little")
+    return bits[:, :nat].mean(axis=0) if nat else np.zeros(0)
+
+
+def _key_atoms(pos: np.ndarray, cstart: np.ndarray, freq: np.ndarray | None = None
+               ) -> np.ndarray:
     """Per DNF (clauses ``cstart[i]:cstart[i+1]``): an atom every clause requires true, or
-    -1; the kernels test that one bit before the whole DNF."""
+    -1. Of several such atoms the one least often true in ``freq`` (then the lowest id), so
+    that few of the keys are set in a typical state: the kernels visit only the DNFs whose
+    key is set (:func:`_key_index`), then test the whole DNF."""
     n = len(cstart) - 1
     out = np.full(n, -1, dtype=np.int64)
     for i in range(n):
@@ -250,12 +282,33 @@ def _key_atoms(pos: np.ndarray, cstart: np.ndarray) -> np.ndarray:
         if c1 <= c0:
             continue
         common = np.bitwise_and.reduce(pos[c0:c1], axis=0)
-        nz = np.flatnonzero(common)
-        if len(nz):
-            w = int(nz[0])
-            x = int(common[w])
-            out[i] = 64 * w + ((x & -x).bit_length() - 1)
+        atoms = [64 * w + b for w in np.flatnonzero(common) for b in range(64)
+                 if (int(common[w]) >> b) & 1]
+        if atoms:
+            if freq is not None and len(freq):
+                atoms.sort(key=lambda x: (freq[x] if x < len(freq) else 1.0, x))
+            out[i] = atoms[0]
     return out
+
+
+def _key_index(keys: np.ndarray, owner: np.ndarray, groups: int, W: int):
+    """The DNFs of each group (action or observation context) indexed by key atom:
+    (keyed_start, keyed_atom, keyed_item, free_start, free_item, key_mask). Group g's keyed
+    items are ``keyed_item[keyed_start[g]:keyed_start[g + 1]]``, sorted by atom (then by
+    item); its items without a key are ``free_item[free_start[g]:free_start[g + 1]]``;
+    ``key_mask[g]`` has the bits of its keys."""
+    items = np.arange(len(keys), dtype=np.int64)
+    keyed = keys >= 0
+    order = np.lexsort((items[keyed], keys[keyed], owner[keyed]))
+    k_item = items[keyed][order]
+    k_atom = keys[keyed][order].astype(np.int64)
+    k_start = np.searchsorted(owner[keyed][order], np.arange(groups + 1)).astype(np.int64)
+    f_item = items[~keyed]
+    f_start = np.searchsorted(owner[~keyed], np.arange(groups + 1)).astype(np.int64)
+    mask = np.zeros((max(groups, 1), W), dtype=np.uint64)
+    for g, a in zip(owner[keyed], keys[keyed], strict=True):
+        mask[g, a >> 6] |= np.uint64(1) << np.uint64(a & 63)
+    return k_start, k_atom, k_item, f_start, f_item.astype(np.int64), mask
 
 
 def _relaxed_clauses(pos, neg, P, N) -> np.ndarray:
@@ -382,6 +435,9 @@ class FactoredDespot:
         scr_o = np.zeros(max(K, 1), dtype=np.int64)
         scr_t = np.zeros(max(K, 1), dtype=np.int64)
         order = np.zeros(max(K, 1), dtype=np.int64)
+        sort_buf = np.zeros(max(K, 1), dtype=np.int64)
+        allow_buf = np.zeros(A, dtype=np.int64)
+        path = np.zeros(cfg.D + 2, dtype=np.int64)
         buf = np.zeros((3, W), dtype=np.uint64)
         rep = np.zeros(arr.obs_words, dtype=np.uint64)
         val = np.zeros(arr.obs_words, dtype=np.uint64)
@@ -398,7 +454,8 @@ class FactoredDespot:
                 todo = min(todo, cfg.trials - int(cnt[FK.C_TRIALS]))
             c0, n0 = tick(), int(cnt[FK.C_TRIALS])
             status = self._call("run_trials", todo, vi, vf, qi, qf, pool_id, pool_x, cnt, seeds,
-                                scr_x, scr_r, scr_o, scr_t, order, buf, rep, val, *margs, ub,
+                                scr_x, scr_r, scr_o, scr_t, order, sort_buf, allow_buf, path,
+                                buf, rep, val, *margs, ub,
                                 self.policy_code, K, cfg.D, cfg.rollout_depth, cfg.gamma,
                                 cfg.lambda_, cfg.xi, cfg.epsilon, discounts, cfg.debug)
             if status == 3:
@@ -569,6 +626,9 @@ class FactoredPomcp:
         qV[:A] = cfg.v_init
         cnt[FK.P_NQ] = A
         buf = np.zeros((4, W), dtype=np.uint64)
+        path_q = np.zeros(cfg.depth + 1, dtype=np.int64)
+        path_v = np.zeros(cfg.depth + 1, dtype=np.int64)
+        path_r = np.zeros(cfg.depth + 1)
         rep = np.zeros(arr.obs_words, dtype=np.uint64)
         val = np.zeros(arr.obs_words, dtype=np.uint64)
         margs = arr.kernel_args()
@@ -592,7 +652,7 @@ class FactoredPomcp:
                     self._mod.pomcp_rehash(hq, ho, hv, hq2, ho2, hv2)
                     hq, ho, hv = hq2, ho2, hv2
                 self._mod.pomcp_simulations(todo, base, particles, vN, vfirst, qN, qV, hq, ho,
-                                            hv, cnt, buf, rep, val, *margs, self.policy_code,
+                                            hv, cnt, path_q, path_v, path_r, buf, rep, val, *margs, self.policy_code,
                                             cfg.depth, cfg.gamma, cfg.c, cfg.n_init,
                                             cfg.v_init)
                 if cfg.trials is not None and cnt[FK.P_SIMS] >= cfg.trials:

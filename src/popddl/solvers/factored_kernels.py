@@ -40,7 +40,11 @@ COMPILED = HAVE_NUMBA and not _FORCE_TWIN
 
 
 def _jit(fn):
-    return numba.njit(cache=True, nogil=True)(fn) if COMPILED else fn
+    """The kernels: compiled without numba's reference counting (``_nrt=False``). They
+    allocate nothing (every buffer comes from the caller), and without the counting a
+    step no longer pays an atomic increment and decrement for each array it reads out of
+    the argument tuples: that was 95% of a RockSample step (about 500 of 520 ns)."""
+    return numba.njit(cache=True, nogil=True, _nrt=False)(fn) if COMPILED else fn
 
 
 def _jit_inline(fn):
@@ -127,6 +131,46 @@ def is_terminal(s, goal_pos, goal_neg):
     return goal_pos.shape[0] > 0 and dnf_holds(s, goal_pos, goal_neg, 0, goal_pos.shape[0])
 
 
+# trailing-zero count of a one-bit uint64 by a de Bruijn multiply
+_DEBRUIJN = np.uint64(0x03F79D71B4CB0A89)
+_DEBRUIJN_INDEX = np.zeros(64, dtype=np.int64)
+for _i in range(64):
+    _DEBRUIJN_INDEX[int(((1 << _i) * 0x03F79D71B4CB0A89 >> 58) & 63)] = _i
+del _i
+
+
+@_jit_inline
+def low_bit_index(b):
+    return _DEBRUIJN_INDEX[np.int64((b * _DEBRUIJN) >> np.uint64(58))]
+
+
+@_jit_inline
+def first_at(atoms, lo, hi, x):
+    """The first index in ``atoms[lo:hi]`` (sorted) holding ``x``, or ``hi``."""
+    while lo < hi:
+        mid = (lo + hi) >> 1
+        if atoms[mid] < x:
+            lo = mid + 1
+        else:
+            hi = mid
+    return lo
+
+
+@_jit_inline
+def fire_part(p, k, s, out, addb, part_outcome, part_cstart, part_reward, part_add, part_del,
+              part_pos, part_neg):
+    """Part ``p`` of outcome ``k``: when its guard holds in ``s``, OR its masks in and
+    return its reward (0.0 otherwise)."""
+    if part_outcome[p] != k:
+        return 0.0
+    if not dnf_holds(s, part_pos, part_neg, part_cstart[p], part_cstart[p + 1]):
+        return 0.0
+    for w in range(s.shape[0]):
+        out[w] |= part_del[p, w]
+        addb[w] |= part_add[p, w]
+    return part_reward[p]
+
+
 @_jit_inline
 def step_state(s, a, seed, out, addb, rep, val, tr_i, tr_f, tr_u, ob_i, ob_f, ob_u, pre_pos,
                pre_neg, goal_pos, goal_neg, want_obs=True):
@@ -135,12 +179,17 @@ def step_state(s, a, seed, out, addb, rep, val, tr_i, tr_f, tr_u, ob_i, ob_f, ob
 
     Returns (reward, observation key, terminal); the key is 0 without ``want_obs``
     (rollouts never look at observations). ``tr_i``: int64 tables (pre_start,
-    out_start, part_start, part_outcome, part_cstart, part_key); ``tr_f``: (out_cum, out_reward,
-    part_reward, [goal_reward, inapplicable_reward]); ``tr_u``: (out_add, out_del, part_add,
-    part_del, part_pos, part_neg), packed in tuples so the signatures stay short."""
-    pre_start, out_start, part_start, part_outcome, part_cstart, part_key = tr_i
+    out_start, part_start, part_outcome, part_cstart, part_key, then the parts' key index
+    of ``FactoredArrays``: keyed_start, keyed_atom, keyed_part, free_start, free_part);
+    ``tr_f``: (out_cum, out_reward, part_reward, [goal_reward, inapplicable_reward]);
+    ``tr_u``: (out_add, out_del, part_add, part_del, part_pos, part_neg, key_mask), packed
+    in tuples so the signatures stay short. Only the conditional parts whose key atom is
+    set in ``s`` (and those without a key) are visited."""
+    pre_start, out_start = tr_i[0], tr_i[1]
+    part_outcome, part_cstart = tr_i[3], tr_i[4]
+    k_start, k_atom, k_part, f_start, f_part = tr_i[6], tr_i[7], tr_i[8], tr_i[9], tr_i[10]
     out_cum, out_reward, part_reward, scal = tr_f
-    out_add, out_del, part_add, part_del, part_pos, part_neg = tr_u
+    out_add, out_del, part_add, part_del, part_pos, part_neg, key_mask = tr_u
     W = s.shape[0]
     ok = dnf_holds(s, pre_pos, pre_neg, pre_start[a], pre_start[a + 1])
     if not ok:
@@ -163,17 +212,23 @@ def step_state(s, a, seed, out, addb, rep, val, tr_i, tr_f, tr_u, ob_i, ob_f, ob
         for w in range(W):
             out[w] = out_del[o, w]  # the delete mask first, then the successor
             addb[w] = out_add[o, w]
-        for p in range(part_start[a], part_start[a + 1]):
-            if part_outcome[p] != k:
-                continue
-            key = part_key[p]  # an atom every clause of the guard needs: test it first
-            if key >= 0 and ((s[key >> 6] >> np.uint64(key & 63)) & np.uint64(1)) == np.uint64(0):
-                continue
-            if dnf_holds(s, part_pos, part_neg, part_cstart[p], part_cstart[p + 1]):
-                reward += part_reward[p]
-                for w in range(W):
-                    out[w] |= part_del[p, w]
-                    addb[w] |= part_add[p, w]
+        for i in range(f_start[a], f_start[a + 1]):
+            reward += fire_part(f_part[i], k, s, out, addb, part_outcome, part_cstart,
+                                part_reward, part_add, part_del, part_pos, part_neg)
+        k0, k1 = k_start[a], k_start[a + 1]
+        if k1 > k0:
+            for w in range(W):
+                x = s[w] & key_mask[a, w]
+                while x != np.uint64(0):
+                    low = x & (~x + np.uint64(1))
+                    x ^= low
+                    atom = 64 * w + low_bit_index(low)
+                    i = first_at(k_atom, k0, k1, atom)
+                    while i < k1 and k_atom[i] == atom:
+                        reward += fire_part(k_part[i], k, s, out, addb, part_outcome,
+                                            part_cstart, part_reward, part_add, part_del,
+                                            part_pos, part_neg)
+                        i += 1
         for w in range(W):  # every delete before every add
             out[w] = (s[w] & ~out[w]) | addb[w]
     term = is_terminal(out, goal_pos, goal_neg)
@@ -186,36 +241,58 @@ def step_state(s, a, seed, out, addb, rep, val, tr_i, tr_f, tr_u, ob_i, ob_f, ob
 
 
 @_jit_inline
+def observe_rule(r, r0, s, seed, rep, val, rule_pos, rule_neg, rule_cstart, rule_cum,
+                 rule_rep, rule_val):
+    """Observation rule ``r`` (``r - r0`` within its context): when its condition holds in
+    ``s``, draw its branch and OR the branch's masks in; True when it held."""
+    if not dnf_holds(s, rule_pos, rule_neg, rule_cstart[r], rule_cstart[r + 1]):
+        return False
+    B = rule_cum.shape[1]
+    u = uniform(seed, 1 + r - r0)
+    b = 0
+    for j in range(B):
+        if u >= rule_cum[r, j]:
+            b = j + 1
+    if b >= B:
+        b = B - 1
+    for w in range(rep.shape[0]):
+        rep[w] |= rule_rep[r, b, w]
+        val[w] |= rule_val[r, b, w]
+    return True
+
+
+@_jit_inline
 def observe_key(s, a, seed, rep, val, ob_i, ob_f, ob_u):
     """The observation of successor ``s`` after ``a`` as a 64-bit key (0: empty)."""
-    ctx_of, ctx_start, rule_cstart, nothing, rule_key = ob_i
+    ctx_of, ctx_start, rule_cstart, nothing = ob_i[0], ob_i[1], ob_i[2], ob_i[3]
+    k_start, k_atom, k_rule, f_start, f_rule = ob_i[5], ob_i[6], ob_i[7], ob_i[8], ob_i[9]
     rule_cum = ob_f
-    rule_pos, rule_neg, rule_rep, rule_val = ob_u
+    rule_pos, rule_neg, rule_rep, rule_val, key_mask = ob_u
     Wo = rep.shape[0]
     for w in range(Wo):
         rep[w] = np.uint64(0)
         val[w] = np.uint64(0)
     c = ctx_of[a]
-    r0, r1 = ctx_start[c], ctx_start[c + 1]
-    B = rule_cum.shape[1]
+    r0 = ctx_start[c]
     any_set = False
-    for r in range(r0, r1):
-        key = rule_key[r]
-        if key >= 0 and ((s[key >> 6] >> np.uint64(key & 63)) & np.uint64(1)) == np.uint64(0):
-            continue
-        if not dnf_holds(s, rule_pos, rule_neg, rule_cstart[r], rule_cstart[r + 1]):
-            continue
-        u = uniform(seed, 1 + r - r0)
-        b = 0
-        for j in range(B):
-            if u >= rule_cum[r, j]:
-                b = j + 1
-        if b >= B:
-            b = B - 1
-        for w in range(Wo):
-            rep[w] |= rule_rep[r, b, w]
-            val[w] |= rule_val[r, b, w]
-        any_set = True
+    for i in range(f_start[c], f_start[c + 1]):
+        if observe_rule(f_rule[i], r0, s, seed, rep, val, rule_pos, rule_neg, rule_cstart,
+                        rule_cum, rule_rep, rule_val):
+            any_set = True
+    k0, k1 = k_start[c], k_start[c + 1]
+    if k1 > k0:
+        for w in range(s.shape[0]):
+            x = s[w] & key_mask[c, w]
+            while x != np.uint64(0):
+                low = x & (~x + np.uint64(1))
+                x ^= low
+                atom = 64 * w + low_bit_index(low)
+                i = first_at(k_atom, k0, k1, atom)
+                while i < k1 and k_atom[i] == atom:
+                    if observe_rule(k_rule[i], r0, s, seed, rep, val, rule_pos, rule_neg,
+                                    rule_cstart, rule_cum, rule_rep, rule_val):
+                        any_set = True
+                    i += 1
     if not any_set:
         return np.int64(0)
     if nothing[0] >= 0:
@@ -298,9 +375,47 @@ def rollout(s0, seeds_row, start, steps, gamma, policy, buf, rep, val, tr_i, tr_
     return value
 
 
+@_jit_inline
+def stable_argsort(keys, n, idx, tmp):
+    """``idx[:n]``: the stable ascending order of ``keys[:n]`` (as ``np.argsort(kind=
+    "mergesort")``), by bottom-up merging through ``tmp``; nothing allocated."""
+    for i in range(n):
+        idx[i] = i
+    width = 1
+    in_idx = True  # the current run order is in idx (else in tmp)
+    while width < n:
+        for lo in range(0, n, 2 * width):
+            mid = min(lo + width, n)
+            hi = min(lo + 2 * width, n)
+            i, j, k = lo, mid, lo
+            while k < hi:
+                if in_idx:
+                    a_i = idx[i] if i < mid else -1
+                    a_j = idx[j] if j < hi else -1
+                else:
+                    a_i = tmp[i] if i < mid else -1
+                    a_j = tmp[j] if j < hi else -1
+                take_j = a_i < 0 or (a_j >= 0 and keys[a_j] < keys[a_i])
+                x = a_j if take_j else a_i
+                if take_j:
+                    j += 1
+                else:
+                    i += 1
+                if in_idx:
+                    tmp[k] = x
+                else:
+                    idx[k] = x
+                k += 1
+        in_idx = not in_idx
+        width *= 2
+    if not in_idx:
+        for i in range(n):
+            idx[i] = tmp[i]
+
+
 @_jit
 def expand(node, vi, vf, qi, qf, pool_id, pool_x, cnt, seeds, scr_x, scr_r, scr_o, scr_t,
-           order_buf, buf, rep, val, tr_i, tr_f, tr_u, ob_i, ob_f, ob_u, pre_pos, pre_neg,
+           order_buf, sort_buf, allow_buf, buf, rep, val, tr_i, tr_f, tr_u, ob_i, ob_f, ob_u, pre_pos, pre_neg,
            goal_pos, goal_neg, ub, policy, K, D, R, gamma, lam, discounts):
     """Expand belief node ``node``; False when the arrays are too small (caller grows them).
 
@@ -312,16 +427,18 @@ def expand(node, vi, vf, qi, qf, pool_id, pool_x, cnt, seeds, scr_x, scr_r, scr_
     start = vi[node, V_START]
     n = vi[node, V_COUNT]
     nv, nq, npool = cnt[C_NV], cnt[C_NQ], cnt[C_NPOOL]
-    allowed = np.zeros(A, dtype=np.bool_)
+    allowed = allow_buf
     n_allowed = 0
     for a in range(A):
+        allowed[a] = 0
         for i in range(n):
             if applicable(pool_x[start + i], a, pre_pos, pre_neg, pre_start):
-                allowed[a] = True
+                allowed[a] = 1
                 n_allowed += 1
                 break
     if n_allowed == 0:
-        allowed[:] = True
+        for a in range(A):
+            allowed[a] = 1
         n_allowed = A
     if nq + n_allowed > qi.shape[0] or nv + n_allowed * n > vi.shape[0] \
             or npool + n_allowed * n > pool_id.shape[0]:
@@ -332,7 +449,7 @@ def expand(node, vi, vf, qi, qf, pool_id, pool_x, cnt, seeds, scr_x, scr_r, scr_
     steps = min(R, D - depth - 1)
     nqa = 0
     for a in range(A):
-        if not allowed[a]:
+        if allowed[a] == 0:
             continue
         q = nq + nqa
         nqa += 1
@@ -365,7 +482,7 @@ def expand(node, vi, vf, qi, qf, pool_id, pool_x, cnt, seeds, scr_x, scr_r, scr_
             for i in range(nlive):
                 order_buf[i] = i
         else:
-            order_buf[:nlive] = np.argsort(scr_o[:nlive], kind="mergesort")
+            stable_argsort(scr_o, nlive, order_buf, sort_buf)
         lower_sum = 0.0
         upper_sum = 0.0
         j = 0
@@ -384,7 +501,8 @@ def expand(node, vi, vf, qi, qf, pool_id, pool_x, cnt, seeds, scr_x, scr_r, scr_
                 i = order_buf[j]
                 pid = scr_t[i]
                 pool_id[npool] = pid
-                pool_x[npool] = scr_x[i]
+                for w in range(pool_x.shape[1]):
+                    pool_x[npool, w] = scr_x[i, w]
                 lo += rollout(scr_x[i], seeds[pid], depth + 1, steps, gamma, policy, buf, rep,
                               val, tr_i, tr_f, tr_u, ob_i, ob_f, ob_u, pre_pos, pre_neg,
                               goal_pos, goal_neg)
@@ -441,13 +559,12 @@ def backup(node, vi, vf, qi, qf, cnt, lam):
 
 @_jit
 def run_trials(max_trials, vi, vf, qi, qf, pool_id, pool_x, cnt, seeds, scr_x, scr_r, scr_o,
-               scr_t, order_buf, buf, rep, val, tr_i, tr_f, tr_u, ob_i, ob_f, ob_u, pre_pos,
+               scr_t, order_buf, sort_buf, allow_buf, path, buf, rep, val, tr_i, tr_f, tr_u, ob_i, ob_f, ob_u, pre_pos,
                pre_neg, goal_pos, goal_neg, ub, policy, K, D, R, gamma, lam, xi, epsilon,
                discounts, debug):
     """Up to ``max_trials`` trials from node 0. Returns 0 (budget used), 1 (root gap
     closed, root expanded), 2 (arrays full: grow and call again), 3 (bound violation with
     ``debug``)."""
-    path = np.empty(D + 2, dtype=np.int64)
     for _ in range(max_trials):
         if vi[0, V_FIRST_Q] >= 0 and vf[0, V_UPPER] - vf[0, V_LOWER] <= epsilon:
             return 1
@@ -460,7 +577,7 @@ def run_trials(max_trials, vi, vf, qi, qf, pool_id, pool_x, cnt, seeds, scr_x, s
                 if vi[cur, V_DEPTH] >= D:
                     break
                 if not expand(cur, vi, vf, qi, qf, pool_id, pool_x, cnt, seeds, scr_x, scr_r,
-                              scr_o, scr_t, order_buf, buf, rep, val, tr_i, tr_f, tr_u, ob_i,
+                              scr_o, scr_t, order_buf, sort_buf, allow_buf, buf, rep, val, tr_i, tr_f, tr_u, ob_i,
                               ob_f, ob_u, pre_pos, pre_neg, goal_pos, goal_neg, ub, policy, K,
                               D, R, gamma, lam, discounts):
                     full = True
@@ -509,7 +626,8 @@ def init_root(vi, vf, pool_id, pool_x, cnt, seeds, root_ids, root_x, buf, rep, v
     lo = 0.0
     for i in range(n):
         pool_id[i] = root_ids[i]
-        pool_x[i] = root_x[i]
+        for w in range(pool_x.shape[1]):
+            pool_x[i, w] = root_x[i, w]
         lo += rollout(root_x[i], seeds[root_ids[i]], 0, min(R, D), gamma, policy, buf, rep,
                       val, tr_i, tr_f, tr_u, ob_i, ob_f, ob_u, pre_pos, pre_neg, goal_pos,
                       goal_neg)
@@ -576,17 +694,14 @@ def pomcp_rehash(hq, ho, hv, nq2, no2, nv2):
 
 
 @_jit
-def pomcp_simulations(n_sims, base, particles, vN, vfirst, qN, qV, hq, ho, hv, cnt, buf, rep,
-                      val, tr_i, tr_f, tr_u, ob_i, ob_f, ob_u, pre_pos, pre_neg, goal_pos,
+def pomcp_simulations(n_sims, base, particles, vN, vfirst, qN, qV, hq, ho, hv, cnt, path_q,
+                      path_v, rewards, buf, rep, val, tr_i, tr_f, tr_u, ob_i, ob_f, ob_u, pre_pos, pre_neg, goal_pos,
                       goal_neg, policy, depth_max, gamma, c, n_init, v_init):
     """Run ``n_sims`` simulations; the caller guarantees room for ``n_sims`` new nodes.
     ``buf``: (4, W) scratch rows."""
     A = tr_i[0].shape[0] - 1
     pre_start = tr_i[0]
     W = particles.shape[1]
-    path_q = np.empty(depth_max + 1, dtype=np.int64)
-    path_v = np.empty(depth_max + 1, dtype=np.int64)
-    rewards = np.empty(depth_max + 1)
     cur = buf[3]
     nxt = buf[2]
     for _ in range(n_sims):
