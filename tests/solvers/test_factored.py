@@ -149,7 +149,10 @@ def test_bounds_hold_on_the_tiger(tiger):
     assert arr.r_max() == pytest.approx(10.0)
     d, _ = _search(tiger, BlindPolicy(tiger.action_index("listen")), FK.COMPILED, debug=True,
                    trials=20)
-    assert d.ub[0] == pytest.approx(10.0)
+    states = ExactBelief.initial(tiger).sample(20, np.random.default_rng(0))
+    for compiled in COMPILED:  # the relaxed bound of every scenario: one +10, then the end
+        assert arr.node_bound(states, 5, 0.95, compiled=compiled) == pytest.approx(200.0)
+    assert d.stats.root_upper <= 10.0 + 1e-9
     assert d.stats.root_lower <= d.stats.root_upper + 1e-9
 
 

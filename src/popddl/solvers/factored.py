@@ -147,6 +147,280 @@ class FactoredArrays:
         return out, rew, keys, term
 
     # ------------------------------------------------------------------ bounds
+    def relaxed_tables(self):
+        """The tables of the per-node relaxed bound (``factored_kernels.relaxed_node``):
+        (hx_i, hx_f) as the kernel reads them, computed once. Reward sources by class:
+
+        - an outcome whose effects make a goal clause true whatever the state is
+          *terminal*: its reward and every positive part of it, once, on the last step;
+          a positive part whose effects (with its outcome's) make a goal clause true is
+          terminal likewise;
+        - a positive part that *consumes* an atom x (its guard, or its action's
+          precondition, needs x in every clause; the part or its outcome deletes x; and
+          no outcome or part of the model adds x) is *one-shot*: after it x stays false,
+          so all parts consuming x earn at most once, and only in a scenario where x
+          holds (group value: the best sum of one outcome's parts of the group);
+        - every other positive reward is *repeatable*: a step earns at most the best
+          enabled outcome's reward plus its enabled repeatable parts.
+        Negative rewards are dropped (an upper bound)."""
+        cached = getattr(self, "_relaxed_tables", None)
+        if cached is not None:
+            return cached
+        W, A = self.W, self.A
+        nat = len(self.model.atom_names)
+        pre_start, out_start, part_start, part_outcome, part_cstart = self.tr_i[:5]
+        _, out_reward, part_reward, scal = self.tr_f
+        out_add, out_del, part_add, part_del, ppos, pneg = self.tr_u[:6]
+
+        def bits(rows):
+            rows = np.ascontiguousarray(rows, dtype=np.uint64).reshape(-1, W)
+            b = np.unpackbits(rows.view(np.uint8), axis=1, bitorder="little")
+            return b[:, :nat].astype(bool)
+
+        n_pre, n_pc, n_goal = len(self.pre_pos), len(ppos), len(self.goal_pos)
+        cpos = np.concatenate([bits(self.pre_pos), bits(ppos), bits(self.goal_pos)])
+        cneg = np.concatenate([bits(self.pre_neg), bits(pneg), bits(self.goal_neg)])
+        n_cl = len(cpos)
+        n_part = len(part_outcome)
+        part_owner = np.repeat(np.arange(A, dtype=np.int64), np.diff(part_start))
+        cl_kind = np.concatenate([np.zeros(n_pre), np.ones(n_pc), np.full(n_goal, 2)]
+                                 ).astype(np.int64)
+        cl_owner = np.concatenate([
+            np.repeat(np.arange(A), np.diff(pre_start)),
+            np.repeat(np.arange(n_part), np.diff(part_cstart)),
+            np.zeros(n_goal)]).astype(np.int64)
+        need = (cpos.sum(axis=1) + cneg.sum(axis=1)).astype(np.int64)
+        need[(cpos & cneg).any(axis=1)] = FK.INF_T  # a contradictory clause never holds
+        # occurrences: literal 2x (x true) and 2x + 1 (x false) -> clauses
+        ci, ai = np.nonzero(cpos)
+        cj, aj = np.nonzero(cneg)
+        lits = np.concatenate([2 * ai, 2 * aj + 1])
+        cls = np.concatenate([ci, cj])
+        order = np.lexsort((cls, lits))
+        occ_clause = cls[order].astype(np.int64)
+        occ_start = np.searchsorted(lits[order], np.arange(2 * nat + 1)).astype(np.int64)
+        empty_cl = np.flatnonzero(need == 0).astype(np.int64)
+
+        n_out = len(out_reward)
+        oadd, odel = bits(out_add), bits(out_del)
+        padd, pdel = bits(part_add), bits(part_del)
+
+        def csr(add, dele):
+            rows, lits_ = [], []
+            for i in range(len(add)):
+                li = np.concatenate([2 * np.flatnonzero(add[i]),
+                                     2 * np.flatnonzero(dele[i] & ~add[i]) + 1])
+                rows.append(len(li))
+                lits_.append(li)
+            start = np.concatenate([[0], np.cumsum(rows)]).astype(np.int64)
+            return start, (np.concatenate(lits_) if lits_ else np.zeros(0)).astype(np.int64)
+
+        eff_o_start, eff_o_lit = csr(oadd, odel)
+        eff_p_start, eff_p_lit = csr(padd, pdel)
+        part_glob = (out_start[part_owner] + part_outcome).astype(np.int64)
+        gpos, gneg = bits(self.goal_pos), bits(self.goal_neg)
+        ok_goal = ~(gpos & gneg).any(axis=1)
+        # everything a part of each outcome may add
+        out_any_padd = np.zeros((n_out, nat), dtype=bool)
+        for p in range(n_part):
+            out_any_padd[part_glob[p]] |= padd[p]
+        pos_reward = np.maximum(part_reward, 0.0)
+        out_pos_parts = np.zeros(n_out)
+        np.add.at(out_pos_parts, part_glob, pos_reward)
+
+        def makes_goal(add, dele, o):
+            if not len(gpos):
+                return False
+            hit = ((gpos & ~add).sum(axis=1) == 0) & ((gneg & ~dele).sum(axis=1) == 0)
+            hit &= ~(gneg & (oadd[o] | out_any_padd[o])).any(axis=1)
+            return bool((hit & ok_goal).any())
+
+        always = np.array([makes_goal(oadd[o], odel[o], o) for o in range(n_out)], dtype=bool)
+        rep_out = np.where(always, 0.0, np.maximum(out_reward, 0.0))
+        term_out = np.where(always, np.maximum(out_reward, 0.0) + out_pos_parts, -1.0)
+        added_anywhere = oadd.any(axis=0) | padd.any(axis=0)
+        pre_common = np.ones((A, nat), dtype=bool)
+        for a in range(A):
+            if pre_start[a + 1] > pre_start[a]:
+                pre_common[a] = cpos[pre_start[a]:pre_start[a + 1]].all(axis=0)
+            else:
+                pre_common[a] = False
+        groups_amo = self.at_most_one_groups()
+        anchors = None
+        if groups_amo:
+            # per part: for each at-most-one group, the group's atoms its guard needs (one
+            # per clause); two parts needing different atoms of one group never co-fire
+            anchors = []
+            for p in range(n_part):
+                c0, c1 = n_pre + part_cstart[p], n_pre + part_cstart[p + 1]
+                anchors.append([_clause_anchor(cpos[c0:c1], g) for g in groups_amo])
+        part_kind = np.zeros(n_part, dtype=np.int64)
+        part_group = np.full(n_part, -1, dtype=np.int64)
+        part_val = np.zeros(n_part)
+        part_tight = np.zeros(n_part)  # the same, where the at-most-one groups hold
+        groups: dict[int, int] = {}
+        grp_sum: dict[tuple[int, int], float] = {}
+        for p in range(n_part):
+            if part_reward[p] <= 0:
+                continue
+            o = part_glob[p]
+            a = part_owner[p]
+            if always[o]:
+                continue  # counted by the outcome's terminal value
+            if makes_goal(oadd[o] | padd[p], odel[o] | pdel[p], o):
+                part_kind[p] = 3
+                part_val[p] = max(out_reward[o], 0.0) + out_pos_parts[o]
+                part_tight[p] = part_val[p]
+                if anchors is not None:  # less what cannot fire beside p
+                    same = np.flatnonzero(part_glob == o)
+                    apart = [q for q in same if q != p and any(
+                        _exclusive(x, y) for x, y in zip(anchors[p], anchors[q], strict=True))]
+                    part_tight[p] -= pos_reward[apart].sum()
+                continue
+            c0, c1 = n_pre + part_cstart[p], n_pre + part_cstart[p + 1]
+            common = cpos[c0:c1].all(axis=0) if c1 > c0 else np.zeros(nat, dtype=bool)
+            common |= pre_common[a]
+            used = common & (pdel[p] | odel[o]) & ~(padd[p] | oadd[o]) & ~added_anywhere
+            if used.any():
+                x = int(np.flatnonzero(used)[0])
+                g = groups.setdefault(x, len(groups))
+                part_kind[p] = 2
+                part_group[p] = g
+                grp_sum[(g, o)] = grp_sum.get((g, o), 0.0) + float(part_reward[p])
+            else:
+                part_kind[p] = 1
+                part_val[p] = part_tight[p] = part_reward[p]
+        grp_atom = np.array(sorted(groups, key=groups.get), dtype=np.int64)
+        grp_r = np.zeros(len(groups))
+        for (g, _), v in grp_sum.items():
+            grp_r[g] = max(grp_r[g], v)
+        i64 = np.int64
+        hx_i = tuple(np.ascontiguousarray(x, dtype=i64) for x in (
+            need, cl_kind, cl_owner, occ_start, occ_clause, eff_o_start, eff_o_lit, eff_p_start,
+            eff_p_lit, part_kind, part_group, grp_atom, empty_cl, out_start, part_glob,
+            part_start, part_owner))
+        hx_f, hx_f_tight = (tuple(np.ascontiguousarray(x, dtype=np.float64) for x in (
+            rep_out, term_out, pv, grp_r, np.array([scal[0], scal[1]])))
+            for pv in (part_val, part_tight))
+        atom_mask = np.zeros(W, dtype=np.uint64)
+        for w in range(W):
+            b = min(64, max(0, nat - 64 * w))
+            atom_mask[w] = np.uint64((1 << b) - 1) if b < 64 else np.uint64(0xFFFFFFFFFFFFFFFF)
+        self._relaxed_tables = (hx_i, hx_f, atom_mask, (2 * nat, n_cl, A, n_part, len(groups),
+                                                        n_out), hx_f_tight)
+        return self._relaxed_tables
+
+    def at_most_one_groups(self) -> list[np.ndarray]:
+        """Atom sets (boolean masks) of which no transition makes two true when at most one
+        was (checked on the compiled masks: every add of a group atom comes with a guard or
+        precondition that needs one group atom in every clause and deletes it, or deletes
+        every other group atom; two adds in one outcome need different anchor atoms or add
+        the same atom). Candidates: the atoms of one predicate. Whether the states hold at
+        most one is checked where they are known (``FactoredDespot`` checks its root
+        scenarios), so the groups are used only when that holds too."""
+        cached = getattr(self, "_amo", None)
+        if cached is not None:
+            return cached
+        W, A = self.W, self.A
+        nat = len(self.model.atom_names)
+        pre_start, out_start, part_start, part_outcome, part_cstart = self.tr_i[:5]
+        out_add, out_del, part_add, part_del, ppos, _ = self.tr_u[:6]
+
+        def bits(rows):
+            rows = np.ascontiguousarray(rows, dtype=np.uint64).reshape(-1, W)
+            return np.unpackbits(rows.view(np.uint8), axis=1,
+                                 bitorder="little")[:, :nat].astype(bool)
+
+        by_pred: dict[str, list[int]] = {}
+        for i, name in enumerate(self.model.atom_names):
+            by_pred.setdefault(name.strip("()").split(" ")[0], []).append(i)
+        oadd, odel, padd, pdel = bits(out_add), bits(out_del), bits(part_add), bits(part_del)
+        prepos, cpos = bits(self.pre_pos), bits(ppos)
+        part_owner = np.repeat(np.arange(A), np.diff(part_start))
+        part_glob = out_start[part_owner] + part_outcome
+        out_owner = np.repeat(np.arange(A), np.diff(out_start))
+        out = []
+        for atoms in by_pred.values():
+            if len(atoms) < 2:
+                continue
+            g = np.zeros(nat, dtype=bool)
+            g[atoms] = True
+            ok = True
+            adders: dict[int, list[tuple[frozenset, int]]] = {}
+            for o in range(len(oadd)):
+                x = np.flatnonzero(oadd[o] & g)
+                if len(x) == 0:
+                    continue
+                a = out_owner[o]
+                anc = _clause_anchor(prepos[pre_start[a]:pre_start[a + 1]], g)
+                if len(x) > 1 or not _consumes(anc, odel[o], g, x[0]):
+                    ok = False
+                    break
+                adders.setdefault(o, []).append((anc, int(x[0])))
+            for p in range(len(padd)) if ok else ():
+                x = np.flatnonzero(padd[p] & g)
+                if len(x) == 0:
+                    continue
+                o = part_glob[p]
+                a = part_owner[p]
+                anc = _clause_anchor(cpos[part_cstart[p]:part_cstart[p + 1]], g)
+                if anc is None:
+                    anc = _clause_anchor(prepos[pre_start[a]:pre_start[a + 1]], g)
+                if len(x) > 1 or not _consumes(anc, odel[o] | pdel[p], g, x[0]):
+                    ok = False
+                    break
+                adders.setdefault(o, []).append((anc, int(x[0])))
+            if ok:
+                for lst in adders.values():
+                    for i in range(len(lst)):
+                        for j in range(i):
+                            if lst[i][1] != lst[j][1] and not _exclusive(lst[i][0], lst[j][0]):
+                                ok = False
+            if ok:
+                out.append(g)
+        try:  # keep the groups that b0's states hold (a filter; the proof is per search)
+            s = self.model.initial_belief().sample(256, np.random.default_rng(0))
+            b = bits(s)
+            out = [g for g in out if int((b & g).sum(axis=1).max(initial=0)) <= 1]
+        except Exception:  # a belief that cannot be sampled: no group
+            out = []
+        self._amo = out
+        return out
+
+    def at_most_one_holds(self, states: np.ndarray) -> bool:
+        """Every row of ``states`` has at most one true atom of each group."""
+        groups = self.at_most_one_groups()
+        if not groups or len(states) == 0:
+            return True
+        nat = len(self.model.atom_names)
+        b = np.unpackbits(np.ascontiguousarray(states, dtype=np.uint64).view(np.uint8),
+                          axis=1, bitorder="little")[:, :nat].astype(bool)
+        return all(int((b & g).sum(axis=1).max()) <= 1 for g in groups)
+
+    def relaxed_work(self):
+        """Scratch buffers of ``relaxed_node`` (hw_i, hw_f, hbuf)."""
+        _, _, atom_mask, (nl, n_cl, A, n_part, G, n_out), _ = self.relaxed_tables()
+        hw_i = tuple(np.zeros(max(n, 1), dtype=np.int64)
+                     for n in (nl, n_cl, A, n_part, G, nl, nl))
+        hw_i = (*hw_i[:4], np.zeros(G, dtype=np.int64), *hw_i[5:])
+        hw_f = (np.zeros(max(n_out, 1)), np.zeros(G))
+        hbuf = np.zeros((3, self.W), dtype=np.uint64)
+        hbuf[2] = atom_mask
+        return hw_i, hw_f, hbuf
+
+    def node_bound(self, states: np.ndarray, L: int, gamma: float, cap: float = np.inf,
+                   compiled: bool = True) -> float:
+        """The relaxed bound summed over ``states`` (one node's scenarios), L steps left."""
+        mod = FK if compiled and FK.COMPILED else FK.twin()
+        hx_i, hx_f, _, _, tight = self.relaxed_tables()
+        if self.at_most_one_holds(states):
+            hx_f = tight
+        hw_i, hw_f, hbuf = self.relaxed_work()
+        s = np.ascontiguousarray(states, dtype=np.uint64).reshape(-1, self.W)
+        with np.errstate(over="ignore"):
+            return float(mod.node_upper(s, 0, len(s), int(L), float(gamma), float(cap), hx_i,
+                                        hx_f, hw_i, hw_f, hbuf))
+
     def _outcome_rewards(self, P: np.ndarray | None, N: np.ndarray | None) -> np.ndarray:
         """Per outcome: its reward plus every positive conditional part whose guard can hold
         in the relaxed sets (all parts when ``P`` is None); parts with disjoint guards are
@@ -245,6 +519,46 @@ class FactoredArrays:
                 break
             P, N = nP, nN
         return m, g
+
+
+def _clause_anchor(clauses: np.ndarray, g: np.ndarray) -> frozenset | None:
+    """The group atoms a DNF needs true, one per clause (None when a clause needs none or
+    there is no clause): in a state with at most one group atom, the DNF holds only when
+    that atom is one of these."""
+    if len(clauses) == 0:
+        return None
+    out = set()
+    for c in clauses:
+        need = np.flatnonzero(c & g)
+        if len(need) == 0:
+            return None
+        out.add(int(need[0]) if len(need) == 1 else tuple(int(v) for v in need))
+    return frozenset(out)
+
+
+def _consumes(anchor, deleted: np.ndarray, g: np.ndarray, x: int) -> bool:
+    """Adding group atom ``x`` keeps at most one group atom true: every other group atom is
+    deleted, or every anchor atom (the one that must be true) is deleted or is ``x``."""
+    others = g.copy()
+    others[x] = False
+    if not (others & ~deleted).any():
+        return True
+    if anchor is None:
+        return False
+    for y in anchor:
+        ys = y if isinstance(y, tuple) else (y,)
+        if not all(deleted[v] or v == x for v in ys[:1]):
+            return False
+    return True
+
+
+def _exclusive(a, b) -> bool:
+    """Two DNFs anchored on single group atoms that share none never hold together."""
+    if a is None or b is None:
+        return False
+    if any(isinstance(v, tuple) for v in a) or any(isinstance(v, tuple) for v in b):
+        return False
+    return not (a & b)
 
 
 def _atom_frequencies(model, n: int = 256, steps: int = 8) -> np.ndarray:
@@ -380,27 +694,28 @@ class FactoredDespot:
             raise RuntimeError("compiled=True needs numba (the 'fast' extra)")
         self.compiled = compiled
         self._mod = FK if compiled else FK.twin()
-        self._ub_cache: dict = {}
+        self._work = None
         self._trivial = trivial_bound(self.r_max, config.gamma, config.D)
         self._caps = None
         self.kernel_seconds = 0.0
         self.stats = SearchStats()
 
     def _bound(self, root_x: np.ndarray) -> np.ndarray:
-        if self.upper == "trivial" or len(root_x) == 0:
-            return self._trivial
-        W = self.arrays.W
-        P = np.bitwise_or.reduce(root_x, axis=0)
-        N = np.bitwise_or.reduce(~root_x, axis=0)
-        key = P.tobytes() + N.tobytes()
-        ub = self._ub_cache.get(key)
-        if ub is None:
-            m, g = self.arrays.relaxed_rewards(root_x.reshape(-1, W), self.config.D + 1)
-            ub = np.minimum(prefix_bound(m, self.config.gamma, self.config.D, g), self._trivial)
-            if len(self._ub_cache) > 4096:
-                self._ub_cache.clear()
-            self._ub_cache[key] = ub
-        return ub
+        """The per-depth cap of every scenario's bound: the trivial bound."""
+        return self._trivial
+
+    def _bound_args(self, root_x: np.ndarray) -> tuple:
+        """(bound_kind, hx_i, hx_f, hw_i, hw_f, hbuf) for the kernels: kind 1 computes the
+        relaxed bound per node (capped by the trivial one), kind 0 uses the trivial array.
+        The tighter terminal values (at-most-one groups) only when every root scenario
+        satisfies the groups; the kernels' transitions keep them."""
+        arr = self.arrays
+        hx_i, hx_f, _, _, tight = arr.relaxed_tables()
+        if self._work is None:
+            self._work = arr.relaxed_work()
+        if self.upper == "relaxed" and arr.at_most_one_holds(root_x):
+            hx_f = tight
+        return (1 if self.upper == "relaxed" else 0, hx_i, hx_f, *self._work)
 
     def _call(self, name, *args):
         t0 = time.perf_counter()
@@ -443,21 +758,24 @@ class FactoredDespot:
         val = np.zeros(arr.obs_words, dtype=np.uint64)
         margs = arr.kernel_args()
         discounts = cfg.gamma ** np.arange(cfg.D + 2, dtype=np.float64)
+        bargs = self._bound_args(root_x)
         self._call("init_root", vi, vf, pool_id, pool_x, cnt, seeds, root_ids, root_x, buf, rep,
-                   val, *margs, ub, self.policy_code, K, cfg.D, cfg.rollout_depth, cfg.gamma,
-                   cfg.lambda_)
+                   val, *margs, ub, *bargs, self.policy_code, K, cfg.D, cfg.rollout_depth,
+                   cfg.gamma, cfg.lambda_)
         deadline = None if cfg.time_per_move is None else t0 + cfg.time_per_move
         chunk = 1
+        exp_cap = 1  # expansions per kernel call under a time budget (grown from the rate)
         while True:
             todo = chunk
             if cfg.trials is not None:
                 todo = min(todo, cfg.trials - int(cnt[FK.C_TRIALS]))
-            c0, n0 = tick(), int(cnt[FK.C_TRIALS])
+            c0, n0, e0 = tick(), int(cnt[FK.C_TRIALS]), int(cnt[FK.C_EXPANSIONS])
             status = self._call("run_trials", todo, vi, vf, qi, qf, pool_id, pool_x, cnt, seeds,
                                 scr_x, scr_r, scr_o, scr_t, order, sort_buf, allow_buf, path,
-                                buf, rep, val, *margs, ub,
+                                buf, rep, val, *margs, ub, *bargs,
                                 self.policy_code, K, cfg.D, cfg.rollout_depth, cfg.gamma,
-                                cfg.lambda_, cfg.xi, cfg.epsilon, discounts, cfg.debug)
+                                cfg.lambda_, cfg.xi, cfg.epsilon, discounts, cfg.debug,
+                                exp_cap if deadline is not None else 0)
             if status == 3:
                 raise AssertionError("DESPOT bound violation (is the upper bound sound per "
                                      "scenario?)")
@@ -480,8 +798,12 @@ class FactoredDespot:
                 now = tick()
                 if now >= deadline:
                     break
-                rate = max(int(cnt[FK.C_TRIALS]) - n0, 1) / max(now - c0, 1e-6)
+                dt = max(now - c0, 1e-6)
+                rate = max(int(cnt[FK.C_TRIALS]) - n0, 1) / dt
                 chunk = int(min(max(1, 0.5 * (deadline - now) * rate), 2 * chunk, 1 << 16))
+                erate = max(int(cnt[FK.C_EXPANSIONS]) - e0, 1) / dt
+                exp_cap = int(min(max(1, 0.5 * (deadline - now) * erate), 2 * exp_cap,
+                                  1 << 20))
         self._caps = (len(vi), len(pool_id))  # the next search starts at this size
         self.vi, self.vf, self.qi, self.qf, self.cnt = vi, vf, qi, qf, cnt
         self.pool_x, self.pool_id = pool_x, pool_id

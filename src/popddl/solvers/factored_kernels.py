@@ -416,7 +416,8 @@ def stable_argsort(keys, n, idx, tmp):
 @_jit
 def expand(node, vi, vf, qi, qf, pool_id, pool_x, cnt, seeds, scr_x, scr_r, scr_o, scr_t,
            order_buf, sort_buf, allow_buf, buf, rep, val, tr_i, tr_f, tr_u, ob_i, ob_f, ob_u, pre_pos, pre_neg,
-           goal_pos, goal_neg, ub, policy, K, D, R, gamma, lam, discounts):
+           goal_pos, goal_neg, ub, bound_kind, hx_i, hx_f, hw_i, hw_f, hbuf, policy, K, D, R,
+           gamma, lam, discounts):
     """Expand belief node ``node``; False when the arrays are too small (caller grows them).
 
     Only actions applicable in at least one of the node's scenarios get an action node
@@ -511,7 +512,11 @@ def expand(node, vi, vf, qi, qf, pool_id, pool_x, cnt, seeds, scr_x, scr_r, scr_
                 j += 1
             vi[c, V_COUNT] = cnt_c
             lo *= child_scale
-            up = ub[depth + 1] * cnt_c * child_scale
+            if bound_kind == 1 and depth + 1 < D:
+                up = node_upper(pool_x, vi[c, V_START], cnt_c, D - depth - 1, gamma,
+                                ub[depth + 1], hx_i, hx_f, hw_i, hw_f, hbuf) * child_scale
+            else:
+                up = ub[depth + 1] * cnt_c * child_scale
             vf[c, V_DEFAULT] = lo
             vf[c, V_LOWER] = lo
             if depth + 1 >= D:
@@ -526,6 +531,214 @@ def expand(node, vi, vf, qi, qf, pool_id, pool_x, cnt, seeds, scr_x, scr_r, scr_
     cnt[C_NV], cnt[C_NQ], cnt[C_NPOOL] = nv, nq + nqa, npool
     cnt[C_EXPANSIONS] += 1
     return True
+
+
+# ---------------------------------------------------------------------------------------
+# The relaxed upper bound of a belief node (``FactoredArrays.relaxed_tables``): a delete
+# relaxation (literals "atom true" 2x and "atom false" 2x + 1 only ever become reachable)
+# from the union of the node's scenarios, layer by layer, counting per clause the literals
+# it still needs. It gives the first layer at which each reward source can fire; rewards
+# are then bounded per class (see ``docs/planning.md``, "Upper bounds"):
+# repeatable (at most the best enabled outcome's sum per step), one-shot (a part that
+# consumes an atom nothing adds fires once: counted once, per scenario only when the
+# scenario has the atom) and terminal (the step that makes the goal true: once).
+
+INF_T = 1 << 40
+
+
+@_jit_inline
+def _reach(lit, t1, lit_t, nxt, nn):
+    if lit_t[lit] > t1:
+        lit_t[lit] = t1
+        nxt[nn] = lit
+        return nn + 1
+    return nn
+
+
+@_jit_inline
+def _enable_part(p, t, gamma, hx_i, hx_f, hw_i, hw_f, nn, best):
+    """Part ``p`` fires from layer ``t``: its effects at ``t + 1``, its reward by class.
+    Returns (next-frontier length, best terminal value, best repeatable step)."""
+    eff_p_start, eff_p_lit = hx_i[7], hx_i[8]
+    part_kind, part_group, part_outcome_g = hx_i[9], hx_i[10], hx_i[14]
+    part_val = hx_f[2]
+    lit_t, grp_t, nxt = hw_i[0], hw_i[4], hw_i[6]
+    acc = hw_f[0]
+    for e in range(eff_p_start[p], eff_p_start[p + 1]):
+        nn = _reach(eff_p_lit[e], t + 1, lit_t, nxt, nn)
+    kind = part_kind[p]
+    term = 0.0
+    if kind == 1:
+        o = part_outcome_g[p]
+        acc[o] += part_val[p]
+        best = max(best, acc[o])
+    elif kind == 2:
+        g = part_group[p]
+        if grp_t[g] > t:
+            grp_t[g] = t
+    elif kind == 3:
+        term = part_val[p] * gamma ** t
+    return nn, term, best
+
+
+@_jit_inline
+def _satisfy(cc, t, gamma, hx_i, hx_f, hw_i, hw_f, nn, best, term_best, goal_t):
+    """Clause ``cc`` holds from layer ``t``: enable its action, its part or the goal."""
+    cl_kind, cl_owner = hx_i[1], hx_i[2]
+    eff_o_start, eff_o_lit = hx_i[5], hx_i[6]
+    out_start, part_start, part_owner = hx_i[13], hx_i[15], hx_i[16]
+    rep_out, term_out = hx_f[0], hx_f[1]
+    lit_t, act_t, guard_t, nxt = hw_i[0], hw_i[2], hw_i[3], hw_i[6]
+    acc = hw_f[0]
+    kind = cl_kind[cc]
+    own = cl_owner[cc]
+    if kind == 0:
+        if act_t[own] > t:
+            act_t[own] = t
+            for o in range(out_start[own], out_start[own + 1]):
+                for x in range(eff_o_start[o], eff_o_start[o + 1]):
+                    nn = _reach(eff_o_lit[x], t + 1, lit_t, nxt, nn)
+                acc[o] += rep_out[o]
+                best = max(best, acc[o])
+                if term_out[o] >= 0.0:
+                    term_best = max(term_best, term_out[o] * gamma ** t)
+            for p in range(part_start[own], part_start[own + 1]):
+                if guard_t[p] <= t:
+                    nn, tv, best = _enable_part(p, t, gamma, hx_i, hx_f, hw_i, hw_f, nn, best)
+                    term_best = max(term_best, tv)
+    elif kind == 1:
+        if guard_t[own] > t:
+            guard_t[own] = t
+            if act_t[part_owner[own]] <= t:
+                nn, tv, best = _enable_part(own, t, gamma, hx_i, hx_f, hw_i, hw_f, nn, best)
+                term_best = max(term_best, tv)
+    elif goal_t > t:
+        goal_t = t
+    return nn, best, term_best, goal_t
+
+
+@_jit
+def relaxed_node(P, N, L, gamma, hx_i, hx_f, hw_i, hw_f):
+    """From the literal sets ``P`` (atoms that can be true) and ``N`` (can be false), over
+    ``L`` steps: returns the bound's part shared by every scenario (repeatable plus terminal
+    rewards) and leaves in ``hw_f[1][g]`` the discounted value of one-shot group ``g``."""
+    cl_need, occ_start, occ_clause = hx_i[0], hx_i[3], hx_i[4]
+    empty_cl = hx_i[12]
+    grp_r, scal = hx_f[3], hx_f[4]
+    lit_t, need, act_t, guard_t, grp_t, front, nxt = hw_i
+    acc, grp_val = hw_f[0], hw_f[1]
+    W = P.shape[0]
+    nat2 = lit_t.shape[0]
+    for i in range(nat2):
+        lit_t[i] = INF_T
+    for i in range(need.shape[0]):
+        need[i] = cl_need[i]
+    for i in range(act_t.shape[0]):
+        act_t[i] = INF_T
+    for i in range(guard_t.shape[0]):
+        guard_t[i] = INF_T
+    for i in range(grp_t.shape[0]):
+        grp_t[i] = INF_T
+    for i in range(acc.shape[0]):
+        acc[i] = 0.0
+    nf = 0
+    for w in range(W):
+        x = P[w]
+        while x != np.uint64(0):
+            low = x & (~x + np.uint64(1))
+            x ^= low
+            lit = 2 * (64 * w + low_bit_index(low))
+            if lit < nat2:
+                lit_t[lit] = 0
+                front[nf] = lit
+                nf += 1
+        x = N[w]
+        while x != np.uint64(0):
+            low = x & (~x + np.uint64(1))
+            x ^= low
+            lit = 2 * (64 * w + low_bit_index(low)) + 1
+            if lit < nat2:
+                lit_t[lit] = 0
+                front[nf] = lit
+                nf += 1
+    best = max(scal[1], 0.0)  # the best repeatable step reward so far (inapplicable >= 0)
+    term_best = 0.0
+    goal_t = INF_T
+    rep_sum = 0.0
+    disc = 1.0
+    t = 0
+    while t < L:
+        nn = 0
+        if t == 0:
+            for e in range(empty_cl.shape[0]):
+                nn, best, term_best, goal_t = _satisfy(empty_cl[e], 0, gamma, hx_i, hx_f, hw_i,
+                                                       hw_f, nn, best, term_best, goal_t)
+        for f in range(nf):
+            lit = front[f]
+            for k in range(occ_start[lit], occ_start[lit + 1]):
+                cc = occ_clause[k]
+                need[cc] -= 1
+                if need[cc] == 0:
+                    nn, best, term_best, goal_t = _satisfy(cc, t, gamma, hx_i, hx_f, hw_i,
+                                                           hw_f, nn, best, term_best, goal_t)
+        rep_sum += disc * best
+        disc *= gamma
+        t += 1
+        if nn == 0:  # fixpoint: every later layer repeats this one
+            nf = 0
+            while t < L:
+                rep_sum += disc * best
+                disc *= gamma
+                t += 1
+            break
+        for i in range(nn):
+            front[i] = nxt[i]
+        nf = nn
+    # literals of layer L (made true by the last step) still count for the goal
+    for f in range(nf):
+        lit = front[f]
+        for k in range(occ_start[lit], occ_start[lit + 1]):
+            cc = occ_clause[k]
+            need[cc] -= 1
+            if need[cc] == 0 and hx_i[1][cc] == 2 and goal_t > t:
+                goal_t = t
+    goal_v = 0.0
+    if goal_t >= 1 and goal_t <= L:  # the step that makes the goal true is step goal_t - 1
+        goal_v = max(scal[0], 0.0) * gamma ** (goal_t - 1)
+    for g in range(grp_t.shape[0]):
+        grp_val[g] = grp_r[g] * gamma ** grp_t[g] if grp_t[g] < L else 0.0
+    return rep_sum + term_best + goal_v
+
+
+@_jit
+def node_upper(pool_x, start, n, L, gamma, cap, hx_i, hx_f, hw_i, hw_f, hbuf):
+    """Σ over the node's ``n`` scenarios (``pool_x[start:start + n]``) of the relaxed
+    bound, each at most ``cap`` (the trivial bound of the depth)."""
+    W = pool_x.shape[1]
+    P = hbuf[0]
+    N = hbuf[1]
+    amask = hbuf[2]
+    for w in range(W):
+        P[w] = np.uint64(0)
+        N[w] = np.uint64(0)
+    for i in range(n):
+        for w in range(W):
+            x = pool_x[start + i, w]
+            P[w] |= x
+            N[w] |= ~x & amask[w]
+    shared = relaxed_node(P, N, L, gamma, hx_i, hx_f, hw_i, hw_f)
+    grp_atom = hx_i[11]
+    grp_val = hw_f[1]
+    total = 0.0
+    for i in range(n):
+        u = shared
+        for g in range(grp_atom.shape[0]):
+            x = grp_atom[g]
+            if grp_val[g] > 0.0 and (pool_x[start + i, x >> 6] >> np.uint64(x & 63)) \
+                    & np.uint64(1):
+                u += grp_val[g]
+        total += min(u, cap)
+    return total
 
 
 @_jit
@@ -559,12 +772,18 @@ def backup(node, vi, vf, qi, qf, cnt, lam):
 
 @_jit
 def run_trials(max_trials, vi, vf, qi, qf, pool_id, pool_x, cnt, seeds, scr_x, scr_r, scr_o,
-               scr_t, order_buf, sort_buf, allow_buf, path, buf, rep, val, tr_i, tr_f, tr_u, ob_i, ob_f, ob_u, pre_pos,
-               pre_neg, goal_pos, goal_neg, ub, policy, K, D, R, gamma, lam, xi, epsilon,
-               discounts, debug):
+               scr_t, order_buf, sort_buf, allow_buf, path, buf, rep, val, tr_i, tr_f, tr_u,
+               ob_i, ob_f, ob_u, pre_pos, pre_neg, goal_pos, goal_neg, ub, bound_kind, hx_i,
+               hx_f, hw_i, hw_f, hbuf, policy, K, D, R, gamma, lam, xi, epsilon, discounts,
+               debug, exp_cap):
     """Up to ``max_trials`` trials from node 0. Returns 0 (budget used), 1 (root gap
     closed, root expanded), 2 (arrays full: grow and call again), 3 (bound violation with
-    ``debug``)."""
+    ``debug``), 4 (``exp_cap`` > 0 expansions made in this call: the trial under way stopped
+    where it was, was backed up and counted; the caller looks at its clock and calls
+    again). Time budgets pass a cap so that one call cannot overrun a move's deadline by
+    more than a few expansions; trial budgets pass 0, so a search does not depend on how
+    fast the machine is."""
+    e0 = cnt[C_EXPANSIONS]
     for _ in range(max_trials):
         if vi[0, V_FIRST_Q] >= 0 and vf[0, V_UPPER] - vf[0, V_LOWER] <= epsilon:
             return 1
@@ -572,15 +791,20 @@ def run_trials(max_trials, vi, vf, qi, qf, pool_id, pool_x, cnt, seeds, scr_x, s
         plen = 1
         path[0] = 0
         full = False
+        capped = False
         while True:
             if vi[cur, V_FIRST_Q] < 0:
                 if vi[cur, V_DEPTH] >= D:
                     break
                 if not expand(cur, vi, vf, qi, qf, pool_id, pool_x, cnt, seeds, scr_x, scr_r,
-                              scr_o, scr_t, order_buf, sort_buf, allow_buf, buf, rep, val, tr_i, tr_f, tr_u, ob_i,
-                              ob_f, ob_u, pre_pos, pre_neg, goal_pos, goal_neg, ub, policy, K,
-                              D, R, gamma, lam, discounts):
+                              scr_o, scr_t, order_buf, sort_buf, allow_buf, buf, rep, val, tr_i,
+                              tr_f, tr_u, ob_i, ob_f, ob_u, pre_pos, pre_neg, goal_pos,
+                              goal_neg, ub, bound_kind, hx_i, hx_f, hw_i, hw_f, hbuf, policy,
+                              K, D, R, gamma, lam, discounts):
                     full = True
+                    break
+                if exp_cap > 0 and cnt[C_EXPANSIONS] - e0 >= exp_cap:
+                    capped = True
                     break
             first = vi[cur, V_FIRST_Q]
             nqa = vi[cur, V_NQ]
@@ -615,13 +839,15 @@ def run_trials(max_trials, vi, vf, qi, qf, pool_id, pool_x, cnt, seeds, scr_x, s
         if full:
             return 2
         cnt[C_TRIALS] += 1
+        if capped:
+            return 4
     return 0
 
 
 @_jit
 def init_root(vi, vf, pool_id, pool_x, cnt, seeds, root_ids, root_x, buf, rep, val, tr_i,
-              tr_f, tr_u, ob_i, ob_f, ob_u, pre_pos, pre_neg, goal_pos, goal_neg, ub, policy,
-              K, D, R, gamma, lam):
+              tr_f, tr_u, ob_i, ob_f, ob_u, pre_pos, pre_neg, goal_pos, goal_neg, ub,
+              bound_kind, hx_i, hx_f, hw_i, hw_f, hbuf, policy, K, D, R, gamma, lam):
     n = root_ids.shape[0]
     lo = 0.0
     for i in range(n):
@@ -631,7 +857,10 @@ def init_root(vi, vf, pool_id, pool_x, cnt, seeds, root_ids, root_x, buf, rep, v
         lo += rollout(root_x[i], seeds[root_ids[i]], 0, min(R, D), gamma, policy, buf, rep,
                       val, tr_i, tr_f, tr_u, ob_i, ob_f, ob_u, pre_pos, pre_neg, goal_pos,
                       goal_neg)
-    up = ub[0] * n
+    if bound_kind == 1 and D > 0 and n > 0:
+        up = node_upper(pool_x, 0, n, D, gamma, ub[0], hx_i, hx_f, hw_i, hw_f, hbuf)
+    else:
+        up = ub[0] * n
     vi[0, V_DEPTH] = 0
     vi[0, V_FIRST_Q] = -1
     vi[0, V_NQ] = 0
