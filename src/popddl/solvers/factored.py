@@ -665,6 +665,9 @@ def trivial_bound(r_max: float, gamma: float, D: int) -> np.ndarray:
     return prefix_bound(np.full(D + 1, float(r_max)), gamma, D)
 
 
+MEMO_SLOTS = 1 << 16  # the rollout memo's size (open addressing, 8 probes, then overwrite)
+
+
 class FactoredDespot:
     """DESPOT on packed states (:mod:`popddl.solvers.factored_kernels`).
 
@@ -674,7 +677,7 @@ class FactoredDespot:
 
     def __init__(self, model, config: DespotConfig, policy=None, upper: str = "relaxed",
                  r_max: float | None = None, compiled: bool | None = None,
-                 arrays: FactoredArrays | None = None):
+                 arrays: FactoredArrays | None = None, memo: bool = True):
         self.model = model
         self.config = config
         self.arrays = arrays if arrays is not None else FactoredArrays(model)
@@ -695,6 +698,10 @@ class FactoredDespot:
         self.compiled = compiled
         self._mod = FK if compiled else FK.twin()
         self._work = None
+        # deterministic rollouts by (row, steps), kept across moves: same gamma and policy
+        cap = MEMO_SLOTS if memo else 0
+        self._memo = (np.zeros((max(cap, 1), self.arrays.W), dtype=np.uint64),
+                      np.full(cap, -1, dtype=np.int64), np.zeros(cap))
         self._trivial = trivial_bound(self.r_max, config.gamma, config.D)
         self._caps = None
         self.kernel_seconds = 0.0
@@ -715,7 +722,7 @@ class FactoredDespot:
             self._work = arr.relaxed_work()
         if self.upper == "relaxed" and arr.at_most_one_holds(root_x):
             hx_f = tight
-        return (1 if self.upper == "relaxed" else 0, hx_i, hx_f, *self._work)
+        return (1 if self.upper == "relaxed" else 0, hx_i, hx_f, *self._work, self._memo)
 
     def _call(self, name, *args):
         t0 = time.perf_counter()

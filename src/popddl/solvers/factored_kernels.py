@@ -347,12 +347,45 @@ def policy_action(s, policy, seed, A, pre_pos, pre_neg, pre_start):
     return A - 1
 
 
-@_jit
+@_jit_inline
+def _memo_slot(s, steps, mk, ms):
+    """The slot of (row ``s``, ``steps``) in the rollout memo, or -1 - (slot to fill)."""
+    h = np.uint64(steps) * np.uint64(0x9E3779B97F4A7C15)
+    for w in range(s.shape[0]):
+        z = h ^ (s[w] + np.uint64(0x9E3779B97F4A7C15))
+        z = (z ^ (z >> np.uint64(30))) * np.uint64(0xBF58476D1CE4E5B9)
+        z = (z ^ (z >> np.uint64(27))) * np.uint64(0x94D049BB133111EB)
+        h = z ^ (z >> np.uint64(31))
+    cap = ms.shape[0]
+    home = np.int64(h & np.uint64(cap - 1))
+    for probe in range(8):
+        i = (home + probe) & (cap - 1)
+        if ms[i] < 0:
+            return -1 - i
+        if ms[i] == steps:
+            same = True
+            for w in range(s.shape[0]):
+                if mk[i, w] != s[w]:
+                    same = False
+                    break
+            if same:
+                return i
+    return -1 - home  # full around home: overwrite it
+
+
+@_jit_inline
 def rollout(s0, seeds_row, start, steps, gamma, policy, buf, rep, val, tr_i, tr_f, tr_u,
-            ob_i, ob_f, ob_u, pre_pos, pre_neg, goal_pos, goal_neg):
-    """Discounted return of the default policy from row ``s0`` on the scenario's streams."""
+            ob_i, ob_f, ob_u, pre_pos, pre_neg, goal_pos, goal_neg, memo):
+    """Discounted return of the default policy from row ``s0`` on the scenario's streams.
+
+    ``memo`` = (keys, steps, values), a hash table of the rollouts that drew nothing from
+    the streams (a blind policy whose every action taken had one outcome): such a
+    rollout's value is a function of (row, steps) alone, so it is looked up, not
+    replayed, with exactly the value a replay gives. Empty keys: no memo."""
+    mk, ms, mv = memo
     W = s0.shape[0]
     A = tr_i[0].shape[0] - 1
+    out_start = tr_i[1]
     cur = buf[0]
     nxt = buf[1]
     for w in range(W):
@@ -361,9 +394,18 @@ def rollout(s0, seeds_row, start, steps, gamma, policy, buf, rep, val, tr_i, tr_
     disc = 1.0
     if steps <= 0 or is_terminal(cur, goal_pos, goal_neg):
         return value
+    slot = 0
+    use_memo = policy >= 0 and ms.shape[0] > 0
+    if use_memo:
+        slot = _memo_slot(s0, steps, mk, ms)
+        if slot >= 0:
+            return mv[slot]
+    det = policy >= 0
     for t in range(steps):
         seed = seeds_row[start + t]
         a = policy_action(cur, policy, seed, A, pre_pos, pre_neg, tr_i[0])
+        if out_start[a + 1] - out_start[a] > 1:
+            det = False
         r, _, term = step_state(cur, a, seed, nxt, buf[2], rep, val, tr_i, tr_f, tr_u, ob_i,
                                 ob_f, ob_u, pre_pos, pre_neg, goal_pos, goal_neg, False)
         value += disc * r
@@ -372,6 +414,12 @@ def rollout(s0, seeds_row, start, steps, gamma, policy, buf, rep, val, tr_i, tr_
             cur[w] = nxt[w]
         if term:
             break
+    if use_memo and det:
+        i = -1 - slot
+        for w in range(W):
+            mk[i, w] = s0[w]
+        ms[i] = steps
+        mv[i] = value
     return value
 
 
@@ -416,8 +464,8 @@ def stable_argsort(keys, n, idx, tmp):
 @_jit
 def expand(node, vi, vf, qi, qf, pool_id, pool_x, cnt, seeds, scr_x, scr_r, scr_o, scr_t,
            order_buf, sort_buf, allow_buf, buf, rep, val, tr_i, tr_f, tr_u, ob_i, ob_f, ob_u, pre_pos, pre_neg,
-           goal_pos, goal_neg, ub, bound_kind, hx_i, hx_f, hw_i, hw_f, hbuf, policy, K, D, R,
-           gamma, lam, discounts):
+           goal_pos, goal_neg, ub, bound_kind, hx_i, hx_f, hw_i, hw_f, hbuf, memo, policy, K,
+           D, R, gamma, lam, discounts):
     """Expand belief node ``node``; False when the arrays are too small (caller grows them).
 
     Only actions applicable in at least one of the node's scenarios get an action node
@@ -506,7 +554,7 @@ def expand(node, vi, vf, qi, qf, pool_id, pool_x, cnt, seeds, scr_x, scr_r, scr_
                     pool_x[npool, w] = scr_x[i, w]
                 lo += rollout(scr_x[i], seeds[pid], depth + 1, steps, gamma, policy, buf, rep,
                               val, tr_i, tr_f, tr_u, ob_i, ob_f, ob_u, pre_pos, pre_neg,
-                              goal_pos, goal_neg)
+                              goal_pos, goal_neg, memo)
                 npool += 1
                 cnt_c += 1
                 j += 1
@@ -774,8 +822,8 @@ def backup(node, vi, vf, qi, qf, cnt, lam):
 def run_trials(max_trials, vi, vf, qi, qf, pool_id, pool_x, cnt, seeds, scr_x, scr_r, scr_o,
                scr_t, order_buf, sort_buf, allow_buf, path, buf, rep, val, tr_i, tr_f, tr_u,
                ob_i, ob_f, ob_u, pre_pos, pre_neg, goal_pos, goal_neg, ub, bound_kind, hx_i,
-               hx_f, hw_i, hw_f, hbuf, policy, K, D, R, gamma, lam, xi, epsilon, discounts,
-               debug, exp_cap):
+               hx_f, hw_i, hw_f, hbuf, memo, policy, K, D, R, gamma, lam, xi, epsilon,
+               discounts, debug, exp_cap):
     """Up to ``max_trials`` trials from node 0. Returns 0 (budget used), 1 (root gap
     closed, root expanded), 2 (arrays full: grow and call again), 3 (bound violation with
     ``debug``), 4 (``exp_cap`` > 0 expansions made in this call: the trial under way stopped
@@ -799,8 +847,8 @@ def run_trials(max_trials, vi, vf, qi, qf, pool_id, pool_x, cnt, seeds, scr_x, s
                 if not expand(cur, vi, vf, qi, qf, pool_id, pool_x, cnt, seeds, scr_x, scr_r,
                               scr_o, scr_t, order_buf, sort_buf, allow_buf, buf, rep, val, tr_i,
                               tr_f, tr_u, ob_i, ob_f, ob_u, pre_pos, pre_neg, goal_pos,
-                              goal_neg, ub, bound_kind, hx_i, hx_f, hw_i, hw_f, hbuf, policy,
-                              K, D, R, gamma, lam, discounts):
+                              goal_neg, ub, bound_kind, hx_i, hx_f, hw_i, hw_f, hbuf, memo,
+                              policy, K, D, R, gamma, lam, discounts):
                     full = True
                     break
                 if exp_cap > 0 and cnt[C_EXPANSIONS] - e0 >= exp_cap:
@@ -847,7 +895,7 @@ def run_trials(max_trials, vi, vf, qi, qf, pool_id, pool_x, cnt, seeds, scr_x, s
 @_jit
 def init_root(vi, vf, pool_id, pool_x, cnt, seeds, root_ids, root_x, buf, rep, val, tr_i,
               tr_f, tr_u, ob_i, ob_f, ob_u, pre_pos, pre_neg, goal_pos, goal_neg, ub,
-              bound_kind, hx_i, hx_f, hw_i, hw_f, hbuf, policy, K, D, R, gamma, lam):
+              bound_kind, hx_i, hx_f, hw_i, hw_f, hbuf, memo, policy, K, D, R, gamma, lam):
     n = root_ids.shape[0]
     lo = 0.0
     for i in range(n):
@@ -856,7 +904,7 @@ def init_root(vi, vf, pool_id, pool_x, cnt, seeds, root_ids, root_x, buf, rep, v
             pool_x[i, w] = root_x[i, w]
         lo += rollout(root_x[i], seeds[root_ids[i]], 0, min(R, D), gamma, policy, buf, rep,
                       val, tr_i, tr_f, tr_u, ob_i, ob_f, ob_u, pre_pos, pre_neg, goal_pos,
-                      goal_neg)
+                      goal_neg, memo)
     if bound_kind == 1 and D > 0 and n > 0:
         up = node_upper(pool_x, 0, n, D, gamma, ub[0], hx_i, hx_f, hw_i, hw_f, hbuf)
     else:
