@@ -59,66 +59,126 @@ def timed_process(cmd: list[str], marker: str | None = None) -> dict:
             "cpu": usage.ru_utime + usage.ru_stime, "out": "".join(lines), "code": proc.returncode}
 
 
-def ours_rocksample(args, dom, prob) -> dict:
+def _spawn(cmd: list[str], log: Path):
+    """Start ``cmd`` with its output into ``log``; (process, start time, log)."""
+    fh = open(log, "w")  # noqa: SIM115 - closed in _reap
+    return subprocess.Popen(cmd, stdout=fh, stderr=subprocess.STDOUT, text=True), \
+        time.perf_counter(), fh
+
+
+def _reap(proc, t0, fh, deadline: float | None, marker: str | None = None) -> dict:
+    """Wait for ``proc`` until ``deadline`` (perf_counter; then it is stopped, and what it
+    finished is reported); wall time, peak RSS, CPU time, exit code, and when ``marker``
+    first showed in the output (within 0.5 s; None when the process had already ended)."""
+    first = None
+    while True:  # os.wait4, not poll(): poll would reap the child and lose its rusage
+        pid, status, usage = os.wait4(proc.pid, os.WNOHANG)
+        if pid:
+            stopped = False
+            break
+        if deadline is not None and time.perf_counter() >= deadline:
+            proc.terminate()
+            _, status, usage = os.wait4(proc.pid, 0)
+            stopped = True
+            break
+        if marker and first is None and marker in Path(fh.name).read_text(errors="replace"):
+            first = time.perf_counter() - t0
+        time.sleep(0.5)
+    proc.returncode = os.waitstatus_to_exitcode(status)
+    fh.close()
+    return {"wall": time.perf_counter() - t0, "rss_mb": usage.ru_maxrss / 1024,
+            "cpu": usage.ru_utime + usage.ru_stime, "code": os.waitstatus_to_exitcode(status),
+            "stopped": stopped, "out": Path(fh.name).read_text(errors="replace"), "first": first}
+
+
+def ours_cmd(args, dom, prob) -> list[str]:
     cmd = [sys.executable, "-c", "import sys; from popddl.cli import entry; sys.exit(entry())",
            "run", dom, prob, "--engine", "factored",
-           "--time-per-move", str(args.time_per_move), "--episodes", str(args.episodes),
-           "--seed", str(args.seed), "--depth", "90", "--max-steps", "90",
-           "--true-state", "belief", "--verbose", "--upper", args.ours_upper]
+           "--budget", f"{args.ours_clock}:{args.time_per_move}", "--episodes",
+           str(args.episodes), "--seed", str(args.seed), "--depth", "90", "--max-steps", "90",
+           "--true-state", "belief", "--verbose", "--upper", args.ours_upper, "--no-progress"]
     if args.ours_upper == "trivial":
         cmd += ["--r-max", "10"]
-    r = timed_process(cmd, marker="episode 0 step 1:")
-    m = re.search(r"mean discounted return \(gamma [\d.]+\): ([-\d.]+) \+- ([-\d.]+)", r["out"])
-    steps = re.search(r"mean steps: ([\d.]+)", r["out"])
+    return cmd
+
+
+def ours_parse(r: dict, gamma: float = 0.95) -> dict:
+    """Per-episode discounted returns from the step lines (so a stopped run still counts
+    its finished episodes), the first action's latency is not known here (see ``first``)."""
+    eps: dict[int, list[float]] = {}
+    for m in re.finditer(r"episode (\d+) step (\d+): .* reward ([-\d.]+), plan", r["out"]):
+        eps.setdefault(int(m.group(1)), []).append(float(m.group(3)))
+    done = sorted(eps)
+    if r.get("stopped") and done:
+        done = done[:-1]  # the episode under way when it was stopped
+    rets = [sum(rw * gamma ** i for i, rw in enumerate(eps[e])) for e in done]
     t = re.search(r"planning time per step: median ([\d.]+) ms, max ([\d.]+) ms", r["out"])
-    r.update(ret=float(m.group(1)) if m else None, se=float(m.group(2)) if m else None,
-             steps=float(steps.group(1)) if steps else None,
-             plan_ms=(float(t.group(1)), float(t.group(2))) if t else None)
-    if not m:
-        r["tail"] = r["out"][-2000:]
+    r.update(returns=rets, plan_ms=(float(t.group(1)), float(t.group(2))) if t else None)
     return r
 
 
-def cpp_rocksample(args, bound: str) -> dict:
+def cpp_cmd(args, bound: str) -> list[str] | None:
     exe = Path(args.cpp_dir) / "examples" / "cpp_models" / "rock_sample" / "despot_rock_sample"
     if not exe.exists():
-        return {"missing": str(exe)}
-    cmd = [str(exe), "--size", str(args.size), "--number", str(args.number), "-t",
-           str(args.time_per_move), "--runs", str(args.episodes), "-r", str(args.seed), "-u",
-           bound, "--silence"]
-    r = timed_process(cmd, marker="Round 0 Step 1")
-    m = re.search(r"Average total discounted reward \(stderr\) = ([-\d.]+) \(([-\d.naif]+)\)",
-                  r["out"])
-    r.update(ret=float(m.group(1)) if m else None, se=m.group(2) if m else None)
-    if not m:
-        r["tail"] = r["out"][-1500:]
+        return None
+    return [str(exe), "--size", str(args.size), "--number", str(args.number), "-t",
+            str(args.time_per_move), "--runs", str(args.episodes), "-r", str(args.seed), "-u",
+            bound]
+
+
+def cpp_parse(r: dict) -> dict:
+    rets = [float(x) for x in re.findall(r"Total discounted reward = ([-\d.e+]+)", r["out"])]
+    r.update(returns=rets)
     return r
+
+
+def _mean_se(xs: list[float]) -> str:
+    import numpy as np
+
+    if not xs:
+        return "(no episode finished)"
+    se = np.std(xs, ddof=1) / np.sqrt(len(xs)) if len(xs) > 1 else float("nan")
+    return f"{np.mean(xs):.2f} +- {se:.2f} ({len(xs)} episodes)"
 
 
 def section_rocksample(args, tmp: Path) -> None:
     dom, prob = generate(args.size, args.number, tmp / f"rs{args.size}_{args.number}")
-    print(f"## RockSample({args.size},{args.number}), {args.time_per_move} s/move, "
-          f"{args.episodes} episodes, seed {args.seed}; load {os.getloadavg()[0]:.1f}")
-    rows = [("popddl factored, upper " + args.ours_upper, ours_rocksample(args, dom, prob))]
+    print(f"## RockSample({args.size},{args.number}), {args.time_per_move} s/move (ours "
+          f"--budget {args.ours_clock}:{args.time_per_move}; the C++ counts the CPU time of "
+          f"its search), {args.episodes} episodes asked, seed {args.seed}; all processes "
+          f"run at once; load {os.getloadavg()[0]:.1f}", flush=True)
+    logs = Path(args.log_dir) if args.log_dir else tmp
+    logs.mkdir(parents=True, exist_ok=True)
+    jobs = [("popddl factored, upper " + args.ours_upper, ours_cmd(args, dom, prob), ours_parse,
+             "episode 0 step 1:")]
     for b in args.cpp_bounds.split(","):
-        rows.append((f"C++ DESPOT -u {b}", cpp_rocksample(args, b)))
-    print("| planner | mean discounted return | first action (s) | wall (s) | CPU (s) | "
-          "peak RSS (MB) |")
-    print("| --- | --- | --- | --- | --- | --- |")
-    for name, r in rows:
-        if "missing" in r:
-            print(f"| {name} | not run: {r['missing']} missing | | | | |")
+        jobs.append((f"C++ DESPOT -u {b}", cpp_cmd(args, b), cpp_parse, "Round 0 Step 0"))
+    running = []
+    for i, (name, cmd, parse, marker) in enumerate(jobs):
+        if cmd is None:
+            running.append((name, None, parse, marker))
             continue
-        ret = f"{r['ret']:.2f} +- {r['se']}" if r.get("ret") is not None else "(no summary)"
-        first = f"{r['first']:.1f}" if r.get("first") is not None else "-"
-        print(f"| {name} | {ret} | {first} | {r['wall']:.1f} | {r['cpu']:.1f} | "
-              f"{r['rss_mb']:.0f} |")
+        running.append((name, _spawn(cmd, logs / f"rocksample_{i}.log"), parse, marker))
+    deadline = None if args.minutes is None else time.perf_counter() + 60 * args.minutes
+    print("| planner | mean discounted return +- s.e. | first action (s) | wall (s) | CPU (s) "
+          "| peak RSS (MB) |")
+    print("| --- | --- | --- | --- | --- | --- |")
+    for name, job, parse, marker in running:
+        if job is None:
+            print(f"| {name} | not run: the C++ binary is missing under {args.cpp_dir} | | | "
+                  "| |")
+            continue
+        r = parse(_reap(*job, deadline, marker))
+        note = " (stopped at the time limit)" if r["stopped"] else ""
+        first = f"{r['first']:.1f}" if r["first"] is not None else "-"
+        print(f"| {name} | {_mean_se(r['returns'])}{note} | {first} | {r['wall']:.1f} | "
+              f"{r['cpu']:.1f} | {r['rss_mb']:.0f} |")
         if r.get("plan_ms"):
             print(f"  (planning time per step: median {r['plan_ms'][0]} ms, max "
-                  f"{r['plan_ms'][1]} ms; mean steps {r['steps']})")
-        if r.get("tail"):
-            print("  output tail:", r["tail"].replace("\n", " | ")[-600:])
-    print(f"(load average after: {os.getloadavg()[0]:.1f})\n")
+                  f"{r['plan_ms'][1]} ms)")
+        if not r["returns"]:
+            print("  output tail:", r["out"][-600:].replace("\n", " | "))
+    print(f"(load average after: {os.getloadavg()[0]:.1f})\n", flush=True)
 
 
 def _models(tmp: Path):
@@ -162,6 +222,23 @@ def section_small(args, tmp: Path) -> None:
     print()
 
 
+def cpp_search_rate(args, size: int, number: int, bound: str) -> tuple[int, float] | None:
+    """One C++ DESPOT search from b0 of ``--search-seconds`` (its verbose statistics):
+    (expanded nodes, CPU seconds of the search), or None without the binary."""
+    exe = Path(args.cpp_dir) / "examples" / "cpp_models" / "rock_sample" / "despot_rock_sample"
+    if not exe.exists():
+        return None
+    cmd = [str(exe), "--size", str(size), "--number", str(number), "-t",
+           str(args.search_seconds), "--runs", "1", "-s", "1", "-r", str(args.seed), "-v", "3"]
+    if bound:
+        cmd += ["-u", bound]
+    out = subprocess.run(cmd, capture_output=True, text=True, timeout=600).stdout
+    e = re.search(r"# nodes: expanded / total / policy = (\d+)", out)
+    c = re.search(r"Time \(CPU s\): path / expansion / backup / total = [\d.e-]+ / [\d.e-]+ / "
+                  r"[\d.e-]+ / ([\d.e-]+)", out)
+    return (int(e.group(1)), float(c.group(1))) if e and c else None
+
+
 def section_throughput(args, tmp: Path) -> None:
     import numpy as np
 
@@ -173,26 +250,36 @@ def section_throughput(args, tmp: Path) -> None:
     from popddl.solvers.tabular import TabularDespot, TabularModel
 
     print(f"## Throughput, one {args.search_seconds} s search from b0 (K 500, D 90, rollout "
-          f"20), per CPU-second; load {os.getloadavg()[0]:.1f}")
-    print("| problem | factored exp/CPU-s | tabular exp/CPU-s | factored plan() fixed cost "
-          "(wall time outside the kernels, K 500, median of 20) |")
-    print("| --- | --- | --- | --- |")
+          f"depth 20, blind rollouts), DESPOT expansions per CPU-second of the search; the C++ "
+          f"DESPOT beside it (its own statistics: expanded nodes over the CPU time of the "
+          f"search); load {os.getloadavg()[0]:.1f}", flush=True)
+    print("| problem | factored, relaxed bound | factored, trivial bound | tabular, MDP bound | "
+          "C++ default bounds (MDP, east) | C++ -u APPROX | factored plan() fixed cost "
+          "(outside the kernels, median of 20) |")
+    print("| --- | --- | --- | --- | --- | --- | --- |")
     for name, (m, act) in _models(tmp).items():
         pol = BlindPolicy(m.action_index(act))
         cfg = DespotConfig(K=500, D=90, rollout_depth=20, time_per_move=args.search_seconds,
-                           trials=None)
+                           trials=None, clock="cpu")
         b0 = ExactBelief.initial(m)
-        fd = FactoredDespot(m, cfg, pol)
-        fd.warmup()
         tab = TabularModel.build(m)
         td = TabularDespot(m, cfg, tab, MDPUpperBound(m, 0.95, 90).values(tab.index.states, 90),
                            pol)
-        td.warmup()
-        rates = []
-        for p in (fd, td):
+        planners = [FactoredDespot(m, cfg, pol, upper="relaxed"),
+                    FactoredDespot(m, cfg, pol, upper="trivial",
+                                   r_max=10.0 if name == "rs78" else None), td]
+        cells = []
+        for p in planners:
+            p.warmup()
             c0 = time.process_time()
-            p.plan(b0, np.random.default_rng(1))
-            rates.append(p.stats.expansions / max(time.process_time() - c0, 1e-9))
+            p.plan(b0, np.random.default_rng(args.seed))
+            cpu = time.process_time() - c0
+            cells.append(f"{p.stats.expansions / max(cpu, 1e-9):,.0f} ({p.stats.expansions:,} "
+                         f"in {cpu:.2f} s)")
+        for bound in ("", "APPROX"):
+            got = cpp_search_rate(args, 7, 8, bound) if name == "rs78" else None
+            cells.append(f"{got[0] / max(got[1], 1e-9):,.0f} ({got[0]:,} in {got[1]:.2f} s)"
+                         if got else "-")
         one = DespotConfig(K=500, D=90, rollout_depth=0, time_per_move=None, trials=1)
         f1 = FactoredDespot(m, one, pol)
         f1.warmup()
@@ -201,8 +288,8 @@ def section_throughput(args, tmp: Path) -> None:
             t0 = time.perf_counter()
             f1.plan(b0, np.random.default_rng(i))
             costs.append(time.perf_counter() - t0 - f1.kernel_seconds)
-        print(f"| {name} | {rates[0]:,.0f} | {rates[1]:,.0f} | "
-              f"{np.median(costs) * 1e3:.2f} ms |")
+        print(f"| {name} | " + " | ".join(cells) + f" | {np.median(costs) * 1e3:.2f} ms |",
+              flush=True)
     print()
 
 
@@ -276,6 +363,12 @@ def main() -> None:
     ap.add_argument("--ours-upper", choices=["relaxed", "trivial"], default="relaxed")
     ap.add_argument("--cpp-dir", default="/work/ext/despot-src/build")
     ap.add_argument("--cpp-bounds", default="APPROX,MDP")
+    ap.add_argument("--ours-clock", choices=["time", "cpu"], default="cpu",
+                    help="ours: --budget time:S (wall) or cpu:S (as the C++ counts)")
+    ap.add_argument("--minutes", type=float, default=None,
+                    help="rocksample: stop every process after this long and report the "
+                         "episodes each finished")
+    ap.add_argument("--log-dir", default=None, help="rocksample: keep the processes' output")
     ap.add_argument("--growth", default="7,8;11,11;15,15")
     args = ap.parse_args()
     resource.setrlimit(resource.RLIMIT_CORE, (0, 0))

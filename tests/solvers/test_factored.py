@@ -156,6 +156,14 @@ def test_bounds_hold_on_the_tiger(tiger):
     assert d.stats.root_lower <= d.stats.root_upper + 1e-9
 
 
+def test_fast_seeds_are_draw_seeds():
+    from popddl.solvers.factored import fast_seeds
+
+    a, b = np.random.default_rng(5), np.random.default_rng(5)
+    assert np.array_equal(fast_seeds(a, (7, 3)), draw_seeds(b, (7, 3)))
+    assert a.random() == b.random()  # the Generators advanced alike
+
+
 def test_prefix_bound_allows_stopping_early():
     m = np.array([-1.0, -1.0, 5.0, 5.0])
     ub = prefix_bound(m, 1.0, 3)

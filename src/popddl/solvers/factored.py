@@ -392,10 +392,20 @@ class FactoredArrays:
         groups = self.at_most_one_groups()
         if not groups or len(states) == 0:
             return True
-        nat = len(self.model.atom_names)
-        b = np.unpackbits(np.ascontiguousarray(states, dtype=np.uint64).view(np.uint8),
-                          axis=1, bitorder="little")[:, :nat].astype(bool)
-        return all(int((b & g).sum(axis=1).max()) <= 1 for g in groups)
+        masks = getattr(self, "_amo_masks", None)
+        if masks is None:
+            W = self.W
+            masks = np.zeros((len(groups), W), dtype=np.uint64)
+            for i, g in enumerate(groups):
+                for x in np.flatnonzero(g):
+                    masks[i, x >> 6] |= np.uint64(1) << np.uint64(x & 63)
+            self._amo_masks = masks
+        s = np.ascontiguousarray(states, dtype=np.uint64).reshape(len(states), -1)
+        for g in masks:
+            v = s & g
+            if ((v != 0).sum(axis=1) > 1).any() or ((v & (v - np.uint64(1))) != 0).any():
+                return False
+        return True
 
     def relaxed_work(self):
         """Scratch buffers of ``relaxed_node`` (hw_i, hw_f, hbuf)."""
@@ -703,7 +713,8 @@ class FactoredDespot:
         self._memo = (np.zeros((max(cap, 1), self.arrays.W), dtype=np.uint64),
                       np.full(cap, -1, dtype=np.int64), np.zeros(cap))
         self._trivial = trivial_bound(self.r_max, config.gamma, config.D)
-        self._caps = None
+        self._tree = None
+        self._scratch = None
         self.kernel_seconds = 0.0
         self.stats = SearchStats()
 
@@ -738,33 +749,37 @@ class FactoredDespot:
         self.kernel_seconds = 0.0  # time inside the kernels; the rest is the fixed cost
         W, A = arr.W, arr.A
         states = np.ascontiguousarray(belief.sample(cfg.K, rng), dtype=np.uint64)
-        seeds = draw_seeds(rng, (cfg.K, cfg.D + 1))
+        seeds = fast_seeds(rng, (cfg.K, cfg.D + 1))
         live = ~self.model.is_terminal(states)
         root_ids = np.flatnonzero(live).astype(np.int64)
         root_x = np.ascontiguousarray(states[live])
         ub = self._bound(root_x)
-        cap_v, cap_pool = self._caps or (max(1 << 12, 16 * A), max(1 << 14, 16 * cfg.K))
-        vi = np.zeros((cap_v, 5), dtype=np.int64)
-        vf = np.zeros((cap_v, 3))
-        qi = np.zeros((cap_v, 3), dtype=np.int64)
-        qf = np.zeros((cap_v, 3))
-        pool_id = np.zeros(cap_pool, dtype=np.int64)
-        pool_x = np.zeros((cap_pool, W), dtype=np.uint64)
-        cnt = np.zeros(6, dtype=np.int64)
         K = cfg.K
-        scr_x = np.zeros((max(K, 1), W), dtype=np.uint64)
-        scr_r = np.zeros(max(K, 1))
-        scr_o = np.zeros(max(K, 1), dtype=np.int64)
-        scr_t = np.zeros(max(K, 1), dtype=np.int64)
-        order = np.zeros(max(K, 1), dtype=np.int64)
-        sort_buf = np.zeros(max(K, 1), dtype=np.int64)
-        allow_buf = np.zeros(A, dtype=np.int64)
-        path = np.zeros(cfg.D + 2, dtype=np.int64)
-        buf = np.zeros((3, W), dtype=np.uint64)
-        rep = np.zeros(arr.obs_words, dtype=np.uint64)
-        val = np.zeros(arr.obs_words, dtype=np.uint64)
+        # the tree and the scratch buffers of the last search are reused: the kernels write
+        # every node, pool row and scratch cell before they read it, so only the counters
+        # start from zero (allocating them anew was most of a plan()'s fixed cost)
+        if self._tree is None:
+            cap_v, cap_pool = max(1 << 12, 16 * A), max(1 << 14, 16 * K)
+            self._tree = (np.zeros((cap_v, 5), dtype=np.int64), np.zeros((cap_v, 3)),
+                          np.zeros((cap_v, 3), dtype=np.int64), np.zeros((cap_v, 3)),
+                          np.zeros(cap_pool, dtype=np.int64),
+                          np.zeros((cap_pool, W), dtype=np.uint64))
+        vi, vf, qi, qf, pool_id, pool_x = self._tree
+        cnt = np.zeros(6, dtype=np.int64)
+        key = (K, cfg.D, cfg.gamma)
+        if self._scratch is None or self._scratch[0] != key:
+            k1 = max(K, 1)
+            self._scratch = (key, (
+                np.zeros((k1, W), dtype=np.uint64), np.zeros(k1), np.zeros(k1, dtype=np.int64),
+                np.zeros(k1, dtype=np.int64), np.zeros(k1, dtype=np.int64),
+                np.zeros(k1, dtype=np.int64), np.zeros(A, dtype=np.int64),
+                np.zeros(cfg.D + 2, dtype=np.int64), np.zeros((3, W), dtype=np.uint64),
+                np.zeros(arr.obs_words, dtype=np.uint64),
+                np.zeros(arr.obs_words, dtype=np.uint64),
+                cfg.gamma ** np.arange(cfg.D + 2, dtype=np.float64)))
+        (scr_x, scr_r, scr_o, scr_t, order, sort_buf, allow_buf, path, buf, rep, val,
+         discounts) = self._scratch[1]
         margs = arr.kernel_args()
-        discounts = cfg.gamma ** np.arange(cfg.D + 2, dtype=np.float64)
         bargs = self._bound_args(root_x)
         self._call("init_root", vi, vf, pool_id, pool_x, cnt, seeds, root_ids, root_x, buf, rep,
                    val, *margs, ub, *bargs, self.policy_code, K, cfg.D, cfg.rollout_depth,
@@ -811,7 +826,7 @@ class FactoredDespot:
                 erate = max(int(cnt[FK.C_EXPANSIONS]) - e0, 1) / dt
                 exp_cap = int(min(max(1, 0.5 * (deadline - now) * erate), 2 * exp_cap,
                                   1 << 20))
-        self._caps = (len(vi), len(pool_id))  # the next search starts at this size
+        self._tree = (vi, vf, qi, qf, pool_id, pool_x)  # the next search starts at this size
         self.vi, self.vf, self.qi, self.qf, self.cnt = vi, vf, qi, qf, cnt
         self.pool_x, self.pool_id = pool_x, pool_id
         self.ub = ub
@@ -837,12 +852,20 @@ class FactoredDespot:
 
         if belief is None:
             belief = ParticleBelief.initial(self.model, 64, np.random.default_rng(0))
-        saved, saved_stats, saved_caps = self.config, self.stats, self._caps
+        saved, saved_stats = self.config, self.stats
         self.config = replace(saved, trials=1, time_per_move=None)
         try:
             self.plan(belief, np.random.default_rng(0))
         finally:
-            self.config, self.stats, self._caps = saved, saved_stats, saved_caps
+            self.config, self.stats = saved, saved_stats
+
+
+def fast_seeds(rng: np.random.Generator, shape) -> np.ndarray:
+    """``draw_seeds(rng, shape)``, the same values and the same advance of ``rng`` (a full
+    64-bit range makes ``Generator.integers`` return the raw outputs), without its bounded
+    sampling path: a third of a plan()'s fixed cost at K 500, D 90."""
+    n = int(np.prod(shape))
+    return rng.bit_generator.random_raw(n).astype(np.uint64, copy=False).reshape(shape)
 
 
 def _grow(arr: np.ndarray) -> np.ndarray:
