@@ -232,7 +232,8 @@ def cpp_search_rate(args, size: int, number: int, bound: str) -> tuple[int, floa
            str(args.search_seconds), "--runs", "1", "-s", "1", "-r", str(args.seed), "-v", "3"]
     if bound:
         cmd += ["-u", bound]
-    out = subprocess.run(cmd, capture_output=True, text=True, timeout=600).stdout
+    done = subprocess.run(cmd, capture_output=True, text=True, timeout=600)
+    out = done.stdout + done.stderr  # its statistics go to stderr
     e = re.search(r"# nodes: expanded / total / policy = (\d+)", out)
     c = re.search(r"Time \(CPU s\): path / expansion / backup / total = [\d.e-]+ / [\d.e-]+ / "
                   r"[\d.e-]+ / ([\d.e-]+)", out)

@@ -156,6 +156,27 @@ def test_bounds_hold_on_the_tiger(tiger):
     assert d.stats.root_lower <= d.stats.root_upper + 1e-9
 
 
+@pytest.mark.parametrize("which", ["tiger", "rocksample"])
+def test_relaxed_bound_is_above_the_mdp_value_of_every_state(request, which):
+    """The per-node relaxed bound of each reachable state (as a one-scenario node) is at
+    least that state's fully observable optimum over the same steps, which bounds every
+    policy; and it is far below the trivial bound on RockSample (the one-shot rocks)."""
+    from popddl.solvers.bounds import MDPUpperBound
+    from popddl.solvers.factored import trivial_bound
+
+    model = request.getfixturevalue(which)
+    arr = FactoredArrays(model)
+    states = TabularModel.build(model).index.states
+    states = states[~model.is_terminal(states)]
+    for steps in (1, 4, 12):
+        mdp = MDPUpperBound(model, 0.95, steps).values(states, steps)
+        ours = np.array([arr.node_bound(s[None], steps, 0.95) for s in states])
+        assert (ours >= mdp - 1e-9).all()
+    if which == "rocksample":
+        assert arr.at_most_one_groups()  # the robot's cell
+        assert ours.max() < 0.5 * trivial_bound(arr.r_max(), 0.95, 12)[0]
+
+
 def test_fast_seeds_are_draw_seeds():
     from popddl.solvers.factored import fast_seeds
 

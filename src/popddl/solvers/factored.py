@@ -428,8 +428,10 @@ class FactoredArrays:
         hw_i, hw_f, hbuf = self.relaxed_work()
         s = np.ascontiguousarray(states, dtype=np.uint64).reshape(-1, self.W)
         with np.errstate(over="ignore"):
+            none = (np.zeros((1, 2 * self.W), dtype=np.uint64), np.zeros(0, dtype=np.int64),
+                    np.zeros(0), np.zeros((1, 1)))  # no cache
             return float(mod.node_upper(s, 0, len(s), int(L), float(gamma), float(cap), hx_i,
-                                        hx_f, hw_i, hw_f, hbuf))
+                                        hx_f, hw_i, hw_f, hbuf, none))
 
     def _outcome_rewards(self, P: np.ndarray | None, N: np.ndarray | None) -> np.ndarray:
         """Per outcome: its reward plus every positive conditional part whose guard can hold
@@ -676,6 +678,7 @@ def trivial_bound(r_max: float, gamma: float, D: int) -> np.ndarray:
 
 
 MEMO_SLOTS = 1 << 16  # the rollout memo's size (open addressing, 8 probes, then overwrite)
+UCACHE_SLOTS = 1 << 12  # the relaxed bound's cache of node relaxations, likewise
 
 
 class FactoredDespot:
@@ -712,6 +715,12 @@ class FactoredDespot:
         cap = MEMO_SLOTS if memo else 0
         self._memo = (np.zeros((max(cap, 1), self.arrays.W), dtype=np.uint64),
                       np.full(cap, -1, dtype=np.int64), np.zeros(cap))
+        G = len(self.arrays.relaxed_tables()[0][11])
+        ucap = UCACHE_SLOTS if upper == "relaxed" else 0
+        self._ucache = (np.zeros((max(ucap, 1), 2 * self.arrays.W), dtype=np.uint64),
+                        np.full(ucap, -1, dtype=np.int64), np.zeros(ucap),
+                        np.zeros((max(ucap, 1), max(G, 1))))
+        self._ucache_tables = None
         self._trivial = trivial_bound(self.r_max, config.gamma, config.D)
         self._tree = None
         self._scratch = None
@@ -733,7 +742,11 @@ class FactoredDespot:
             self._work = arr.relaxed_work()
         if self.upper == "relaxed" and arr.at_most_one_holds(root_x):
             hx_f = tight
-        return (1 if self.upper == "relaxed" else 0, hx_i, hx_f, *self._work, self._memo)
+        if hx_f is not self._ucache_tables:  # the cached relaxations are of other tables
+            self._ucache[1][:] = -1
+            self._ucache_tables = hx_f
+        return (1 if self.upper == "relaxed" else 0, hx_i, hx_f, *self._work, self._ucache,
+                self._memo)
 
     def _call(self, name, *args):
         t0 = time.perf_counter()

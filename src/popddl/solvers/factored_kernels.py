@@ -464,7 +464,7 @@ def stable_argsort(keys, n, idx, tmp):
 @_jit
 def expand(node, vi, vf, qi, qf, pool_id, pool_x, cnt, seeds, scr_x, scr_r, scr_o, scr_t,
            order_buf, sort_buf, allow_buf, buf, rep, val, tr_i, tr_f, tr_u, ob_i, ob_f, ob_u, pre_pos, pre_neg,
-           goal_pos, goal_neg, ub, bound_kind, hx_i, hx_f, hw_i, hw_f, hbuf, memo, policy, K,
+           goal_pos, goal_neg, ub, bound_kind, hx_i, hx_f, hw_i, hw_f, hbuf, ucache, memo, policy, K,
            D, R, gamma, lam, discounts):
     """Expand belief node ``node``; False when the arrays are too small (caller grows them).
 
@@ -562,7 +562,7 @@ def expand(node, vi, vf, qi, qf, pool_id, pool_x, cnt, seeds, scr_x, scr_r, scr_
             lo *= child_scale
             if bound_kind == 1 and depth + 1 < D:
                 up = node_upper(pool_x, vi[c, V_START], cnt_c, D - depth - 1, gamma,
-                                ub[depth + 1], hx_i, hx_f, hw_i, hw_f, hbuf) * child_scale
+                                ub[depth + 1], hx_i, hx_f, hw_i, hw_f, hbuf, ucache) * child_scale
             else:
                 up = ub[depth + 1] * cnt_c * child_scale
             vf[c, V_DEFAULT] = lo
@@ -759,9 +759,11 @@ def relaxed_node(P, N, L, gamma, hx_i, hx_f, hw_i, hw_f):
 
 
 @_jit
-def node_upper(pool_x, start, n, L, gamma, cap, hx_i, hx_f, hw_i, hw_f, hbuf):
+def node_upper(pool_x, start, n, L, gamma, cap, hx_i, hx_f, hw_i, hw_f, hbuf, ucache):
     """Σ over the node's ``n`` scenarios (``pool_x[start:start + n]``) of the relaxed
-    bound, each at most ``cap`` (the trivial bound of the depth)."""
+    bound, each at most ``cap`` (the trivial bound of the depth). ``ucache`` = (keys,
+    steps, shared, groups): the relaxation's results by (P, N, L), which is all they
+    depend on (the caller empties it when the tables change)."""
     W = pool_x.shape[1]
     P = hbuf[0]
     N = hbuf[1]
@@ -774,9 +776,52 @@ def node_upper(pool_x, start, n, L, gamma, cap, hx_i, hx_f, hw_i, hw_f, hbuf):
             x = pool_x[start + i, w]
             P[w] |= x
             N[w] |= ~x & amask[w]
-    shared = relaxed_node(P, N, L, gamma, hx_i, hx_f, hw_i, hw_f)
+    uk, uL, us, ug = ucache
     grp_atom = hx_i[11]
+    G = grp_atom.shape[0]
     grp_val = hw_f[1]
+    h = np.uint64(L) * np.uint64(0x9E3779B97F4A7C15)
+    for w in range(W):
+        for x in (P[w], N[w]):
+            z = h ^ (x + np.uint64(0x9E3779B97F4A7C15))
+            z = (z ^ (z >> np.uint64(30))) * np.uint64(0xBF58476D1CE4E5B9)
+            z = (z ^ (z >> np.uint64(27))) * np.uint64(0x94D049BB133111EB)
+            h = z ^ (z >> np.uint64(31))
+    ucap = uL.shape[0]
+    slot = -1
+    hit = False
+    if ucap > 0:
+        home = np.int64(h & np.uint64(ucap - 1))
+        slot = home
+        for probe in range(8):
+            i = (home + probe) & (ucap - 1)
+            if uL[i] < 0:
+                slot = i
+                break
+            if uL[i] == L:
+                same = True
+                for w in range(W):
+                    if uk[i, w] != P[w] or uk[i, W + w] != N[w]:
+                        same = False
+                        break
+                if same:
+                    slot = i
+                    hit = True
+                    break
+    if hit:
+        shared = us[slot]
+        for g in range(G):
+            grp_val[g] = ug[slot, g]
+    else:
+        shared = relaxed_node(P, N, L, gamma, hx_i, hx_f, hw_i, hw_f)
+        if slot >= 0:
+            for w in range(W):
+                uk[slot, w] = P[w]
+                uk[slot, W + w] = N[w]
+            uL[slot] = L
+            us[slot] = shared
+            for g in range(G):
+                ug[slot, g] = grp_val[g]
     total = 0.0
     for i in range(n):
         u = shared
@@ -822,7 +867,7 @@ def backup(node, vi, vf, qi, qf, cnt, lam):
 def run_trials(max_trials, vi, vf, qi, qf, pool_id, pool_x, cnt, seeds, scr_x, scr_r, scr_o,
                scr_t, order_buf, sort_buf, allow_buf, path, buf, rep, val, tr_i, tr_f, tr_u,
                ob_i, ob_f, ob_u, pre_pos, pre_neg, goal_pos, goal_neg, ub, bound_kind, hx_i,
-               hx_f, hw_i, hw_f, hbuf, memo, policy, K, D, R, gamma, lam, xi, epsilon,
+               hx_f, hw_i, hw_f, hbuf, ucache, memo, policy, K, D, R, gamma, lam, xi, epsilon,
                discounts, debug, exp_cap):
     """Up to ``max_trials`` trials from node 0. Returns 0 (budget used), 1 (root gap
     closed, root expanded), 2 (arrays full: grow and call again), 3 (bound violation with
@@ -847,7 +892,7 @@ def run_trials(max_trials, vi, vf, qi, qf, pool_id, pool_x, cnt, seeds, scr_x, s
                 if not expand(cur, vi, vf, qi, qf, pool_id, pool_x, cnt, seeds, scr_x, scr_r,
                               scr_o, scr_t, order_buf, sort_buf, allow_buf, buf, rep, val, tr_i,
                               tr_f, tr_u, ob_i, ob_f, ob_u, pre_pos, pre_neg, goal_pos,
-                              goal_neg, ub, bound_kind, hx_i, hx_f, hw_i, hw_f, hbuf, memo,
+                              goal_neg, ub, bound_kind, hx_i, hx_f, hw_i, hw_f, hbuf, ucache, memo,
                               policy, K, D, R, gamma, lam, discounts):
                     full = True
                     break
@@ -895,7 +940,7 @@ def run_trials(max_trials, vi, vf, qi, qf, pool_id, pool_x, cnt, seeds, scr_x, s
 @_jit
 def init_root(vi, vf, pool_id, pool_x, cnt, seeds, root_ids, root_x, buf, rep, val, tr_i,
               tr_f, tr_u, ob_i, ob_f, ob_u, pre_pos, pre_neg, goal_pos, goal_neg, ub,
-              bound_kind, hx_i, hx_f, hw_i, hw_f, hbuf, memo, policy, K, D, R, gamma, lam):
+              bound_kind, hx_i, hx_f, hw_i, hw_f, hbuf, ucache, memo, policy, K, D, R, gamma, lam):
     n = root_ids.shape[0]
     lo = 0.0
     for i in range(n):
@@ -906,7 +951,8 @@ def init_root(vi, vf, pool_id, pool_x, cnt, seeds, root_ids, root_x, buf, rep, v
                       val, tr_i, tr_f, tr_u, ob_i, ob_f, ob_u, pre_pos, pre_neg, goal_pos,
                       goal_neg, memo)
     if bound_kind == 1 and D > 0 and n > 0:
-        up = node_upper(pool_x, 0, n, D, gamma, ub[0], hx_i, hx_f, hw_i, hw_f, hbuf)
+        up = node_upper(pool_x, 0, n, D, gamma, ub[0], hx_i, hx_f, hw_i, hw_f, hbuf,
+                        ucache)
     else:
         up = ub[0] * n
     vi[0, V_DEPTH] = 0
