@@ -177,6 +177,48 @@ def test_relaxed_bound_is_above_the_mdp_value_of_every_state(request, which):
         assert ours.max() < 0.5 * trivial_bound(arr.r_max(), 0.95, 12)[0]
 
 
+def test_a_reused_planner_gives_the_same_tree(rocksample):
+    """plan() reuses its tree and scratch buffers: a search after another one is the same
+    as a fresh planner's (nothing left from the earlier tree is read)."""
+    policy = BlindPolicy(rocksample.action_index("east"))
+    d, first = _search(rocksample, policy, FK.COMPILED, trials=15)
+    d.plan(ExactBelief.initial(rocksample), np.random.default_rng(99))
+    d.plan(ExactBelief.initial(rocksample), np.random.default_rng(7))
+    n = d.stats.vnodes
+    again = (d.best_action(), d.stats.trials, d.stats.expansions, n, d.stats.qnodes,
+             d.vf[:n].round(12).tolist(), d.qf[:d.stats.qnodes].round(12).tolist())
+    assert again == first
+
+
+@pytest.mark.parametrize("compiled", COMPILED)
+def test_expansion_cap_stops_a_trial_where_it_is(rocksample, compiled):
+    """Under a time budget each kernel call makes at most exp_cap expansions (status 4: the
+    trial under way stops, is backed up and counted), so a move overruns its deadline by a
+    few expansions at most; trial budgets pass no cap (0)."""
+    policy = BlindPolicy(rocksample.action_index("east"))
+    mod = FK if compiled else FK.twin()
+    calls = []
+
+    def spy(*args):
+        status = mod.run_trials(*args)
+        calls.append((args[-1], status))
+        return status
+
+    for budget in ({"time_per_move": 0.05, "trials": None}, {"time_per_move": None,
+                                                               "trials": 5}):
+        calls.clear()
+        cfg = DespotConfig(K=12, D=30, rollout_depth=3, clock="cpu", epsilon=-1.0, **budget)
+        d = FactoredDespot(rocksample, cfg, policy, compiled=compiled)
+        d._mod = type("Spy", (), {"run_trials": staticmethod(spy),
+                                  "init_root": staticmethod(mod.init_root)})
+        d.plan(ExactBelief.initial(rocksample), np.random.default_rng(3))
+        if budget["trials"] is None:
+            assert calls[0] == (1, 4)  # one expansion, then back to the clock
+            assert all(cap >= 1 for cap, _ in calls)
+        else:
+            assert all(cap == 0 for cap, _ in calls) and d.stats.trials == 5
+
+
 def test_fast_seeds_are_draw_seeds():
     from popddl.solvers.factored import fast_seeds
 
