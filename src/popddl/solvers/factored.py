@@ -12,15 +12,14 @@ Bounds (per scenario, discounted from the scenario's depth; see ``docs/planning.
 - lower: the default policy's return on the scenario's streams (a blind action or uniform
   over the applicable actions: both use only what the agent knows, so the value is that of
   an executable policy);
-- upper ``"relaxed"``: a delete relaxation of the model (every outcome possible, deletes and
-  adds both only *grow* the sets of atoms that can be true and can be false) from the union
-  of the node's root scenarios; m_t, the largest reward any transition can earn at step t in
-  the relaxation (goal reward included once the goal is relaxed-reachable), bounds the
-  reward of step t of every scenario, and the best prefix sum max_T Σ_{t<T} γ^t m_{d+t}
-  bounds the return from depth d (an episode may end at any step). Admissible for every
-  scenario, not only in expectation;
-- upper ``"trivial"``: the same with every action applicable from the start, i.e. the
-  largest one-step reward r_max on every remaining step (or ``r_max`` given).
+- upper ``"relaxed"``: per belief node, a delete relaxation from the union of the node's
+  scenarios (literals "atom true" / "atom false" only become reachable), which gives the
+  first step at which each reward source can fire; repeatable rewards are summed per step,
+  one-shot rewards (parts consuming an atom nothing adds) once and only in the scenarios
+  where the atom holds, terminal rewards once (``FactoredArrays.relaxed_tables``).
+  Admissible for every scenario, not only in expectation;
+- upper ``"trivial"``: the largest one-step reward r_max on every remaining step (or
+  ``r_max`` given); it also caps the relaxed bound.
 
 ``choose_engine(model)`` is ``--engine auto``: a breadth-first count of the reachable
 states with a cap and a wall-clock limit decides between the tabular kernel and this one.
@@ -449,31 +448,6 @@ class FactoredArrays:
             np.add.at(r, glob[held], part_reward[held])
         return r
 
-    def _always_terminal(self) -> np.ndarray:
-        """Per outcome: its effects make the goal true whatever the state (the outcome's
-        add mask holds every positive atom and its delete mask every negative atom of one
-        goal clause, and no conditional part of the outcome undoes one of them)."""
-        cached = getattr(self, "_always", None)
-        if cached is not None:
-            return cached
-        out_start, part_start, part_outcome = self.tr_i[1], self.tr_i[2], self.tr_i[3]
-        out_add, out_del, part_add, part_del = self.tr_u[:4]
-        n_out = len(self.tr_f[0])
-        always = np.zeros(n_out, dtype=bool)
-        if len(self.goal_pos):
-            gp, gn = self.goal_pos, self.goal_neg
-            sat = (((out_add[:, None, :] & gp[None]) == gp[None])
-                   & ((out_del[:, None, :] & gn[None]) == gn[None])).all(axis=2)
-            owner = np.repeat(np.arange(self.A), np.diff(part_start))
-            glob = out_start[owner] + part_outcome
-            for q in range(len(gp)):
-                undo = np.zeros(n_out, dtype=bool)
-                bad = ((part_del & gp[q]) != 0).any(axis=1) | ((part_add & gn[q]) != 0).any(axis=1)
-                undo[glob[bad]] = True
-                always |= sat[:, q] & ~undo & ~(gp[q] & gn[q]).any()
-        self._always = always
-        return always
-
     def _relaxed_parts(self, P, N):
         part_cstart = self.tr_i[4]
         npart = len(part_cstart) - 1
@@ -488,49 +462,6 @@ class FactoredArrays:
         gr, inapp = self.tr_f[3]
         r = self._outcome_rewards(None, None)
         return float(max(np.max(r, initial=-np.inf) + max(gr, 0.0), inapp))
-
-    def relaxed_rewards(self, states: np.ndarray, layers: int) -> tuple[np.ndarray, np.ndarray]:
-        """(m, g) for steps t < ``layers`` in the delete relaxation from ``states``: m_t
-        bounds the reward of a step t that does not end the episode, g_t that of any step
-        t (goal reward included once the goal can hold at layer t + 1)."""
-        W = self.W
-        nat = len(self.model.atom_names)
-        atom_mask = np.zeros(W, dtype=np.uint64)
-        for w in range(W):
-            bits = min(64, max(0, nat - 64 * w))
-            atom_mask[w] = np.uint64((1 << bits) - 1) if bits < 64 else np.uint64(0xFFFFFFFFFFFFFFFF)
-        s = np.asarray(states, dtype=np.uint64).reshape(-1, W)
-        P = np.bitwise_or.reduce(s, axis=0)
-        N = np.bitwise_or.reduce(~s & atom_mask, axis=0)
-        pre_start, out_start, part_start = self.tr_i[:3]
-        out_add, out_del, part_add, part_del = self.tr_u[:4]
-        gr, inapp = self.tr_f[3]
-        always = self._always_terminal()
-        out_owner = np.repeat(np.arange(self.A), np.diff(out_start))
-        part_owner = np.repeat(np.arange(self.A), np.diff(part_start))
-        m = np.empty(layers)
-        g = np.empty(layers)
-        t = 0
-        while t < layers:
-            app = _any_in_ranges(_relaxed_clauses(self.pre_pos, self.pre_neg, P, N), pre_start)
-            rew = self._outcome_rewards(P, N)
-            held = self._relaxed_parts(P, N) & app[part_owner]
-            live = app[out_owner]
-            nP = P | np.bitwise_or.reduce(out_add[live], axis=0) if live.any() else P.copy()
-            nN = N | np.bitwise_or.reduce(out_del[live], axis=0) if live.any() else N.copy()
-            if held.any():
-                nP |= np.bitwise_or.reduce(part_add[held], axis=0)
-                nN |= np.bitwise_or.reduce(part_del[held], axis=0)
-            goal = bool(len(self.goal_pos)) and bool(
-                _relaxed_clauses(self.goal_pos, self.goal_neg, nP, nN).any())
-            m[t] = max(np.max(rew[live & ~always], initial=-np.inf), inapp)
-            g[t] = max(m[t], np.max(rew[live], initial=-np.inf) + (max(gr, 0.0) if goal else 0.0))
-            t += 1
-            if np.array_equal(nP, P) and np.array_equal(nN, N):
-                m[t:], g[t:] = m[t - 1], g[t - 1]  # fixpoint: every later layer is the same
-                break
-            P, N = nP, nN
-        return m, g
 
 
 def _clause_anchor(clauses: np.ndarray, g: np.ndarray) -> frozenset | None:
