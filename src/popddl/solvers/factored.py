@@ -12,15 +12,14 @@ Bounds (per scenario, discounted from the scenario's depth; see ``docs/planning.
 - lower: the default policy's return on the scenario's streams (a blind action or uniform
   over the applicable actions: both use only what the agent knows, so the value is that of
   an executable policy);
-- upper ``"relaxed"``: a delete relaxation of the model (every outcome possible, deletes and
-  adds both only *grow* the sets of atoms that can be true and can be false) from the union
-  of the node's root scenarios; m_t, the largest reward any transition can earn at step t in
-  the relaxation (goal reward included once the goal is relaxed-reachable), bounds the
-  reward of step t of every scenario, and the best prefix sum max_T Σ_{t<T} γ^t m_{d+t}
-  bounds the return from depth d (an episode may end at any step). Admissible for every
-  scenario, not only in expectation;
-- upper ``"trivial"``: the same with every action applicable from the start, i.e. the
-  largest one-step reward r_max on every remaining step (or ``r_max`` given).
+- upper ``"relaxed"``: per belief node, a delete relaxation from the union of the node's
+  scenarios (literals "atom true" / "atom false" only become reachable), which gives the
+  first step at which each reward source can fire; repeatable rewards are summed per step,
+  one-shot rewards (parts consuming an atom nothing adds) once and only in the scenarios
+  where the atom holds, terminal rewards once (``FactoredArrays.relaxed_tables``).
+  Admissible for every scenario, not only in expectation;
+- upper ``"trivial"``: the largest one-step reward r_max on every remaining step (or
+  ``r_max`` given); it also caps the relaxed bound.
 
 ``choose_engine(model)`` is ``--engine auto``: a breadth-first count of the reachable
 states with a cap and a wall-clock limit decides between the tabular kernel and this one.
@@ -57,9 +56,13 @@ class FactoredArrays:
         part_cstart = np.append(np.asarray(pc.starts, dtype=np.int64), pc.pos.shape[0])
         out_start = np.asarray(model.out_start, dtype=np.int64)
         part_start = np.asarray(model.part_start, dtype=np.int64)
+        self.freq = _atom_frequencies(model)
+        part_key = _key_atoms(pc.pos, part_cstart, self.freq)
+        part_owner = np.repeat(np.arange(A, dtype=np.int64), np.diff(part_start))
+        pk = _key_index(part_key, part_owner, A, W)
         self.tr_i = (pre_start, out_start, part_start,
                      np.asarray(model.part_outcome, dtype=np.int64), part_cstart,
-                     _key_atoms(pc.pos, part_cstart))
+                     part_key, *pk[:5])
         self.tr_f = (np.asarray(model._out_cum, dtype=np.float64),
                      np.asarray(model.out_reward, dtype=np.float64),
                      np.asarray(model.part_reward, dtype=np.float64),
@@ -71,7 +74,7 @@ class FactoredArrays:
             return x.reshape(-1, W) if x.size else np.zeros((0, W), dtype=u)
 
         self.tr_u = (rows(model.out_add), rows(model.out_del), rows(model.part_add),
-                     rows(model.part_del), rows(pc.pos), rows(pc.neg))
+                     rows(model.part_del), rows(pc.pos), rows(pc.neg), pk[5])
         if model._goal is not None:
             self.goal_pos, self.goal_neg = rows(model._goal.pos), rows(model._goal.neg)
         else:
@@ -110,13 +113,16 @@ class FactoredArrays:
             return (np.ascontiguousarray(np.concatenate(parts), dtype=dtype) if parts
                     else np.zeros(shape, dtype=dtype))
 
-        self.ob_i = (np.asarray(model.action_schema, dtype=np.int64),
-                     np.asarray(ctx_start, dtype=np.int64), np.asarray(cstart, dtype=np.int64),
-                     np.array([model._nothing], dtype=np.int64),
-                     _key_atoms(cat(pos, (0, W), np.uint64), np.asarray(cstart, dtype=np.int64)))
+        ctx_start = np.asarray(ctx_start, dtype=np.int64)
+        cstart = np.asarray(cstart, dtype=np.int64)
+        rule_key = _key_atoms(cat(pos, (0, W), np.uint64), cstart, self.freq)
+        rule_owner = np.repeat(np.arange(len(ctxs), dtype=np.int64), np.diff(ctx_start))
+        rk = _key_index(rule_key, rule_owner, len(ctxs), W)
+        self.ob_i = (np.asarray(model.action_schema, dtype=np.int64), ctx_start, cstart,
+                     np.array([model._nothing], dtype=np.int64), rule_key, *rk[:5])
         self.ob_f = cat(cum, (0, B), np.float64)
         self.ob_u = (cat(pos, (0, W), np.uint64), cat(neg, (0, W), np.uint64),
-                     cat(rep, (0, B, Wo), np.uint64), cat(val, (0, B, Wo), np.uint64))
+                     cat(rep, (0, B, Wo), np.uint64), cat(val, (0, B, Wo), np.uint64), rk[5])
         self.obs_words = Wo
 
     def kernel_args(self):
@@ -140,6 +146,292 @@ class FactoredArrays:
         return out, rew, keys, term
 
     # ------------------------------------------------------------------ bounds
+    def relaxed_tables(self):
+        """The tables of the per-node relaxed bound (``factored_kernels.relaxed_node``):
+        (hx_i, hx_f) as the kernel reads them, computed once. Reward sources by class:
+
+        - an outcome whose effects make a goal clause true whatever the state is
+          *terminal*: its reward and every positive part of it, once, on the last step;
+          a positive part whose effects (with its outcome's) make a goal clause true is
+          terminal likewise;
+        - a positive part that *consumes* an atom x (its guard, or its action's
+          precondition, needs x in every clause; the part or its outcome deletes x; and
+          no outcome or part of the model adds x) is *one-shot*: after it x stays false,
+          so all parts consuming x earn at most once, and only in a scenario where x
+          holds (group value: the best sum of one outcome's parts of the group);
+        - every other positive reward is *repeatable*: a step earns at most the best
+          enabled outcome's reward plus its enabled repeatable parts.
+        Negative rewards are dropped (an upper bound)."""
+        cached = getattr(self, "_relaxed_tables", None)
+        if cached is not None:
+            return cached
+        W, A = self.W, self.A
+        nat = len(self.model.atom_names)
+        pre_start, out_start, part_start, part_outcome, part_cstart = self.tr_i[:5]
+        _, out_reward, part_reward, scal = self.tr_f
+        out_add, out_del, part_add, part_del, ppos, pneg = self.tr_u[:6]
+
+        def bits(rows):
+            rows = np.ascontiguousarray(rows, dtype=np.uint64).reshape(-1, W)
+            b = np.unpackbits(rows.view(np.uint8), axis=1, bitorder="little")
+            return b[:, :nat].astype(bool)
+
+        n_pre, n_pc, n_goal = len(self.pre_pos), len(ppos), len(self.goal_pos)
+        cpos = np.concatenate([bits(self.pre_pos), bits(ppos), bits(self.goal_pos)])
+        cneg = np.concatenate([bits(self.pre_neg), bits(pneg), bits(self.goal_neg)])
+        n_cl = len(cpos)
+        n_part = len(part_outcome)
+        part_owner = np.repeat(np.arange(A, dtype=np.int64), np.diff(part_start))
+        cl_kind = np.concatenate([np.zeros(n_pre), np.ones(n_pc), np.full(n_goal, 2)]
+                                 ).astype(np.int64)
+        cl_owner = np.concatenate([
+            np.repeat(np.arange(A), np.diff(pre_start)),
+            np.repeat(np.arange(n_part), np.diff(part_cstart)),
+            np.zeros(n_goal)]).astype(np.int64)
+        need = (cpos.sum(axis=1) + cneg.sum(axis=1)).astype(np.int64)
+        need[(cpos & cneg).any(axis=1)] = FK.INF_T  # a contradictory clause never holds
+        # occurrences: literal 2x (x true) and 2x + 1 (x false) -> clauses
+        ci, ai = np.nonzero(cpos)
+        cj, aj = np.nonzero(cneg)
+        lits = np.concatenate([2 * ai, 2 * aj + 1])
+        cls = np.concatenate([ci, cj])
+        order = np.lexsort((cls, lits))
+        occ_clause = cls[order].astype(np.int64)
+        occ_start = np.searchsorted(lits[order], np.arange(2 * nat + 1)).astype(np.int64)
+        empty_cl = np.flatnonzero(need == 0).astype(np.int64)
+
+        n_out = len(out_reward)
+        oadd, odel = bits(out_add), bits(out_del)
+        padd, pdel = bits(part_add), bits(part_del)
+
+        def csr(add, dele):
+            rows, lits_ = [], []
+            for i in range(len(add)):
+                li = np.concatenate([2 * np.flatnonzero(add[i]),
+                                     2 * np.flatnonzero(dele[i] & ~add[i]) + 1])
+                rows.append(len(li))
+                lits_.append(li)
+            start = np.concatenate([[0], np.cumsum(rows)]).astype(np.int64)
+            return start, (np.concatenate(lits_) if lits_ else np.zeros(0)).astype(np.int64)
+
+        eff_o_start, eff_o_lit = csr(oadd, odel)
+        eff_p_start, eff_p_lit = csr(padd, pdel)
+        part_glob = (out_start[part_owner] + part_outcome).astype(np.int64)
+        gpos, gneg = bits(self.goal_pos), bits(self.goal_neg)
+        ok_goal = ~(gpos & gneg).any(axis=1)
+        # everything a part of each outcome may add
+        out_any_padd = np.zeros((n_out, nat), dtype=bool)
+        for p in range(n_part):
+            out_any_padd[part_glob[p]] |= padd[p]
+        pos_reward = np.maximum(part_reward, 0.0)
+        out_pos_parts = np.zeros(n_out)
+        np.add.at(out_pos_parts, part_glob, pos_reward)
+
+        def makes_goal(add, dele, o):
+            if not len(gpos):
+                return False
+            hit = ((gpos & ~add).sum(axis=1) == 0) & ((gneg & ~dele).sum(axis=1) == 0)
+            hit &= ~(gneg & (oadd[o] | out_any_padd[o])).any(axis=1)
+            return bool((hit & ok_goal).any())
+
+        always = np.array([makes_goal(oadd[o], odel[o], o) for o in range(n_out)], dtype=bool)
+        rep_out = np.where(always, 0.0, np.maximum(out_reward, 0.0))
+        term_out = np.where(always, np.maximum(out_reward, 0.0) + out_pos_parts, -1.0)
+        added_anywhere = oadd.any(axis=0) | padd.any(axis=0)
+        pre_common = np.ones((A, nat), dtype=bool)
+        for a in range(A):
+            if pre_start[a + 1] > pre_start[a]:
+                pre_common[a] = cpos[pre_start[a]:pre_start[a + 1]].all(axis=0)
+            else:
+                pre_common[a] = False
+        groups_amo = self.at_most_one_groups()
+        anchors = None
+        if groups_amo:
+            # per part: for each at-most-one group, the group's atoms its guard needs (one
+            # per clause); two parts needing different atoms of one group never co-fire
+            anchors = []
+            for p in range(n_part):
+                c0, c1 = n_pre + part_cstart[p], n_pre + part_cstart[p + 1]
+                anchors.append([_clause_anchor(cpos[c0:c1], g) for g in groups_amo])
+        part_kind = np.zeros(n_part, dtype=np.int64)
+        part_group = np.full(n_part, -1, dtype=np.int64)
+        part_val = np.zeros(n_part)
+        part_tight = np.zeros(n_part)  # the same, where the at-most-one groups hold
+        groups: dict[int, int] = {}
+        grp_sum: dict[tuple[int, int], float] = {}
+        for p in range(n_part):
+            if part_reward[p] <= 0:
+                continue
+            o = part_glob[p]
+            a = part_owner[p]
+            if always[o]:
+                continue  # counted by the outcome's terminal value
+            if makes_goal(oadd[o] | padd[p], odel[o] | pdel[p], o):
+                part_kind[p] = 3
+                part_val[p] = max(out_reward[o], 0.0) + out_pos_parts[o]
+                part_tight[p] = part_val[p]
+                if anchors is not None:  # less what cannot fire beside p
+                    same = np.flatnonzero(part_glob == o)
+                    apart = [q for q in same if q != p and any(
+                        _exclusive(x, y) for x, y in zip(anchors[p], anchors[q], strict=True))]
+                    part_tight[p] -= pos_reward[apart].sum()
+                continue
+            c0, c1 = n_pre + part_cstart[p], n_pre + part_cstart[p + 1]
+            common = cpos[c0:c1].all(axis=0) if c1 > c0 else np.zeros(nat, dtype=bool)
+            common |= pre_common[a]
+            used = common & (pdel[p] | odel[o]) & ~(padd[p] | oadd[o]) & ~added_anywhere
+            if used.any():
+                x = int(np.flatnonzero(used)[0])
+                g = groups.setdefault(x, len(groups))
+                part_kind[p] = 2
+                part_group[p] = g
+                grp_sum[(g, o)] = grp_sum.get((g, o), 0.0) + float(part_reward[p])
+            else:
+                part_kind[p] = 1
+                part_val[p] = part_tight[p] = part_reward[p]
+        grp_atom = np.array(sorted(groups, key=groups.get), dtype=np.int64)
+        grp_r = np.zeros(len(groups))
+        for (g, _), v in grp_sum.items():
+            grp_r[g] = max(grp_r[g], v)
+        i64 = np.int64
+        hx_i = tuple(np.ascontiguousarray(x, dtype=i64) for x in (
+            need, cl_kind, cl_owner, occ_start, occ_clause, eff_o_start, eff_o_lit, eff_p_start,
+            eff_p_lit, part_kind, part_group, grp_atom, empty_cl, out_start, part_glob,
+            part_start, part_owner))
+        hx_f, hx_f_tight = (tuple(np.ascontiguousarray(x, dtype=np.float64) for x in (
+            rep_out, term_out, pv, grp_r, np.array([scal[0], scal[1]])))
+            for pv in (part_val, part_tight))
+        atom_mask = np.zeros(W, dtype=np.uint64)
+        for w in range(W):
+            b = min(64, max(0, nat - 64 * w))
+            atom_mask[w] = np.uint64((1 << b) - 1) if b < 64 else np.uint64(0xFFFFFFFFFFFFFFFF)
+        self._relaxed_tables = (hx_i, hx_f, atom_mask, (2 * nat, n_cl, A, n_part, len(groups),
+                                                        n_out), hx_f_tight)
+        return self._relaxed_tables
+
+    def at_most_one_groups(self) -> list[np.ndarray]:
+        """Atom sets (boolean masks) of which no transition makes two true when at most one
+        was (checked on the compiled masks: every add of a group atom comes with a guard or
+        precondition that needs one group atom in every clause and deletes it, or deletes
+        every other group atom; two adds in one outcome need different anchor atoms or add
+        the same atom). Candidates: the atoms of one predicate. Whether the states hold at
+        most one is checked where they are known (``FactoredDespot`` checks its root
+        scenarios), so the groups are used only when that holds too."""
+        cached = getattr(self, "_amo", None)
+        if cached is not None:
+            return cached
+        W, A = self.W, self.A
+        nat = len(self.model.atom_names)
+        pre_start, out_start, part_start, part_outcome, part_cstart = self.tr_i[:5]
+        out_add, out_del, part_add, part_del, ppos, _ = self.tr_u[:6]
+
+        def bits(rows):
+            rows = np.ascontiguousarray(rows, dtype=np.uint64).reshape(-1, W)
+            return np.unpackbits(rows.view(np.uint8), axis=1,
+                                 bitorder="little")[:, :nat].astype(bool)
+
+        by_pred: dict[str, list[int]] = {}
+        for i, name in enumerate(self.model.atom_names):
+            by_pred.setdefault(name.strip("()").split(" ")[0], []).append(i)
+        oadd, odel, padd, pdel = bits(out_add), bits(out_del), bits(part_add), bits(part_del)
+        prepos, cpos = bits(self.pre_pos), bits(ppos)
+        part_owner = np.repeat(np.arange(A), np.diff(part_start))
+        part_glob = out_start[part_owner] + part_outcome
+        out_owner = np.repeat(np.arange(A), np.diff(out_start))
+        out = []
+        for atoms in by_pred.values():
+            if len(atoms) < 2:
+                continue
+            g = np.zeros(nat, dtype=bool)
+            g[atoms] = True
+            ok = True
+            adders: dict[int, list[tuple[frozenset, int]]] = {}
+            for o in range(len(oadd)):
+                x = np.flatnonzero(oadd[o] & g)
+                if len(x) == 0:
+                    continue
+                a = out_owner[o]
+                anc = _clause_anchor(prepos[pre_start[a]:pre_start[a + 1]], g)
+                if len(x) > 1 or not _consumes(anc, odel[o], g, x[0]):
+                    ok = False
+                    break
+                adders.setdefault(o, []).append((anc, int(x[0])))
+            for p in range(len(padd)) if ok else ():
+                x = np.flatnonzero(padd[p] & g)
+                if len(x) == 0:
+                    continue
+                o = part_glob[p]
+                a = part_owner[p]
+                anc = _clause_anchor(cpos[part_cstart[p]:part_cstart[p + 1]], g)
+                if anc is None:
+                    anc = _clause_anchor(prepos[pre_start[a]:pre_start[a + 1]], g)
+                if len(x) > 1 or not _consumes(anc, odel[o] | pdel[p], g, x[0]):
+                    ok = False
+                    break
+                adders.setdefault(o, []).append((anc, int(x[0])))
+            if ok:
+                for lst in adders.values():
+                    for i in range(len(lst)):
+                        for j in range(i):
+                            if lst[i][1] != lst[j][1] and not _exclusive(lst[i][0], lst[j][0]):
+                                ok = False
+            if ok:
+                out.append(g)
+        try:  # keep the groups that b0's states hold (a filter; the proof is per search)
+            s = self.model.initial_belief().sample(256, np.random.default_rng(0))
+            b = bits(s)
+            out = [g for g in out if int((b & g).sum(axis=1).max(initial=0)) <= 1]
+        except Exception:  # a belief that cannot be sampled: no group
+            out = []
+        self._amo = out
+        return out
+
+    def at_most_one_holds(self, states: np.ndarray) -> bool:
+        """Every row of ``states`` has at most one true atom of each group."""
+        groups = self.at_most_one_groups()
+        if not groups or len(states) == 0:
+            return True
+        masks = getattr(self, "_amo_masks", None)
+        if masks is None:
+            W = self.W
+            masks = np.zeros((len(groups), W), dtype=np.uint64)
+            for i, g in enumerate(groups):
+                for x in np.flatnonzero(g):
+                    masks[i, x >> 6] |= np.uint64(1) << np.uint64(x & 63)
+            self._amo_masks = masks
+        s = np.ascontiguousarray(states, dtype=np.uint64).reshape(len(states), -1)
+        for g in masks:
+            v = s & g
+            if ((v != 0).sum(axis=1) > 1).any() or ((v & (v - np.uint64(1))) != 0).any():
+                return False
+        return True
+
+    def relaxed_work(self):
+        """Scratch buffers of ``relaxed_node`` (hw_i, hw_f, hbuf)."""
+        _, _, atom_mask, (nl, n_cl, A, n_part, G, n_out), _ = self.relaxed_tables()
+        hw_i = tuple(np.zeros(max(n, 1), dtype=np.int64)
+                     for n in (nl, n_cl, A, n_part, G, nl, nl))
+        hw_i = (*hw_i[:4], np.zeros(G, dtype=np.int64), *hw_i[5:])
+        hw_f = (np.zeros(max(n_out, 1)), np.zeros(G))
+        hbuf = np.zeros((3, self.W), dtype=np.uint64)
+        hbuf[2] = atom_mask
+        return hw_i, hw_f, hbuf
+
+    def node_bound(self, states: np.ndarray, L: int, gamma: float, cap: float = np.inf,
+                   compiled: bool = True) -> float:
+        """The relaxed bound summed over ``states`` (one node's scenarios), L steps left."""
+        mod = FK if compiled and FK.COMPILED else FK.twin()
+        hx_i, hx_f, _, _, tight = self.relaxed_tables()
+        if self.at_most_one_holds(states):
+            hx_f = tight
+        hw_i, hw_f, hbuf = self.relaxed_work()
+        s = np.ascontiguousarray(states, dtype=np.uint64).reshape(-1, self.W)
+        with np.errstate(over="ignore"):
+            none = (np.zeros((1, 2 * self.W), dtype=np.uint64), np.zeros(0, dtype=np.int64),
+                    np.zeros(0), np.zeros((1, 1)))  # no cache
+            return float(mod.node_upper(s, 0, len(s), int(L), float(gamma), float(cap), hx_i,
+                                        hx_f, hw_i, hw_f, hbuf, none))
+
     def _outcome_rewards(self, P: np.ndarray | None, N: np.ndarray | None) -> np.ndarray:
         """Per outcome: its reward plus every positive conditional part whose guard can hold
         in the relaxed sets (all parts when ``P`` is None); parts with disjoint guards are
@@ -156,31 +448,6 @@ class FactoredArrays:
             np.add.at(r, glob[held], part_reward[held])
         return r
 
-    def _always_terminal(self) -> np.ndarray:
-        """Per outcome: its effects make the goal true whatever the state (the outcome's
-        add mask holds every positive atom and its delete mask every negative atom of one
-        goal clause, and no conditional part of the outcome undoes one of them)."""
-        cached = getattr(self, "_always", None)
-        if cached is not None:
-            return cached
-        out_start, part_start, part_outcome = self.tr_i[1], self.tr_i[2], self.tr_i[3]
-        out_add, out_del, part_add, part_del = self.tr_u[:4]
-        n_out = len(self.tr_f[0])
-        always = np.zeros(n_out, dtype=bool)
-        if len(self.goal_pos):
-            gp, gn = self.goal_pos, self.goal_neg
-            sat = (((out_add[:, None, :] & gp[None]) == gp[None])
-                   & ((out_del[:, None, :] & gn[None]) == gn[None])).all(axis=2)
-            owner = np.repeat(np.arange(self.A), np.diff(part_start))
-            glob = out_start[owner] + part_outcome
-            for q in range(len(gp)):
-                undo = np.zeros(n_out, dtype=bool)
-                bad = ((part_del & gp[q]) != 0).any(axis=1) | ((part_add & gn[q]) != 0).any(axis=1)
-                undo[glob[bad]] = True
-                always |= sat[:, q] & ~undo & ~(gp[q] & gn[q]).any()
-        self._always = always
-        return always
-
     def _relaxed_parts(self, P, N):
         part_cstart = self.tr_i[4]
         npart = len(part_cstart) - 1
@@ -196,53 +463,75 @@ class FactoredArrays:
         r = self._outcome_rewards(None, None)
         return float(max(np.max(r, initial=-np.inf) + max(gr, 0.0), inapp))
 
-    def relaxed_rewards(self, states: np.ndarray, layers: int) -> tuple[np.ndarray, np.ndarray]:
-        """(m, g) for steps t < ``layers`` in the delete relaxation from ``states``: m_t
-        bounds the reward of a step t that does not end the episode, g_t that of any step
-        t (goal reward included once the goal can hold at layer t + 1)."""
-        W = self.W
-        nat = len(self.model.atom_names)
-        atom_mask = np.zeros(W, dtype=np.uint64)
-        for w in range(W):
-            bits = min(64, max(0, nat - 64 * w))
-            atom_mask[w] = np.uint64((1 << bits) - 1) if bits < 64 else np.uint64(0xFFFFFFFFFFFFFFFF)
-        s = np.asarray(states, dtype=np.uint64).reshape(-1, W)
-        P = np.bitwise_or.reduce(s, axis=0)
-        N = np.bitwise_or.reduce(~s & atom_mask, axis=0)
-        pre_start, out_start, part_start = self.tr_i[:3]
-        out_add, out_del, part_add, part_del, _, _ = self.tr_u
-        gr, inapp = self.tr_f[3]
-        always = self._always_terminal()
-        out_owner = np.repeat(np.arange(self.A), np.diff(out_start))
-        part_owner = np.repeat(np.arange(self.A), np.diff(part_start))
-        m = np.empty(layers)
-        g = np.empty(layers)
-        t = 0
-        while t < layers:
-            app = _any_in_ranges(_relaxed_clauses(self.pre_pos, self.pre_neg, P, N), pre_start)
-            rew = self._outcome_rewards(P, N)
-            held = self._relaxed_parts(P, N) & app[part_owner]
-            live = app[out_owner]
-            nP = P | np.bitwise_or.reduce(out_add[live], axis=0) if live.any() else P.copy()
-            nN = N | np.bitwise_or.reduce(out_del[live], axis=0) if live.any() else N.copy()
-            if held.any():
-                nP |= np.bitwise_or.reduce(part_add[held], axis=0)
-                nN |= np.bitwise_or.reduce(part_del[held], axis=0)
-            goal = bool(len(self.goal_pos)) and bool(
-                _relaxed_clauses(self.goal_pos, self.goal_neg, nP, nN).any())
-            m[t] = max(np.max(rew[live & ~always], initial=-np.inf), inapp)
-            g[t] = max(m[t], np.max(rew[live], initial=-np.inf) + (max(gr, 0.0) if goal else 0.0))
-            t += 1
-            if np.array_equal(nP, P) and np.array_equal(nN, N):
-                m[t:], g[t:] = m[t - 1], g[t - 1]  # fixpoint: every later layer is the same
-                break
-            P, N = nP, nN
-        return m, g
+
+def _clause_anchor(clauses: np.ndarray, g: np.ndarray) -> frozenset | None:
+    """The group atoms a DNF needs true, one per clause (None when a clause needs none or
+    there is no clause): in a state with at most one group atom, the DNF holds only when
+    that atom is one of these."""
+    if len(clauses) == 0:
+        return None
+    out = set()
+    for c in clauses:
+        need = np.flatnonzero(c & g)
+        if len(need) == 0:
+            return None
+        out.add(int(need[0]) if len(need) == 1 else tuple(int(v) for v in need))
+    return frozenset(out)
 
 
-def _key_atoms(pos: np.ndarray, cstart: np.ndarray) -> np.ndarray:
+def _consumes(anchor, deleted: np.ndarray, g: np.ndarray, x: int) -> bool:
+    """Adding group atom ``x`` keeps at most one group atom true: every other group atom is
+    deleted, or every anchor atom (the one that must be true) is deleted or is ``x``."""
+    others = g.copy()
+    others[x] = False
+    if not (others & ~deleted).any():
+        return True
+    if anchor is None:
+        return False
+    for y in anchor:
+        ys = y if isinstance(y, tuple) else (y,)
+        if not all(deleted[v] or v == x for v in ys[:1]):
+            return False
+    return True
+
+
+def _exclusive(a, b) -> bool:
+    """Two DNFs anchored on single group atoms that share none never hold together."""
+    if a is None or b is None:
+        return False
+    if any(isinstance(v, tuple) for v in a) or any(isinstance(v, tuple) for v in b):
+        return False
+    return not (a & b)
+
+
+def _atom_frequencies(model, n: int = 256, steps: int = 8) -> np.ndarray:
+    """How often each atom is true in states near b0: ``n`` draws from b0 and ``steps``
+    uniformly random actions after them (a fixed seed, so the index below, and with it the
+    order in which the kernels visit conditional parts, is the same on every run)."""
+    nat = len(model.atom_names)
+    W = model.state_words
+    rng = np.random.default_rng(0)
+    try:
+        s = np.ascontiguousarray(model.initial_belief().sample(n, rng), dtype=np.uint64)
+    except Exception:  # a belief that cannot be sampled: every atom equally likely
+        return np.full(nat, 0.5)
+    seen = [s]
+    for _ in range(steps):
+        a = int(rng.integers(model.num_actions))
+        b = model.step(s, a, draw_seeds(rng, len(s)))
+        s = np.where(b.terminal[:, None], s, b.next_states).astype(np.uint64)
+        seen.append(s)
+    x = np.concatenate(seen)
+    bits = np.unpackbits(x.reshape(-1, W).view(np.uint8), axis=1, bitorder="little")
+    return bits[:, :nat].mean(axis=0) if nat else np.zeros(0)
+
+
+def _key_atoms(pos: np.ndarray, cstart: np.ndarray, freq: np.ndarray | None = None
+               ) -> np.ndarray:
     """Per DNF (clauses ``cstart[i]:cstart[i+1]``): an atom every clause requires true, or
-    -1; the kernels test that one bit before the whole DNF."""
+    -1. Of several such atoms the one least often true in ``freq`` (then the lowest id), so
+    that few of the keys are set in a typical state: the kernels visit only the DNFs whose
+    key is set (:func:`_key_index`), then test the whole DNF."""
     n = len(cstart) - 1
     out = np.full(n, -1, dtype=np.int64)
     for i in range(n):
@@ -250,12 +539,33 @@ def _key_atoms(pos: np.ndarray, cstart: np.ndarray) -> np.ndarray:
         if c1 <= c0:
             continue
         common = np.bitwise_and.reduce(pos[c0:c1], axis=0)
-        nz = np.flatnonzero(common)
-        if len(nz):
-            w = int(nz[0])
-            x = int(common[w])
-            out[i] = 64 * w + ((x & -x).bit_length() - 1)
+        atoms = [64 * w + b for w in np.flatnonzero(common) for b in range(64)
+                 if (int(common[w]) >> b) & 1]
+        if atoms:
+            if freq is not None and len(freq):
+                atoms.sort(key=lambda x: (freq[x] if x < len(freq) else 1.0, x))
+            out[i] = atoms[0]
     return out
+
+
+def _key_index(keys: np.ndarray, owner: np.ndarray, groups: int, W: int):
+    """The DNFs of each group (action or observation context) indexed by key atom:
+    (keyed_start, keyed_atom, keyed_item, free_start, free_item, key_mask). Group g's keyed
+    items are ``keyed_item[keyed_start[g]:keyed_start[g + 1]]``, sorted by atom (then by
+    item); its items without a key are ``free_item[free_start[g]:free_start[g + 1]]``;
+    ``key_mask[g]`` has the bits of its keys."""
+    items = np.arange(len(keys), dtype=np.int64)
+    keyed = keys >= 0
+    order = np.lexsort((items[keyed], keys[keyed], owner[keyed]))
+    k_item = items[keyed][order]
+    k_atom = keys[keyed][order].astype(np.int64)
+    k_start = np.searchsorted(owner[keyed][order], np.arange(groups + 1)).astype(np.int64)
+    f_item = items[~keyed]
+    f_start = np.searchsorted(owner[~keyed], np.arange(groups + 1)).astype(np.int64)
+    mask = np.zeros((max(groups, 1), W), dtype=np.uint64)
+    for g, a in zip(owner[keyed], keys[keyed], strict=True):
+        mask[g, a >> 6] |= np.uint64(1) << np.uint64(a & 63)
+    return k_start, k_atom, k_item, f_start, f_item.astype(np.int64), mask
 
 
 def _relaxed_clauses(pos, neg, P, N) -> np.ndarray:
@@ -298,6 +608,10 @@ def trivial_bound(r_max: float, gamma: float, D: int) -> np.ndarray:
     return prefix_bound(np.full(D + 1, float(r_max)), gamma, D)
 
 
+MEMO_SLOTS = 1 << 16  # the rollout memo's size (open addressing, 8 probes, then overwrite)
+UCACHE_SLOTS = 1 << 12  # the relaxed bound's cache of node relaxations, likewise
+
+
 class FactoredDespot:
     """DESPOT on packed states (:mod:`popddl.solvers.factored_kernels`).
 
@@ -307,7 +621,7 @@ class FactoredDespot:
 
     def __init__(self, model, config: DespotConfig, policy=None, upper: str = "relaxed",
                  r_max: float | None = None, compiled: bool | None = None,
-                 arrays: FactoredArrays | None = None):
+                 arrays: FactoredArrays | None = None, memo: bool = True):
         self.model = model
         self.config = config
         self.arrays = arrays if arrays is not None else FactoredArrays(model)
@@ -327,27 +641,43 @@ class FactoredDespot:
             raise RuntimeError("compiled=True needs numba (the 'fast' extra)")
         self.compiled = compiled
         self._mod = FK if compiled else FK.twin()
-        self._ub_cache: dict = {}
+        self._work = None
+        # deterministic rollouts by (row, steps), kept across moves: same gamma and policy
+        cap = MEMO_SLOTS if memo else 0
+        self._memo = (np.zeros((max(cap, 1), self.arrays.W), dtype=np.uint64),
+                      np.full(cap, -1, dtype=np.int64), np.zeros(cap))
+        G = len(self.arrays.relaxed_tables()[0][11])
+        ucap = UCACHE_SLOTS if upper == "relaxed" else 0
+        self._ucache = (np.zeros((max(ucap, 1), 2 * self.arrays.W), dtype=np.uint64),
+                        np.full(ucap, -1, dtype=np.int64), np.zeros(ucap),
+                        np.zeros((max(ucap, 1), max(G, 1))))
+        self._ucache_tables = None
         self._trivial = trivial_bound(self.r_max, config.gamma, config.D)
-        self._caps = None
+        self._tree = None
+        self._scratch = None
         self.kernel_seconds = 0.0
         self.stats = SearchStats()
 
     def _bound(self, root_x: np.ndarray) -> np.ndarray:
-        if self.upper == "trivial" or len(root_x) == 0:
-            return self._trivial
-        W = self.arrays.W
-        P = np.bitwise_or.reduce(root_x, axis=0)
-        N = np.bitwise_or.reduce(~root_x, axis=0)
-        key = P.tobytes() + N.tobytes()
-        ub = self._ub_cache.get(key)
-        if ub is None:
-            m, g = self.arrays.relaxed_rewards(root_x.reshape(-1, W), self.config.D + 1)
-            ub = np.minimum(prefix_bound(m, self.config.gamma, self.config.D, g), self._trivial)
-            if len(self._ub_cache) > 4096:
-                self._ub_cache.clear()
-            self._ub_cache[key] = ub
-        return ub
+        """The per-depth cap of every scenario's bound: the trivial bound."""
+        return self._trivial
+
+    def _bound_args(self, root_x: np.ndarray) -> tuple:
+        """(bound_kind, hx_i, hx_f, hw_i, hw_f, hbuf) for the kernels: kind 1 computes the
+        relaxed bound per node (capped by the trivial one), kind 0 uses the trivial array.
+        The tighter terminal values (at-most-one groups) only when every root scenario
+        satisfies the groups; the kernels' transitions keep them."""
+        arr = self.arrays
+        hx_i, hx_f, _, _, tight = arr.relaxed_tables()
+        if self._work is None:
+            self._work = arr.relaxed_work()
+        if self.upper == "relaxed" and arr.at_most_one_holds(root_x):
+            hx_f = tight
+        if hx_f is not self._ucache_tables:  # the cached relaxations are of other tables
+            self._ucache[1][:] = -1
+            self._ucache_tables = hx_f
+        return (1 if self.upper == "relaxed" else 0, hx_i, hx_f, *self._work, self._ucache,
+                self._memo)
 
     def _call(self, name, *args):
         t0 = time.perf_counter()
@@ -363,44 +693,55 @@ class FactoredDespot:
         self.kernel_seconds = 0.0  # time inside the kernels; the rest is the fixed cost
         W, A = arr.W, arr.A
         states = np.ascontiguousarray(belief.sample(cfg.K, rng), dtype=np.uint64)
-        seeds = draw_seeds(rng, (cfg.K, cfg.D + 1))
+        seeds = fast_seeds(rng, (cfg.K, cfg.D + 1))
         live = ~self.model.is_terminal(states)
         root_ids = np.flatnonzero(live).astype(np.int64)
         root_x = np.ascontiguousarray(states[live])
         ub = self._bound(root_x)
-        cap_v, cap_pool = self._caps or (max(1 << 12, 16 * A), max(1 << 14, 16 * cfg.K))
-        vi = np.zeros((cap_v, 5), dtype=np.int64)
-        vf = np.zeros((cap_v, 3))
-        qi = np.zeros((cap_v, 3), dtype=np.int64)
-        qf = np.zeros((cap_v, 3))
-        pool_id = np.zeros(cap_pool, dtype=np.int64)
-        pool_x = np.zeros((cap_pool, W), dtype=np.uint64)
-        cnt = np.zeros(6, dtype=np.int64)
         K = cfg.K
-        scr_x = np.zeros((max(K, 1), W), dtype=np.uint64)
-        scr_r = np.zeros(max(K, 1))
-        scr_o = np.zeros(max(K, 1), dtype=np.int64)
-        scr_t = np.zeros(max(K, 1), dtype=np.int64)
-        order = np.zeros(max(K, 1), dtype=np.int64)
-        buf = np.zeros((3, W), dtype=np.uint64)
-        rep = np.zeros(arr.obs_words, dtype=np.uint64)
-        val = np.zeros(arr.obs_words, dtype=np.uint64)
+        # the tree and the scratch buffers of the last search are reused: the kernels write
+        # every node, pool row and scratch cell before they read it, so only the counters
+        # start from zero (allocating them anew was most of a plan()'s fixed cost)
+        if self._tree is None:
+            cap_v, cap_pool = max(1 << 12, 16 * A), max(1 << 14, 16 * K)
+            self._tree = (np.zeros((cap_v, 5), dtype=np.int64), np.zeros((cap_v, 3)),
+                          np.zeros((cap_v, 3), dtype=np.int64), np.zeros((cap_v, 3)),
+                          np.zeros(cap_pool, dtype=np.int64),
+                          np.zeros((cap_pool, W), dtype=np.uint64))
+        vi, vf, qi, qf, pool_id, pool_x = self._tree
+        cnt = np.zeros(6, dtype=np.int64)
+        key = (K, cfg.D, cfg.gamma)
+        if self._scratch is None or self._scratch[0] != key:
+            k1 = max(K, 1)
+            self._scratch = (key, (
+                np.zeros((k1, W), dtype=np.uint64), np.zeros(k1), np.zeros(k1, dtype=np.int64),
+                np.zeros(k1, dtype=np.int64), np.zeros(k1, dtype=np.int64),
+                np.zeros(k1, dtype=np.int64), np.zeros(A, dtype=np.int64),
+                np.zeros(cfg.D + 2, dtype=np.int64), np.zeros((3, W), dtype=np.uint64),
+                np.zeros(arr.obs_words, dtype=np.uint64),
+                np.zeros(arr.obs_words, dtype=np.uint64),
+                cfg.gamma ** np.arange(cfg.D + 2, dtype=np.float64)))
+        (scr_x, scr_r, scr_o, scr_t, order, sort_buf, allow_buf, path, buf, rep, val,
+         discounts) = self._scratch[1]
         margs = arr.kernel_args()
-        discounts = cfg.gamma ** np.arange(cfg.D + 2, dtype=np.float64)
+        bargs = self._bound_args(root_x)
         self._call("init_root", vi, vf, pool_id, pool_x, cnt, seeds, root_ids, root_x, buf, rep,
-                   val, *margs, ub, self.policy_code, K, cfg.D, cfg.rollout_depth, cfg.gamma,
-                   cfg.lambda_)
+                   val, *margs, ub, *bargs, self.policy_code, K, cfg.D, cfg.rollout_depth,
+                   cfg.gamma, cfg.lambda_)
         deadline = None if cfg.time_per_move is None else t0 + cfg.time_per_move
         chunk = 1
+        exp_cap = 1  # expansions per kernel call under a time budget (grown from the rate)
         while True:
             todo = chunk
             if cfg.trials is not None:
                 todo = min(todo, cfg.trials - int(cnt[FK.C_TRIALS]))
-            c0, n0 = tick(), int(cnt[FK.C_TRIALS])
+            c0, n0, e0 = tick(), int(cnt[FK.C_TRIALS]), int(cnt[FK.C_EXPANSIONS])
             status = self._call("run_trials", todo, vi, vf, qi, qf, pool_id, pool_x, cnt, seeds,
-                                scr_x, scr_r, scr_o, scr_t, order, buf, rep, val, *margs, ub,
+                                scr_x, scr_r, scr_o, scr_t, order, sort_buf, allow_buf, path,
+                                buf, rep, val, *margs, ub, *bargs,
                                 self.policy_code, K, cfg.D, cfg.rollout_depth, cfg.gamma,
-                                cfg.lambda_, cfg.xi, cfg.epsilon, discounts, cfg.debug)
+                                cfg.lambda_, cfg.xi, cfg.epsilon, discounts, cfg.debug,
+                                exp_cap if deadline is not None else 0)
             if status == 3:
                 raise AssertionError("DESPOT bound violation (is the upper bound sound per "
                                      "scenario?)")
@@ -423,9 +764,13 @@ class FactoredDespot:
                 now = tick()
                 if now >= deadline:
                     break
-                rate = max(int(cnt[FK.C_TRIALS]) - n0, 1) / max(now - c0, 1e-6)
+                dt = max(now - c0, 1e-6)
+                rate = max(int(cnt[FK.C_TRIALS]) - n0, 1) / dt
                 chunk = int(min(max(1, 0.5 * (deadline - now) * rate), 2 * chunk, 1 << 16))
-        self._caps = (len(vi), len(pool_id))  # the next search starts at this size
+                erate = max(int(cnt[FK.C_EXPANSIONS]) - e0, 1) / dt
+                exp_cap = int(min(max(1, 0.5 * (deadline - now) * erate), 2 * exp_cap,
+                                  1 << 20))
+        self._tree = (vi, vf, qi, qf, pool_id, pool_x)  # the next search starts at this size
         self.vi, self.vf, self.qi, self.qf, self.cnt = vi, vf, qi, qf, cnt
         self.pool_x, self.pool_id = pool_x, pool_id
         self.ub = ub
@@ -451,12 +796,20 @@ class FactoredDespot:
 
         if belief is None:
             belief = ParticleBelief.initial(self.model, 64, np.random.default_rng(0))
-        saved, saved_stats, saved_caps = self.config, self.stats, self._caps
+        saved, saved_stats = self.config, self.stats
         self.config = replace(saved, trials=1, time_per_move=None)
         try:
             self.plan(belief, np.random.default_rng(0))
         finally:
-            self.config, self.stats, self._caps = saved, saved_stats, saved_caps
+            self.config, self.stats = saved, saved_stats
+
+
+def fast_seeds(rng: np.random.Generator, shape) -> np.ndarray:
+    """``draw_seeds(rng, shape)``, the same values and the same advance of ``rng`` (a full
+    64-bit range makes ``Generator.integers`` return the raw outputs), without its bounded
+    sampling path: a third of a plan()'s fixed cost at K 500, D 90."""
+    n = int(np.prod(shape))
+    return rng.bit_generator.random_raw(n).astype(np.uint64, copy=False).reshape(shape)
 
 
 def _grow(arr: np.ndarray) -> np.ndarray:
@@ -569,6 +922,9 @@ class FactoredPomcp:
         qV[:A] = cfg.v_init
         cnt[FK.P_NQ] = A
         buf = np.zeros((4, W), dtype=np.uint64)
+        path_q = np.zeros(cfg.depth + 1, dtype=np.int64)
+        path_v = np.zeros(cfg.depth + 1, dtype=np.int64)
+        path_r = np.zeros(cfg.depth + 1)
         rep = np.zeros(arr.obs_words, dtype=np.uint64)
         val = np.zeros(arr.obs_words, dtype=np.uint64)
         margs = arr.kernel_args()
@@ -592,7 +948,7 @@ class FactoredPomcp:
                     self._mod.pomcp_rehash(hq, ho, hv, hq2, ho2, hv2)
                     hq, ho, hv = hq2, ho2, hv2
                 self._mod.pomcp_simulations(todo, base, particles, vN, vfirst, qN, qV, hq, ho,
-                                            hv, cnt, buf, rep, val, *margs, self.policy_code,
+                                            hv, cnt, path_q, path_v, path_r, buf, rep, val, *margs, self.policy_code,
                                             cfg.depth, cfg.gamma, cfg.c, cfg.n_init,
                                             cfg.v_init)
                 if cfg.trials is not None and cnt[FK.P_SIMS] >= cfg.trials:

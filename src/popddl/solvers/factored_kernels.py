@@ -40,7 +40,11 @@ COMPILED = HAVE_NUMBA and not _FORCE_TWIN
 
 
 def _jit(fn):
-    return numba.njit(cache=True, nogil=True)(fn) if COMPILED else fn
+    """The kernels: compiled without numba's reference counting (``_nrt=False``). They
+    allocate nothing (every buffer comes from the caller), and without the counting a
+    step no longer pays an atomic increment and decrement for each array it reads out of
+    the argument tuples: that was 95% of a RockSample step (about 500 of 520 ns)."""
+    return numba.njit(cache=True, nogil=True, _nrt=False)(fn) if COMPILED else fn
 
 
 def _jit_inline(fn):
@@ -127,6 +131,46 @@ def is_terminal(s, goal_pos, goal_neg):
     return goal_pos.shape[0] > 0 and dnf_holds(s, goal_pos, goal_neg, 0, goal_pos.shape[0])
 
 
+# trailing-zero count of a one-bit uint64 by a de Bruijn multiply
+_DEBRUIJN = np.uint64(0x03F79D71B4CB0A89)
+_DEBRUIJN_INDEX = np.zeros(64, dtype=np.int64)
+for _i in range(64):
+    _DEBRUIJN_INDEX[int(((1 << _i) * 0x03F79D71B4CB0A89 >> 58) & 63)] = _i
+del _i
+
+
+@_jit_inline
+def low_bit_index(b):
+    return _DEBRUIJN_INDEX[np.int64((b * _DEBRUIJN) >> np.uint64(58))]
+
+
+@_jit_inline
+def first_at(atoms, lo, hi, x):
+    """The first index in ``atoms[lo:hi]`` (sorted) holding ``x``, or ``hi``."""
+    while lo < hi:
+        mid = (lo + hi) >> 1
+        if atoms[mid] < x:
+            lo = mid + 1
+        else:
+            hi = mid
+    return lo
+
+
+@_jit_inline
+def fire_part(p, k, s, out, addb, part_outcome, part_cstart, part_reward, part_add, part_del,
+              part_pos, part_neg):
+    """Part ``p`` of outcome ``k``: when its guard holds in ``s``, OR its masks in and
+    return its reward (0.0 otherwise)."""
+    if part_outcome[p] != k:
+        return 0.0
+    if not dnf_holds(s, part_pos, part_neg, part_cstart[p], part_cstart[p + 1]):
+        return 0.0
+    for w in range(s.shape[0]):
+        out[w] |= part_del[p, w]
+        addb[w] |= part_add[p, w]
+    return part_reward[p]
+
+
 @_jit_inline
 def step_state(s, a, seed, out, addb, rep, val, tr_i, tr_f, tr_u, ob_i, ob_f, ob_u, pre_pos,
                pre_neg, goal_pos, goal_neg, want_obs=True):
@@ -135,12 +179,17 @@ def step_state(s, a, seed, out, addb, rep, val, tr_i, tr_f, tr_u, ob_i, ob_f, ob
 
     Returns (reward, observation key, terminal); the key is 0 without ``want_obs``
     (rollouts never look at observations). ``tr_i``: int64 tables (pre_start,
-    out_start, part_start, part_outcome, part_cstart, part_key); ``tr_f``: (out_cum, out_reward,
-    part_reward, [goal_reward, inapplicable_reward]); ``tr_u``: (out_add, out_del, part_add,
-    part_del, part_pos, part_neg), packed in tuples so the signatures stay short."""
-    pre_start, out_start, part_start, part_outcome, part_cstart, part_key = tr_i
+    out_start, part_start, part_outcome, part_cstart, part_key, then the parts' key index
+    of ``FactoredArrays``: keyed_start, keyed_atom, keyed_part, free_start, free_part);
+    ``tr_f``: (out_cum, out_reward, part_reward, [goal_reward, inapplicable_reward]);
+    ``tr_u``: (out_add, out_del, part_add, part_del, part_pos, part_neg, key_mask), packed
+    in tuples so the signatures stay short. Only the conditional parts whose key atom is
+    set in ``s`` (and those without a key) are visited."""
+    pre_start, out_start = tr_i[0], tr_i[1]
+    part_outcome, part_cstart = tr_i[3], tr_i[4]
+    k_start, k_atom, k_part, f_start, f_part = tr_i[6], tr_i[7], tr_i[8], tr_i[9], tr_i[10]
     out_cum, out_reward, part_reward, scal = tr_f
-    out_add, out_del, part_add, part_del, part_pos, part_neg = tr_u
+    out_add, out_del, part_add, part_del, part_pos, part_neg, key_mask = tr_u
     W = s.shape[0]
     ok = dnf_holds(s, pre_pos, pre_neg, pre_start[a], pre_start[a + 1])
     if not ok:
@@ -163,17 +212,23 @@ def step_state(s, a, seed, out, addb, rep, val, tr_i, tr_f, tr_u, ob_i, ob_f, ob
         for w in range(W):
             out[w] = out_del[o, w]  # the delete mask first, then the successor
             addb[w] = out_add[o, w]
-        for p in range(part_start[a], part_start[a + 1]):
-            if part_outcome[p] != k:
-                continue
-            key = part_key[p]  # an atom every clause of the guard needs: test it first
-            if key >= 0 and ((s[key >> 6] >> np.uint64(key & 63)) & np.uint64(1)) == np.uint64(0):
-                continue
-            if dnf_holds(s, part_pos, part_neg, part_cstart[p], part_cstart[p + 1]):
-                reward += part_reward[p]
-                for w in range(W):
-                    out[w] |= part_del[p, w]
-                    addb[w] |= part_add[p, w]
+        for i in range(f_start[a], f_start[a + 1]):
+            reward += fire_part(f_part[i], k, s, out, addb, part_outcome, part_cstart,
+                                part_reward, part_add, part_del, part_pos, part_neg)
+        k0, k1 = k_start[a], k_start[a + 1]
+        if k1 > k0:
+            for w in range(W):
+                x = s[w] & key_mask[a, w]
+                while x != np.uint64(0):
+                    low = x & (~x + np.uint64(1))
+                    x ^= low
+                    atom = 64 * w + low_bit_index(low)
+                    i = first_at(k_atom, k0, k1, atom)
+                    while i < k1 and k_atom[i] == atom:
+                        reward += fire_part(k_part[i], k, s, out, addb, part_outcome,
+                                            part_cstart, part_reward, part_add, part_del,
+                                            part_pos, part_neg)
+                        i += 1
         for w in range(W):  # every delete before every add
             out[w] = (s[w] & ~out[w]) | addb[w]
     term = is_terminal(out, goal_pos, goal_neg)
@@ -186,36 +241,58 @@ def step_state(s, a, seed, out, addb, rep, val, tr_i, tr_f, tr_u, ob_i, ob_f, ob
 
 
 @_jit_inline
+def observe_rule(r, r0, s, seed, rep, val, rule_pos, rule_neg, rule_cstart, rule_cum,
+                 rule_rep, rule_val):
+    """Observation rule ``r`` (``r - r0`` within its context): when its condition holds in
+    ``s``, draw its branch and OR the branch's masks in; True when it held."""
+    if not dnf_holds(s, rule_pos, rule_neg, rule_cstart[r], rule_cstart[r + 1]):
+        return False
+    B = rule_cum.shape[1]
+    u = uniform(seed, 1 + r - r0)
+    b = 0
+    for j in range(B):
+        if u >= rule_cum[r, j]:
+            b = j + 1
+    if b >= B:
+        b = B - 1
+    for w in range(rep.shape[0]):
+        rep[w] |= rule_rep[r, b, w]
+        val[w] |= rule_val[r, b, w]
+    return True
+
+
+@_jit_inline
 def observe_key(s, a, seed, rep, val, ob_i, ob_f, ob_u):
     """The observation of successor ``s`` after ``a`` as a 64-bit key (0: empty)."""
-    ctx_of, ctx_start, rule_cstart, nothing, rule_key = ob_i
+    ctx_of, ctx_start, rule_cstart, nothing = ob_i[0], ob_i[1], ob_i[2], ob_i[3]
+    k_start, k_atom, k_rule, f_start, f_rule = ob_i[5], ob_i[6], ob_i[7], ob_i[8], ob_i[9]
     rule_cum = ob_f
-    rule_pos, rule_neg, rule_rep, rule_val = ob_u
+    rule_pos, rule_neg, rule_rep, rule_val, key_mask = ob_u
     Wo = rep.shape[0]
     for w in range(Wo):
         rep[w] = np.uint64(0)
         val[w] = np.uint64(0)
     c = ctx_of[a]
-    r0, r1 = ctx_start[c], ctx_start[c + 1]
-    B = rule_cum.shape[1]
+    r0 = ctx_start[c]
     any_set = False
-    for r in range(r0, r1):
-        key = rule_key[r]
-        if key >= 0 and ((s[key >> 6] >> np.uint64(key & 63)) & np.uint64(1)) == np.uint64(0):
-            continue
-        if not dnf_holds(s, rule_pos, rule_neg, rule_cstart[r], rule_cstart[r + 1]):
-            continue
-        u = uniform(seed, 1 + r - r0)
-        b = 0
-        for j in range(B):
-            if u >= rule_cum[r, j]:
-                b = j + 1
-        if b >= B:
-            b = B - 1
-        for w in range(Wo):
-            rep[w] |= rule_rep[r, b, w]
-            val[w] |= rule_val[r, b, w]
-        any_set = True
+    for i in range(f_start[c], f_start[c + 1]):
+        if observe_rule(f_rule[i], r0, s, seed, rep, val, rule_pos, rule_neg, rule_cstart,
+                        rule_cum, rule_rep, rule_val):
+            any_set = True
+    k0, k1 = k_start[c], k_start[c + 1]
+    if k1 > k0:
+        for w in range(s.shape[0]):
+            x = s[w] & key_mask[c, w]
+            while x != np.uint64(0):
+                low = x & (~x + np.uint64(1))
+                x ^= low
+                atom = 64 * w + low_bit_index(low)
+                i = first_at(k_atom, k0, k1, atom)
+                while i < k1 and k_atom[i] == atom:
+                    if observe_rule(k_rule[i], r0, s, seed, rep, val, rule_pos, rule_neg,
+                                    rule_cstart, rule_cum, rule_rep, rule_val):
+                        any_set = True
+                    i += 1
     if not any_set:
         return np.int64(0)
     if nothing[0] >= 0:
@@ -270,12 +347,45 @@ def policy_action(s, policy, seed, A, pre_pos, pre_neg, pre_start):
     return A - 1
 
 
-@_jit
+@_jit_inline
+def _memo_slot(s, steps, mk, ms):
+    """The slot of (row ``s``, ``steps``) in the rollout memo, or -1 - (slot to fill)."""
+    h = np.uint64(steps) * np.uint64(0x9E3779B97F4A7C15)
+    for w in range(s.shape[0]):
+        z = h ^ (s[w] + np.uint64(0x9E3779B97F4A7C15))
+        z = (z ^ (z >> np.uint64(30))) * np.uint64(0xBF58476D1CE4E5B9)
+        z = (z ^ (z >> np.uint64(27))) * np.uint64(0x94D049BB133111EB)
+        h = z ^ (z >> np.uint64(31))
+    cap = ms.shape[0]
+    home = np.int64(h & np.uint64(cap - 1))
+    for probe in range(8):
+        i = (home + probe) & (cap - 1)
+        if ms[i] < 0:
+            return -1 - i
+        if ms[i] == steps:
+            same = True
+            for w in range(s.shape[0]):
+                if mk[i, w] != s[w]:
+                    same = False
+                    break
+            if same:
+                return i
+    return -1 - home  # full around home: overwrite it
+
+
+@_jit_inline
 def rollout(s0, seeds_row, start, steps, gamma, policy, buf, rep, val, tr_i, tr_f, tr_u,
-            ob_i, ob_f, ob_u, pre_pos, pre_neg, goal_pos, goal_neg):
-    """Discounted return of the default policy from row ``s0`` on the scenario's streams."""
+            ob_i, ob_f, ob_u, pre_pos, pre_neg, goal_pos, goal_neg, memo):
+    """Discounted return of the default policy from row ``s0`` on the scenario's streams.
+
+    ``memo`` = (keys, steps, values), a hash table of the rollouts that drew nothing from
+    the streams (a blind policy whose every action taken had one outcome): such a
+    rollout's value is a function of (row, steps) alone, so it is looked up, not
+    replayed, with exactly the value a replay gives. Empty keys: no memo."""
+    mk, ms, mv = memo
     W = s0.shape[0]
     A = tr_i[0].shape[0] - 1
+    out_start = tr_i[1]
     cur = buf[0]
     nxt = buf[1]
     for w in range(W):
@@ -284,9 +394,18 @@ def rollout(s0, seeds_row, start, steps, gamma, policy, buf, rep, val, tr_i, tr_
     disc = 1.0
     if steps <= 0 or is_terminal(cur, goal_pos, goal_neg):
         return value
+    slot = 0
+    use_memo = policy >= 0 and ms.shape[0] > 0
+    if use_memo:
+        slot = _memo_slot(s0, steps, mk, ms)
+        if slot >= 0:
+            return mv[slot]
+    det = policy >= 0
     for t in range(steps):
         seed = seeds_row[start + t]
         a = policy_action(cur, policy, seed, A, pre_pos, pre_neg, tr_i[0])
+        if out_start[a + 1] - out_start[a] > 1:
+            det = False
         r, _, term = step_state(cur, a, seed, nxt, buf[2], rep, val, tr_i, tr_f, tr_u, ob_i,
                                 ob_f, ob_u, pre_pos, pre_neg, goal_pos, goal_neg, False)
         value += disc * r
@@ -295,13 +414,58 @@ def rollout(s0, seeds_row, start, steps, gamma, policy, buf, rep, val, tr_i, tr_
             cur[w] = nxt[w]
         if term:
             break
+    if use_memo and det:
+        i = -1 - slot
+        for w in range(W):
+            mk[i, w] = s0[w]
+        ms[i] = steps
+        mv[i] = value
     return value
+
+
+@_jit_inline
+def stable_argsort(keys, n, idx, tmp):
+    """``idx[:n]``: the stable ascending order of ``keys[:n]`` (as ``np.argsort(kind=
+    "mergesort")``), by bottom-up merging through ``tmp``; nothing allocated."""
+    for i in range(n):
+        idx[i] = i
+    width = 1
+    in_idx = True  # the current run order is in idx (else in tmp)
+    while width < n:
+        for lo in range(0, n, 2 * width):
+            mid = min(lo + width, n)
+            hi = min(lo + 2 * width, n)
+            i, j, k = lo, mid, lo
+            while k < hi:
+                if in_idx:
+                    a_i = idx[i] if i < mid else -1
+                    a_j = idx[j] if j < hi else -1
+                else:
+                    a_i = tmp[i] if i < mid else -1
+                    a_j = tmp[j] if j < hi else -1
+                take_j = a_i < 0 or (a_j >= 0 and keys[a_j] < keys[a_i])
+                x = a_j if take_j else a_i
+                if take_j:
+                    j += 1
+                else:
+                    i += 1
+                if in_idx:
+                    tmp[k] = x
+                else:
+                    idx[k] = x
+                k += 1
+        in_idx = not in_idx
+        width *= 2
+    if not in_idx:
+        for i in range(n):
+            idx[i] = tmp[i]
 
 
 @_jit
 def expand(node, vi, vf, qi, qf, pool_id, pool_x, cnt, seeds, scr_x, scr_r, scr_o, scr_t,
-           order_buf, buf, rep, val, tr_i, tr_f, tr_u, ob_i, ob_f, ob_u, pre_pos, pre_neg,
-           goal_pos, goal_neg, ub, policy, K, D, R, gamma, lam, discounts):
+           order_buf, sort_buf, allow_buf, buf, rep, val, tr_i, tr_f, tr_u, ob_i, ob_f, ob_u, pre_pos, pre_neg,
+           goal_pos, goal_neg, ub, bound_kind, hx_i, hx_f, hw_i, hw_f, hbuf, ucache, memo, policy, K,
+           D, R, gamma, lam, discounts):
     """Expand belief node ``node``; False when the arrays are too small (caller grows them).
 
     Only actions applicable in at least one of the node's scenarios get an action node
@@ -312,16 +476,18 @@ def expand(node, vi, vf, qi, qf, pool_id, pool_x, cnt, seeds, scr_x, scr_r, scr_
     start = vi[node, V_START]
     n = vi[node, V_COUNT]
     nv, nq, npool = cnt[C_NV], cnt[C_NQ], cnt[C_NPOOL]
-    allowed = np.zeros(A, dtype=np.bool_)
+    allowed = allow_buf
     n_allowed = 0
     for a in range(A):
+        allowed[a] = 0
         for i in range(n):
             if applicable(pool_x[start + i], a, pre_pos, pre_neg, pre_start):
-                allowed[a] = True
+                allowed[a] = 1
                 n_allowed += 1
                 break
     if n_allowed == 0:
-        allowed[:] = True
+        for a in range(A):
+            allowed[a] = 1
         n_allowed = A
     if nq + n_allowed > qi.shape[0] or nv + n_allowed * n > vi.shape[0] \
             or npool + n_allowed * n > pool_id.shape[0]:
@@ -332,7 +498,7 @@ def expand(node, vi, vf, qi, qf, pool_id, pool_x, cnt, seeds, scr_x, scr_r, scr_
     steps = min(R, D - depth - 1)
     nqa = 0
     for a in range(A):
-        if not allowed[a]:
+        if allowed[a] == 0:
             continue
         q = nq + nqa
         nqa += 1
@@ -365,7 +531,7 @@ def expand(node, vi, vf, qi, qf, pool_id, pool_x, cnt, seeds, scr_x, scr_r, scr_
             for i in range(nlive):
                 order_buf[i] = i
         else:
-            order_buf[:nlive] = np.argsort(scr_o[:nlive], kind="mergesort")
+            stable_argsort(scr_o, nlive, order_buf, sort_buf)
         lower_sum = 0.0
         upper_sum = 0.0
         j = 0
@@ -384,16 +550,21 @@ def expand(node, vi, vf, qi, qf, pool_id, pool_x, cnt, seeds, scr_x, scr_r, scr_
                 i = order_buf[j]
                 pid = scr_t[i]
                 pool_id[npool] = pid
-                pool_x[npool] = scr_x[i]
+                for w in range(pool_x.shape[1]):
+                    pool_x[npool, w] = scr_x[i, w]
                 lo += rollout(scr_x[i], seeds[pid], depth + 1, steps, gamma, policy, buf, rep,
                               val, tr_i, tr_f, tr_u, ob_i, ob_f, ob_u, pre_pos, pre_neg,
-                              goal_pos, goal_neg)
+                              goal_pos, goal_neg, memo)
                 npool += 1
                 cnt_c += 1
                 j += 1
             vi[c, V_COUNT] = cnt_c
             lo *= child_scale
-            up = ub[depth + 1] * cnt_c * child_scale
+            if bound_kind == 1 and depth + 1 < D:
+                up = node_upper(pool_x, vi[c, V_START], cnt_c, D - depth - 1, gamma,
+                                ub[depth + 1], hx_i, hx_f, hw_i, hw_f, hbuf, ucache) * child_scale
+            else:
+                up = ub[depth + 1] * cnt_c * child_scale
             vf[c, V_DEFAULT] = lo
             vf[c, V_LOWER] = lo
             if depth + 1 >= D:
@@ -408,6 +579,259 @@ def expand(node, vi, vf, qi, qf, pool_id, pool_x, cnt, seeds, scr_x, scr_r, scr_
     cnt[C_NV], cnt[C_NQ], cnt[C_NPOOL] = nv, nq + nqa, npool
     cnt[C_EXPANSIONS] += 1
     return True
+
+
+# ---------------------------------------------------------------------------------------
+# The relaxed upper bound of a belief node (``FactoredArrays.relaxed_tables``): a delete
+# relaxation (literals "atom true" 2x and "atom false" 2x + 1 only ever become reachable)
+# from the union of the node's scenarios, layer by layer, counting per clause the literals
+# it still needs. It gives the first layer at which each reward source can fire; rewards
+# are then bounded per class (see ``docs/planning.md``, "Upper bounds"):
+# repeatable (at most the best enabled outcome's sum per step), one-shot (a part that
+# consumes an atom nothing adds fires once: counted once, per scenario only when the
+# scenario has the atom) and terminal (the step that makes the goal true: once).
+
+INF_T = 1 << 40
+
+
+@_jit_inline
+def _reach(lit, t1, lit_t, nxt, nn):
+    if lit_t[lit] > t1:
+        lit_t[lit] = t1
+        nxt[nn] = lit
+        return nn + 1
+    return nn
+
+
+@_jit_inline
+def _enable_part(p, t, gamma, hx_i, hx_f, hw_i, hw_f, nn, best):
+    """Part ``p`` fires from layer ``t``: its effects at ``t + 1``, its reward by class.
+    Returns (next-frontier length, best terminal value, best repeatable step)."""
+    eff_p_start, eff_p_lit = hx_i[7], hx_i[8]
+    part_kind, part_group, part_outcome_g = hx_i[9], hx_i[10], hx_i[14]
+    part_val = hx_f[2]
+    lit_t, grp_t, nxt = hw_i[0], hw_i[4], hw_i[6]
+    acc = hw_f[0]
+    for e in range(eff_p_start[p], eff_p_start[p + 1]):
+        nn = _reach(eff_p_lit[e], t + 1, lit_t, nxt, nn)
+    kind = part_kind[p]
+    term = 0.0
+    if kind == 1:
+        o = part_outcome_g[p]
+        acc[o] += part_val[p]
+        best = max(best, acc[o])
+    elif kind == 2:
+        g = part_group[p]
+        if grp_t[g] > t:
+            grp_t[g] = t
+    elif kind == 3:
+        term = part_val[p] * gamma ** t
+    return nn, term, best
+
+
+@_jit_inline
+def _satisfy(cc, t, gamma, hx_i, hx_f, hw_i, hw_f, nn, best, term_best, goal_t):
+    """Clause ``cc`` holds from layer ``t``: enable its action, its part or the goal."""
+    cl_kind, cl_owner = hx_i[1], hx_i[2]
+    eff_o_start, eff_o_lit = hx_i[5], hx_i[6]
+    out_start, part_start, part_owner = hx_i[13], hx_i[15], hx_i[16]
+    rep_out, term_out = hx_f[0], hx_f[1]
+    lit_t, act_t, guard_t, nxt = hw_i[0], hw_i[2], hw_i[3], hw_i[6]
+    acc = hw_f[0]
+    kind = cl_kind[cc]
+    own = cl_owner[cc]
+    if kind == 0:
+        if act_t[own] > t:
+            act_t[own] = t
+            for o in range(out_start[own], out_start[own + 1]):
+                for x in range(eff_o_start[o], eff_o_start[o + 1]):
+                    nn = _reach(eff_o_lit[x], t + 1, lit_t, nxt, nn)
+                acc[o] += rep_out[o]
+                best = max(best, acc[o])
+                if term_out[o] >= 0.0:
+                    term_best = max(term_best, term_out[o] * gamma ** t)
+            for p in range(part_start[own], part_start[own + 1]):
+                if guard_t[p] <= t:
+                    nn, tv, best = _enable_part(p, t, gamma, hx_i, hx_f, hw_i, hw_f, nn, best)
+                    term_best = max(term_best, tv)
+    elif kind == 1:
+        if guard_t[own] > t:
+            guard_t[own] = t
+            if act_t[part_owner[own]] <= t:
+                nn, tv, best = _enable_part(own, t, gamma, hx_i, hx_f, hw_i, hw_f, nn, best)
+                term_best = max(term_best, tv)
+    elif goal_t > t:
+        goal_t = t
+    return nn, best, term_best, goal_t
+
+
+@_jit
+def relaxed_node(P, N, L, gamma, hx_i, hx_f, hw_i, hw_f):
+    """From the literal sets ``P`` (atoms that can be true) and ``N`` (can be false), over
+    ``L`` steps: returns the bound's part shared by every scenario (repeatable plus terminal
+    rewards) and leaves in ``hw_f[1][g]`` the discounted value of one-shot group ``g``."""
+    cl_need, occ_start, occ_clause = hx_i[0], hx_i[3], hx_i[4]
+    empty_cl = hx_i[12]
+    grp_r, scal = hx_f[3], hx_f[4]
+    lit_t, need, act_t, guard_t, grp_t, front, nxt = hw_i
+    acc, grp_val = hw_f[0], hw_f[1]
+    W = P.shape[0]
+    nat2 = lit_t.shape[0]
+    for i in range(nat2):
+        lit_t[i] = INF_T
+    for i in range(need.shape[0]):
+        need[i] = cl_need[i]
+    for i in range(act_t.shape[0]):
+        act_t[i] = INF_T
+    for i in range(guard_t.shape[0]):
+        guard_t[i] = INF_T
+    for i in range(grp_t.shape[0]):
+        grp_t[i] = INF_T
+    for i in range(acc.shape[0]):
+        acc[i] = 0.0
+    nf = 0
+    for w in range(W):
+        x = P[w]
+        while x != np.uint64(0):
+            low = x & (~x + np.uint64(1))
+            x ^= low
+            lit = 2 * (64 * w + low_bit_index(low))
+            if lit < nat2:
+                lit_t[lit] = 0
+                front[nf] = lit
+                nf += 1
+        x = N[w]
+        while x != np.uint64(0):
+            low = x & (~x + np.uint64(1))
+            x ^= low
+            lit = 2 * (64 * w + low_bit_index(low)) + 1
+            if lit < nat2:
+                lit_t[lit] = 0
+                front[nf] = lit
+                nf += 1
+    best = max(scal[1], 0.0)  # the best repeatable step reward so far (inapplicable >= 0)
+    term_best = 0.0
+    goal_t = INF_T
+    rep_sum = 0.0
+    disc = 1.0
+    t = 0
+    while t < L:
+        nn = 0
+        if t == 0:
+            for e in range(empty_cl.shape[0]):
+                nn, best, term_best, goal_t = _satisfy(empty_cl[e], 0, gamma, hx_i, hx_f, hw_i,
+                                                       hw_f, nn, best, term_best, goal_t)
+        for f in range(nf):
+            lit = front[f]
+            for k in range(occ_start[lit], occ_start[lit + 1]):
+                cc = occ_clause[k]
+                need[cc] -= 1
+                if need[cc] == 0:
+                    nn, best, term_best, goal_t = _satisfy(cc, t, gamma, hx_i, hx_f, hw_i,
+                                                           hw_f, nn, best, term_best, goal_t)
+        rep_sum += disc * best
+        disc *= gamma
+        t += 1
+        if nn == 0:  # fixpoint: every later layer repeats this one
+            nf = 0
+            while t < L:
+                rep_sum += disc * best
+                disc *= gamma
+                t += 1
+            break
+        for i in range(nn):
+            front[i] = nxt[i]
+        nf = nn
+    # literals of layer L (made true by the last step) still count for the goal
+    for f in range(nf):
+        lit = front[f]
+        for k in range(occ_start[lit], occ_start[lit + 1]):
+            cc = occ_clause[k]
+            need[cc] -= 1
+            if need[cc] == 0 and hx_i[1][cc] == 2 and goal_t > t:
+                goal_t = t
+    goal_v = 0.0
+    if goal_t >= 1 and goal_t <= L:  # the step that makes the goal true is step goal_t - 1
+        goal_v = max(scal[0], 0.0) * gamma ** (goal_t - 1)
+    for g in range(grp_t.shape[0]):
+        grp_val[g] = grp_r[g] * gamma ** grp_t[g] if grp_t[g] < L else 0.0
+    return rep_sum + term_best + goal_v
+
+
+@_jit
+def node_upper(pool_x, start, n, L, gamma, cap, hx_i, hx_f, hw_i, hw_f, hbuf, ucache):
+    """Σ over the node's ``n`` scenarios (``pool_x[start:start + n]``) of the relaxed
+    bound, each at most ``cap`` (the trivial bound of the depth). ``ucache`` = (keys,
+    steps, shared, groups): the relaxation's results by (P, N, L), which is all they
+    depend on (the caller empties it when the tables change)."""
+    W = pool_x.shape[1]
+    P = hbuf[0]
+    N = hbuf[1]
+    amask = hbuf[2]
+    for w in range(W):
+        P[w] = np.uint64(0)
+        N[w] = np.uint64(0)
+    for i in range(n):
+        for w in range(W):
+            x = pool_x[start + i, w]
+            P[w] |= x
+            N[w] |= ~x & amask[w]
+    uk, uL, us, ug = ucache
+    grp_atom = hx_i[11]
+    G = grp_atom.shape[0]
+    grp_val = hw_f[1]
+    h = np.uint64(L) * np.uint64(0x9E3779B97F4A7C15)
+    for w in range(W):
+        for x in (P[w], N[w]):
+            z = h ^ (x + np.uint64(0x9E3779B97F4A7C15))
+            z = (z ^ (z >> np.uint64(30))) * np.uint64(0xBF58476D1CE4E5B9)
+            z = (z ^ (z >> np.uint64(27))) * np.uint64(0x94D049BB133111EB)
+            h = z ^ (z >> np.uint64(31))
+    ucap = uL.shape[0]
+    slot = -1
+    hit = False
+    if ucap > 0:
+        home = np.int64(h & np.uint64(ucap - 1))
+        slot = home
+        for probe in range(8):
+            i = (home + probe) & (ucap - 1)
+            if uL[i] < 0:
+                slot = i
+                break
+            if uL[i] == L:
+                same = True
+                for w in range(W):
+                    if uk[i, w] != P[w] or uk[i, W + w] != N[w]:
+                        same = False
+                        break
+                if same:
+                    slot = i
+                    hit = True
+                    break
+    if hit:
+        shared = us[slot]
+        for g in range(G):
+            grp_val[g] = ug[slot, g]
+    else:
+        shared = relaxed_node(P, N, L, gamma, hx_i, hx_f, hw_i, hw_f)
+        if slot >= 0:
+            for w in range(W):
+                uk[slot, w] = P[w]
+                uk[slot, W + w] = N[w]
+            uL[slot] = L
+            us[slot] = shared
+            for g in range(G):
+                ug[slot, g] = grp_val[g]
+    total = 0.0
+    for i in range(n):
+        u = shared
+        for g in range(grp_atom.shape[0]):
+            x = grp_atom[g]
+            if grp_val[g] > 0.0 and (pool_x[start + i, x >> 6] >> np.uint64(x & 63)) \
+                    & np.uint64(1):
+                u += grp_val[g]
+        total += min(u, cap)
+    return total
 
 
 @_jit
@@ -441,13 +865,18 @@ def backup(node, vi, vf, qi, qf, cnt, lam):
 
 @_jit
 def run_trials(max_trials, vi, vf, qi, qf, pool_id, pool_x, cnt, seeds, scr_x, scr_r, scr_o,
-               scr_t, order_buf, buf, rep, val, tr_i, tr_f, tr_u, ob_i, ob_f, ob_u, pre_pos,
-               pre_neg, goal_pos, goal_neg, ub, policy, K, D, R, gamma, lam, xi, epsilon,
-               discounts, debug):
+               scr_t, order_buf, sort_buf, allow_buf, path, buf, rep, val, tr_i, tr_f, tr_u,
+               ob_i, ob_f, ob_u, pre_pos, pre_neg, goal_pos, goal_neg, ub, bound_kind, hx_i,
+               hx_f, hw_i, hw_f, hbuf, ucache, memo, policy, K, D, R, gamma, lam, xi, epsilon,
+               discounts, debug, exp_cap):
     """Up to ``max_trials`` trials from node 0. Returns 0 (budget used), 1 (root gap
     closed, root expanded), 2 (arrays full: grow and call again), 3 (bound violation with
-    ``debug``)."""
-    path = np.empty(D + 2, dtype=np.int64)
+    ``debug``), 4 (``exp_cap`` > 0 expansions made in this call: the trial under way stopped
+    where it was, was backed up and counted; the caller looks at its clock and calls
+    again). Time budgets pass a cap so that one call cannot overrun a move's deadline by
+    more than a few expansions; trial budgets pass 0, so a search does not depend on how
+    fast the machine is."""
+    e0 = cnt[C_EXPANSIONS]
     for _ in range(max_trials):
         if vi[0, V_FIRST_Q] >= 0 and vf[0, V_UPPER] - vf[0, V_LOWER] <= epsilon:
             return 1
@@ -455,15 +884,20 @@ def run_trials(max_trials, vi, vf, qi, qf, pool_id, pool_x, cnt, seeds, scr_x, s
         plen = 1
         path[0] = 0
         full = False
+        capped = False
         while True:
             if vi[cur, V_FIRST_Q] < 0:
                 if vi[cur, V_DEPTH] >= D:
                     break
                 if not expand(cur, vi, vf, qi, qf, pool_id, pool_x, cnt, seeds, scr_x, scr_r,
-                              scr_o, scr_t, order_buf, buf, rep, val, tr_i, tr_f, tr_u, ob_i,
-                              ob_f, ob_u, pre_pos, pre_neg, goal_pos, goal_neg, ub, policy, K,
-                              D, R, gamma, lam, discounts):
+                              scr_o, scr_t, order_buf, sort_buf, allow_buf, buf, rep, val, tr_i,
+                              tr_f, tr_u, ob_i, ob_f, ob_u, pre_pos, pre_neg, goal_pos,
+                              goal_neg, ub, bound_kind, hx_i, hx_f, hw_i, hw_f, hbuf, ucache, memo,
+                              policy, K, D, R, gamma, lam, discounts):
                     full = True
+                    break
+                if exp_cap > 0 and cnt[C_EXPANSIONS] - e0 >= exp_cap:
+                    capped = True
                     break
             first = vi[cur, V_FIRST_Q]
             nqa = vi[cur, V_NQ]
@@ -498,22 +932,29 @@ def run_trials(max_trials, vi, vf, qi, qf, pool_id, pool_x, cnt, seeds, scr_x, s
         if full:
             return 2
         cnt[C_TRIALS] += 1
+        if capped:
+            return 4
     return 0
 
 
 @_jit
 def init_root(vi, vf, pool_id, pool_x, cnt, seeds, root_ids, root_x, buf, rep, val, tr_i,
-              tr_f, tr_u, ob_i, ob_f, ob_u, pre_pos, pre_neg, goal_pos, goal_neg, ub, policy,
-              K, D, R, gamma, lam):
+              tr_f, tr_u, ob_i, ob_f, ob_u, pre_pos, pre_neg, goal_pos, goal_neg, ub,
+              bound_kind, hx_i, hx_f, hw_i, hw_f, hbuf, ucache, memo, policy, K, D, R, gamma, lam):
     n = root_ids.shape[0]
     lo = 0.0
     for i in range(n):
         pool_id[i] = root_ids[i]
-        pool_x[i] = root_x[i]
+        for w in range(pool_x.shape[1]):
+            pool_x[i, w] = root_x[i, w]
         lo += rollout(root_x[i], seeds[root_ids[i]], 0, min(R, D), gamma, policy, buf, rep,
                       val, tr_i, tr_f, tr_u, ob_i, ob_f, ob_u, pre_pos, pre_neg, goal_pos,
-                      goal_neg)
-    up = ub[0] * n
+                      goal_neg, memo)
+    if bound_kind == 1 and D > 0 and n > 0:
+        up = node_upper(pool_x, 0, n, D, gamma, ub[0], hx_i, hx_f, hw_i, hw_f, hbuf,
+                        ucache)
+    else:
+        up = ub[0] * n
     vi[0, V_DEPTH] = 0
     vi[0, V_FIRST_Q] = -1
     vi[0, V_NQ] = 0
@@ -576,17 +1017,14 @@ def pomcp_rehash(hq, ho, hv, nq2, no2, nv2):
 
 
 @_jit
-def pomcp_simulations(n_sims, base, particles, vN, vfirst, qN, qV, hq, ho, hv, cnt, buf, rep,
-                      val, tr_i, tr_f, tr_u, ob_i, ob_f, ob_u, pre_pos, pre_neg, goal_pos,
+def pomcp_simulations(n_sims, base, particles, vN, vfirst, qN, qV, hq, ho, hv, cnt, path_q,
+                      path_v, rewards, buf, rep, val, tr_i, tr_f, tr_u, ob_i, ob_f, ob_u, pre_pos, pre_neg, goal_pos,
                       goal_neg, policy, depth_max, gamma, c, n_init, v_init):
     """Run ``n_sims`` simulations; the caller guarantees room for ``n_sims`` new nodes.
     ``buf``: (4, W) scratch rows."""
     A = tr_i[0].shape[0] - 1
     pre_start = tr_i[0]
     W = particles.shape[1]
-    path_q = np.empty(depth_max + 1, dtype=np.int64)
-    path_v = np.empty(depth_max + 1, dtype=np.int64)
-    rewards = np.empty(depth_max + 1)
     cur = buf[3]
     nxt = buf[2]
     for _ in range(n_sims):
