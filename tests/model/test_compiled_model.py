@@ -93,6 +93,19 @@ def test_same_seed_same_trace(official):
     assert abs(f - 0.636364) < 4.5 * np.sqrt(0.25 / 20_000)
 
 
+def test_transition_is_step_without_its_observation(official, tiger):
+    for m in (official, tiger):
+        rng = np.random.default_rng(5)
+        states = reachable_states(m, rng, limit=25)
+        for a in range(m.num_actions):  # applicable or not: both paths agree
+            seeds = draw_seeds(rng, len(states))
+            full = m.step(states, a, seeds)
+            nxt, rew, term = m.transition(states, a, seeds)
+            assert np.array_equal(nxt, full.next_states)
+            assert np.array_equal(rew, full.rewards)
+            assert np.array_equal(term, full.terminal)
+
+
 def test_step_agrees_with_successors(official):
     m = official
     rng = np.random.default_rng(2)

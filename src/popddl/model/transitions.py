@@ -76,9 +76,22 @@ class TransitionKernels:
         return add, dele, rew
 
     def step(self, states: np.ndarray, action: int, seeds: np.ndarray) -> StepBatch:
-        s = self._states(states)
-        ctx = self._context(action)
         seeds = np.asarray(seeds, dtype=np.uint64).reshape(-1)
+        nxt, rew, term, k = self._transition(states, action, seeds)
+        obs = self._sample_obs(nxt, self._context(action), seeds, 1)
+        return StepBatch(nxt, rew, obs, term, k)
+
+    def transition(self, states: np.ndarray, action: int, seeds: np.ndarray):
+        """``step`` without its observation: ``(next_states, rewards, terminal)``. The
+        outcome is draw 0 of each seed and the observation draw 1, so the states and
+        rewards are exactly ``step``'s; rollouts, which discard the observation, use this
+        (sampling the observation was 95% of a rollout step on a 28-object tabletop)."""
+        seeds = np.asarray(seeds, dtype=np.uint64).reshape(-1)
+        nxt, rew, term, _ = self._transition(states, action, seeds)
+        return nxt, rew, term
+
+    def _transition(self, states: np.ndarray, action: int, seeds: np.ndarray):
+        s = self._states(states)
         u0 = pair_uniforms(seeds, np.zeros(len(seeds), dtype=np.uint64))  # draw 0: the outcome
         ok = self.applicable_action(s, action)
         o0, o1 = self.out_start[action], self.out_start[action + 1]
@@ -93,8 +106,7 @@ class TransitionKernels:
         term = self.is_terminal(nxt)
         if self.goal_reward:
             rew = rew + np.where(term & ok, self.goal_reward, 0.0)
-        obs = self._sample_obs(nxt, ctx, seeds, 1)
-        return StepBatch(nxt, rew.astype(np.float64), obs, term, k.astype(np.int32))
+        return nxt, rew.astype(np.float64), term, k.astype(np.int32)
 
     def successors(self, states: np.ndarray, action: int):
         s = self._states(states)

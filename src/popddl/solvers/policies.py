@@ -93,6 +93,26 @@ def step_mixed(model, states: np.ndarray, actions: np.ndarray, seeds: np.ndarray
     return nxt, rew, obs, term
 
 
+def transition_mixed(model, states: np.ndarray, actions: np.ndarray, seeds: np.ndarray):
+    """``(next_states, rewards, terminal)`` of one action per state: the model's
+    observation-free ``transition`` where it has one (same states and rewards as ``step``),
+    else :func:`step_mixed` without its observations."""
+    one = getattr(model, "transition", None)
+    if one is None or getattr(model, "step_many", None) is not None:
+        nxt, rew, _, term = step_mixed(model, states, actions, seeds)
+        return nxt, rew, term
+    first = int(actions[0])
+    if np.all(actions == first):
+        return one(states, first, seeds)
+    nxt = np.empty_like(states)
+    rew = np.empty(len(states))
+    term = np.empty(len(states), dtype=bool)
+    for a in np.unique(actions):
+        sel = np.flatnonzero(actions == a)
+        nxt[sel], rew[sel], term[sel] = one(states[sel], int(a), seeds[sel])
+    return nxt, rew, term
+
+
 def rollout(model, policy, states: np.ndarray, seeds: np.ndarray, start: int, steps: int,
             gamma: float) -> np.ndarray:
     """Discounted return of ``policy`` from each state for ``steps`` steps.
@@ -113,7 +133,7 @@ def rollout(model, policy, states: np.ndarray, seeds: np.ndarray, start: int, st
         s = seeds[alive, start + t]
         u = uniforms(s, 1, offset=POLICY_DRAW)[:, 0]
         acts = policy.actions(model, cur, u)
-        nxt, rew, _, term = step_mixed(model, cur, acts, s)
+        nxt, rew, term = transition_mixed(model, cur, acts, s)
         values[alive] += discount * rew
         discount *= gamma
         keep = ~term
