@@ -17,7 +17,9 @@ import time
 import click
 import pytest
 
-from popddl.cli import app, main
+from popddl.cli import main
+
+from .cli_commands import all_commands
 
 TIMEOUT_S = 20  # generous under a loaded CI machine; the slowest case is reported
 
@@ -43,17 +45,7 @@ ZERO_OK = {
 HOSTILE_NUMBERS = ["nan", "inf", "-inf", "1e400", str(10**30), "", "abc"]
 
 
-def _commands():
-    ctx = click.Context(app)
-
-    def walk(cmd, path):
-        if isinstance(cmd, click.Group):
-            for name in cmd.list_commands(ctx):
-                yield from walk(cmd.get_command(ctx, name), [*path, name])
-        else:
-            yield " ".join(path), cmd
-
-    return list(walk(app, []))
+_commands = all_commands
 
 
 def _numeric(param) -> bool:

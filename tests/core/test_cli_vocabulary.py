@@ -6,7 +6,9 @@ from pathlib import Path
 import click
 import pytest
 
-from popddl.cli import app, main
+from popddl.cli import main
+
+from .cli_commands import all_commands
 
 ROOT = Path(__file__).resolve().parents[2]
 DOMAIN = ROOT / "examples/tiger/domain.pddl"
@@ -20,17 +22,7 @@ def combined(tmp_path):
     return str(path)
 
 
-def _commands():
-    ctx = click.Context(app)
-
-    def walk(cmd, path):
-        if isinstance(cmd, click.Group):
-            for name in cmd.list_commands(ctx):
-                yield from walk(cmd.get_command(ctx, name), [*path, name])
-        else:
-            yield " ".join(path), cmd
-
-    return list(walk(app, []))
+_commands = all_commands
 
 
 
