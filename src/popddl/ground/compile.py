@@ -2,34 +2,23 @@
 
 from __future__ import annotations
 
-import itertools
-
 import numpy as np
 
 from popddl.ground.task import FactoredBelief, GroundTask, atom_text
 from popddl.model.compiled import CompiledBelief, CompiledModel, DNFBlock, ids_to_words
+from popddl.model.masks import MaskRows
 
 _NOTHING = ("obs-nothing", "obs_nothing")
 
 
 def _masks(id_lists, words: int) -> np.ndarray:
-    """One ``uint64`` mask row per id list (vectorized: one scatter for all rows)."""
-    out = np.zeros((len(id_lists), words), dtype=np.uint64)
-    lens = np.fromiter((len(x) for x in id_lists), dtype=np.int64, count=len(id_lists))
-    total = int(lens.sum())
-    if total == 0:
-        return out
-    rows = np.repeat(np.arange(len(id_lists), dtype=np.int64), lens)
-    ids = np.fromiter(itertools.chain.from_iterable(id_lists), dtype=np.int64, count=total)
-    bits = np.left_shift(np.uint64(1), (ids & 63).astype(np.uint64))
-    # OR the bits of each (row, word) cell: sort by cell, reduce each run (ufunc.at is
-    # about 100x slower on 10^5 rows)
-    cell = rows * words + (ids >> 6)
-    order = np.argsort(cell, kind="stable")
-    cell, bits = cell[order], bits[order]
-    first = np.flatnonzero(np.concatenate(([True], cell[1:] != cell[:-1])))
-    out.reshape(-1)[cell[first]] = np.bitwise_or.reduceat(bits, first)
-    return out
+    """One dense ``uint64`` mask row per id list."""
+    return MaskRows.from_id_lists(id_lists, words).dense()
+
+
+def _rows(id_lists, words: int) -> MaskRows:
+    """One sparse mask row per id list (the model densifies a table only when read)."""
+    return MaskRows.from_id_lists(id_lists, words)
 
 
 def _block(dnfs, words: int) -> DNFBlock:
@@ -45,7 +34,7 @@ def _block(dnfs, words: int) -> DNFBlock:
             pos.append(p)
             neg.append(n)
     single = all(len(d) <= 1 for d in dnfs)
-    return DNFBlock(_masks(pos, words), _masks(neg, words), np.asarray(starts, dtype=np.int64), single)
+    return DNFBlock(_rows(pos, words), _rows(neg, words), np.asarray(starts, dtype=np.int64), single)
 
 
 def _belief(fb: FactoredBelief, words: int) -> CompiledBelief:
@@ -107,15 +96,15 @@ def compile_task(task: GroundTask, config) -> CompiledModel:
         pre=pre,
         out_start=np.asarray(out_start, dtype=np.int64),
         out_prob=np.asarray(probs, dtype=np.float64),
-        out_add=_masks(adds, words),
-        out_del=_masks(dels, words),
+        out_add=_rows(adds, words),
+        out_del=_rows(dels, words),
         out_reward=np.asarray(rewards, dtype=np.float64),
         out_label=labels,
         part_start=np.asarray(part_start, dtype=np.int64),
         part_outcome=np.asarray(part_outcome, dtype=np.int64),
         part_cond=_block(part_conds, words),
-        part_add=_masks(part_adds, words),
-        part_del=_masks(part_dels, words),
+        part_add=_rows(part_adds, words),
+        part_del=_rows(part_dels, words),
         part_reward=np.asarray(part_rewards, dtype=np.float64),
         rule_names=[r.name for r in task.rules],
         rule_cond=_block([r.cond for r in task.rules], words),

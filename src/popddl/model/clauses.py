@@ -8,9 +8,9 @@ of conditional effects, the conditions of observation rules, the goal) into one 
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
+
+from popddl.model.masks import MaskRows, as_mask_rows
 
 
 class ClauseSet:
@@ -29,21 +29,27 @@ class ClauseSet:
     _GATHER_BUDGET = 1 << 23  # elements of one (states, clauses, literals) temporary
     _DENSE_MAX = 1 << 12  # (states x clauses x words) up to which one dense test is cheaper
 
-    def __init__(self, pos: np.ndarray, neg: np.ndarray):
-        self.q = pos.shape[0]
-        self.words = pos.shape[1]
-        # a clause requiring a bit both set and clear (the packed form of "false")
-        never = (pos & neg).any(axis=1) if self.q else np.zeros(0, dtype=bool)
-        self.never = never if never.any() else None
+    def __init__(self, pos, neg):
+        """``pos``/``neg``: ``uint64 (clauses, words)`` arrays or
+        :class:`~popddl.model.masks.MaskRows` (wide clause tables stay sparse)."""
+        self.q, self.words = pos.shape
         self.buckets = None
         self.plan = []
         self.dense_mask = self.dense_pos = None
         if self.words <= self.WORDWISE_MAX_WORDS or self.q == 0:
+            pos = pos.dense() if isinstance(pos, MaskRows) else pos
+            neg = neg.dense() if isinstance(neg, MaskRows) else neg
+            # a clause requiring a bit both set and clear (the packed form of "false")
+            never = (pos & neg).any(axis=1) if self.q else np.zeros(0, dtype=bool)
+            self.never = never if never.any() else None
             self.plan = self._word_plan(pos, neg)
             # small batches (one state in POMCP) are cheaper as a single dense test
             self.dense_mask, self.dense_pos = pos | neg, pos.copy()
             return
-        lit_p, lit_n = self._literals(pos), self._literals(neg)
+        sp, sn = as_mask_rows(pos), as_mask_rows(neg)
+        never = sp.overlaps(sn)
+        self.never = never if never.any() else None
+        lit_p, lit_n = sp.literals(), sn.literals()
 
         def cap(count):
             return np.maximum(2, 1 << np.ceil(np.log2(np.maximum(count, 1))).astype(np.int64))
@@ -60,17 +66,6 @@ class ClauseSet:
             pids = self._padded(lit_p, rows, int(cap_p[rows[0]]), width)
             nids = self._padded(lit_n, rows, int(cap_n[rows[0]]), width + 1)
             self.buckets.append((rows, pids, nids))
-
-    @staticmethod
-    def _literals(masks: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """(clause, atom id) of every set bit, sorted by clause; only nonzero words are
-        unpacked."""
-        r, w = np.nonzero(masks)
-        if len(r) == 0:
-            return np.zeros(0, np.int64), np.zeros(0, np.int64)
-        bits = np.unpackbits(np.ascontiguousarray(masks[r, w]).view(np.uint8).reshape(-1, 8), axis=1, bitorder="little")
-        pair, bit = np.nonzero(bits)
-        return r[pair].astype(np.int64), (w[pair] * 64 + bit).astype(np.int64)
 
     @staticmethod
     def _padded(lits, rows: np.ndarray, width: int, pad: int) -> np.ndarray:
@@ -142,7 +137,6 @@ def clause_sat(states: np.ndarray, pos: np.ndarray, neg: np.ndarray) -> np.ndarr
     return ClauseSet(pos, neg).sat(states)
 
 
-@dataclass(slots=True)
 class DNFBlock:
     """Several DNFs packed together: clause arrays and the first clause of each DNF
     (every DNF has at least one clause).
@@ -150,19 +144,59 @@ class DNFBlock:
     ``pos``/``neg`` are ``uint64 (clauses, words)``; ``starts`` holds the index of each
     DNF's first clause; ``single`` is true when every DNF has exactly one clause (no
     reduction needed); ``clauses`` is the prepared :class:`ClauseSet`, built on first
-    use. The grounder builds blocks (:mod:`popddl.ground.compile`); the kernels call
-    :meth:`eval`."""
+    use. The grounder builds blocks (:mod:`popddl.ground.compile`) from sparse rows
+    (:class:`popddl.model.masks.MaskRows`): ``pos``/``neg`` are then densified on first
+    access, and the kernels (:meth:`eval`, :meth:`sub`) never need them dense when the
+    state is wide. Dense arrays are accepted too."""
 
-    pos: np.ndarray
-    neg: np.ndarray
-    starts: np.ndarray
-    single: bool
-    clauses: ClauseSet | None = None
+    __slots__ = ("_neg", "_pos", "clauses", "single", "sp_neg", "sp_pos", "starts")
+
+    def __init__(self, pos, neg, starts, single: bool, clauses: ClauseSet | None = None):
+        self.sp_pos = as_mask_rows(pos)
+        self.sp_neg = as_mask_rows(neg)
+        self._pos = pos if isinstance(pos, np.ndarray) else None
+        self._neg = neg if isinstance(neg, np.ndarray) else None
+        self.starts = np.asarray(starts, dtype=np.int64)
+        self.single = bool(single)
+        self.clauses = clauses
+
+    @property
+    def pos(self) -> np.ndarray:
+        if self._pos is None:
+            self._pos = self.sp_pos.dense()
+        return self._pos
+
+    @property
+    def neg(self) -> np.ndarray:
+        if self._neg is None:
+            self._neg = self.sp_neg.dense()
+        return self._neg
+
+    @property
+    def n_clauses(self) -> int:
+        return self.sp_pos.rows
+
+    @property
+    def words(self) -> int:
+        return self.sp_pos.words
+
+    def clause_range(self, a: int, b: int) -> ClauseSet:
+        """The prepared clauses ``a:b`` (without densifying the block)."""
+        if self._pos is not None and self._neg is not None:
+            return ClauseSet(self._pos[a:b], self._neg[a:b])
+        return ClauseSet(self.sp_pos.slice(a, b), self.sp_neg.slice(a, b))
+
+    def take(self, clause_ids, starts, single: bool) -> DNFBlock:
+        """A block of the clauses ``clause_ids`` grouped by ``starts``."""
+        if self._pos is not None and self._neg is not None:
+            return DNFBlock(self._pos[clause_ids], self._neg[clause_ids], starts, single)
+        return DNFBlock(self.sp_pos.take(clause_ids), self.sp_neg.take(clause_ids), starts, single)
 
     def eval(self, states: np.ndarray) -> np.ndarray:
         """``bool (n, groups)``: some clause of each DNF holds."""
         if self.clauses is None:
-            self.clauses = ClauseSet(self.pos, self.neg)
+            self.clauses = ClauseSet(self._pos if self._pos is not None else self.sp_pos,
+                                     self._neg if self._neg is not None else self.sp_neg)
         sat = self.clauses.sat(states)
         if self.single:
             return sat

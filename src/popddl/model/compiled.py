@@ -41,7 +41,8 @@ from popddl.model.bits import ids_to_words, int_to_words, pair_uniforms, words_t
 from popddl.model.clauses import ClauseSet, DNFBlock, clause_sat
 from popddl.model.initial_belief import CompiledBelief
 from popddl.model.likelihood import LikelihoodKernels
-from popddl.model.observations import ObservationKernels
+from popddl.model.masks import MaskRows, as_mask_rows
+from popddl.model.observations import ObservationKernels, _LazyContexts
 from popddl.model.protocol import INIT
 from popddl.model.transitions import TransitionKernels
 
@@ -87,28 +88,22 @@ class CompiledModel(TransitionKernels, ObservationKernels, LikelihoodKernels):
         self.max_observation_support = max_observation_support
         self._pre: DNFBlock = pre
         self._pre_start = pre.starts  # first clause of each action
-        self._pre_end = np.append(pre.starts[1:], pre.pos.shape[0]).astype(np.int64)
+        self._pre_end = np.append(pre.starts[1:], pre.n_clauses).astype(np.int64)
         self.out_start = out_start
         self.out_prob = out_prob
-        cum = np.zeros_like(out_prob)
-        for a in range(self.num_actions):
-            s, e = out_start[a], out_start[a + 1]
-            if e > s:
-                c = np.cumsum(out_prob[s:e])
-                c[-1] = 1.0  # guard against rounding leaving u in [sum, 1)
-                cum[s:e] = c
-        self._out_cum = cum
-        self.out_add = out_add
-        self.out_del = out_del
+        self._out_cum = _cumulative(out_prob, out_start)
+        # add/delete masks: sparse rows, densified on first read of the public attribute
+        # (small tables at once: their dense rows are what the kernels index)
+        self._masks = {k: _small_dense(as_mask_rows(v)) for k, v in (
+            ("out_add", out_add), ("out_del", out_del), ("part_add", part_add),
+            ("part_del", part_del))}
         self.out_reward = out_reward
         self.out_label = tuple(out_label)
         self.part_start = part_start
         self.part_outcome = part_outcome
         self._part_cond: DNFBlock = part_cond
-        self.part_add = part_add
-        self.part_del = part_del
         self.part_reward = part_reward
-        self._part_clause_end = np.append(part_cond.starts[1:], part_cond.pos.shape[0]).astype(np.int64)
+        self._part_clause_end = np.append(part_cond.starts[1:], part_cond.n_clauses).astype(np.int64)
         self._rule_cond: DNFBlock = rule_cond
         self._rule_branches = rule_branches  # per rule: [(p, true ids, false ids)]
         self._rule_context = rule_context  # per rule: None / "init" / schema index
@@ -120,12 +115,38 @@ class CompiledModel(TransitionKernels, ObservationKernels, LikelihoodKernels):
         self._packed = self.num_observables <= 31
         self._intern: dict = {0: (0, 0)}  # content id -> (rep, val), for decoding
         self._salts = None
-        self._contexts = [self._build_context(c) for c in range(len(self.schema_names) + 1)]
+        self._contexts = _LazyContexts(len(self.schema_names) + 1, self._build_context)
         self._dist_cache: dict = {}
         self._pre_sets: dict = {}
         self._part_sets: dict = {}
         self._atom_index = {n: i for i, n in enumerate(self.atom_names)}
         self._action_index = {n: i for i, n in enumerate(self.action_names)}
+
+    # ------------------------------------------------------------------ mask tables
+
+    @property
+    def out_add(self) -> np.ndarray:
+        """``uint64 (outcomes, state_words)``: the add mask of every outcome."""
+        return self._masks["out_add"].dense()
+
+    @property
+    def out_del(self) -> np.ndarray:
+        """``uint64 (outcomes, state_words)``: the delete mask of every outcome."""
+        return self._masks["out_del"].dense()
+
+    @property
+    def part_add(self) -> np.ndarray:
+        """``uint64 (parts, state_words)``: the add mask of every conditional part."""
+        return self._masks["part_add"].dense()
+
+    @property
+    def part_del(self) -> np.ndarray:
+        """``uint64 (parts, state_words)``: the delete mask of every conditional part."""
+        return self._masks["part_del"].dense()
+
+    def mask_rows(self, name: str) -> MaskRows:
+        """The sparse form of ``out_add``, ``out_del``, ``part_add`` or ``part_del``."""
+        return self._masks[name]
 
     # ------------------------------------------------------------------ protocol: names
 
@@ -198,6 +219,39 @@ class CompiledModel(TransitionKernels, ObservationKernels, LikelihoodKernels):
         if s.shape[1] != self.state_words:
             raise ValueError(f"states must have {self.state_words} words, got {s.shape[1]}")
         return s
+
+
+_SMALL_DENSE = 1 << 21  # words (16 MB) up to which a mask table is kept dense from the start
+
+
+def _small_dense(rows: MaskRows) -> MaskRows:
+    if rows.rows * rows.words <= _SMALL_DENSE:
+        rows.dense()
+    return rows
+
+
+def _cumulative(prob: np.ndarray, start: np.ndarray) -> np.ndarray:
+    """Per action, the running sum of its outcome probabilities, its last entry set to
+    exactly 1 (so a draw in [sum, 1) left by rounding still picks the last outcome)."""
+    prob = np.asarray(prob, dtype=np.float64)
+    start = np.asarray(start, dtype=np.int64)
+    cum = np.zeros_like(prob)
+    if len(prob) == 0:
+        return cum
+    counts = np.diff(start)
+    # the j-th partial sums of all actions at once: exactly np.cumsum's sequential sums,
+    # in as many passes as the largest outcome table (not one numpy call per action)
+    live = counts > 0
+    idx, cnt = start[:-1][live], counts[live]
+    acc = prob[idx].copy()
+    cum[idx] = acc
+    for j in range(1, int(counts.max(initial=0))):
+        more = cnt > j
+        acc, idx, cnt = acc[more], idx[more], cnt[more]
+        acc = acc + prob[idx + j]
+        cum[idx + j] = acc
+    cum[start[1:][live] - 1] = 1.0
+    return cum
 
 
 def _where(span) -> dict:

@@ -15,31 +15,83 @@ likelihoods of these observations are in :mod:`popddl.model.likelihood`.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
 
 from popddl.diagnostics import Diagnostic, PopddlError
-from popddl.model.bits import _U1, _mix, ids_to_words, int_to_words, pair_uniforms, words_to_int
+from popddl.model.bits import _U1, _mix, int_to_words, pair_uniforms, words_to_int
 from popddl.model.clauses import DNFBlock
+from popddl.model.masks import MaskRows
 from popddl.model.protocol import INIT
 
 
-@dataclass(slots=True)
 class _ObsContext:
     """The rules that may fire after one action schema (or INIT), ready for the kernels."""
 
-    rules: np.ndarray  # ground rule ids
-    cond: DNFBlock
-    cum: np.ndarray  # (m, B) cumulative branch probabilities, padded with 2.0
-    rep: np.ndarray  # (m, B, Wo)
-    val: np.ndarray  # (m, B, Wo)
-    branches: list  # per rule: [(p, rep int, val int)]
-    prob: np.ndarray | None = None  # (m, B) branch probabilities, 0 for padding
-    scope: np.ndarray | None = None  # (m, Wo) observables a rule may report, obs-nothing aside
-    nstate: np.ndarray | None = None  # (m, B) obs-nothing in the branch: 0 no, 1 false, 2 true
-    pairs: tuple | None = None  # rule pairs whose scopes overlap; None: too many, use patterns
-    sparse: tuple | None = None  # nonzero words of each branch, built on first use
+    __slots__ = ("_branches", "cond", "cum", "nstate", "pairs", "prob", "raw", "rep", "rules",
+                 "scope", "sparse", "val")
+
+    def __init__(self, rules, cond, cum, rep, val, branches, prob=None, scope=None, nstate=None,
+                 pairs=None, sparse=None):
+        self.rules = rules  # ground rule ids
+        self.cond: DNFBlock = cond
+        self.cum = cum  # (m, B) cumulative branch probabilities, padded with 2.0
+        self.rep = rep  # (m, B, Wo)
+        self.val = val  # (m, B, Wo)
+        self._branches = branches  # per rule: [(p, rep int, val int)], built on first use
+        self.prob = prob  # (m, B) branch probabilities, 0 for padding
+        self.scope = scope  # (m, Wo) observables a rule may report, obs-nothing aside
+        self.nstate = nstate  # (m, B) obs-nothing in the branch: 0 no, 1 false, 2 true
+        self.pairs = pairs  # rule pairs whose scopes overlap; None: too many, use patterns
+        self.sparse = sparse  # nonzero words of each branch, built on first use
+        self.raw = None  # what ``branches`` is built from
+
+    @property
+    def branches(self) -> list:
+        """Per rule: ``[(p, rep int, val int)]``, the branches as Python integers."""
+        if self._branches is None:
+            lists, rep_rows, val_rows, B = self.raw
+            out = []
+            for j, lst in enumerate(lists):
+                out.append([(p, _row_int(rep_rows, j * B + b), _row_int(val_rows, j * B + b))
+                            for b, (p, _, _) in enumerate(lst)])
+            self._branches = out
+        return self._branches
+
+
+def _row_int(rows: MaskRows, r: int) -> int:
+    """Row ``r`` of sparse masks as a Python integer."""
+    x = 0
+    for k in range(int(rows.indptr[r]), int(rows.indptr[r + 1])):
+        x |= int(rows.bits[k]) << (64 * int(rows.word[k]))
+    return x
+
+
+class _LazyContexts:
+    """The observation contexts of a model, each built the first time it is used (a
+    context of 50,000 ground rules takes seconds and hundreds of MB)."""
+
+    __slots__ = ("_build", "_items")
+
+    def __init__(self, count: int, build):
+        self._items = [None] * count
+        self._build = build
+
+    def __len__(self) -> int:
+        return len(self._items)
+
+    def __getitem__(self, i):
+        if isinstance(i, slice):
+            return [self[k] for k in range(*i.indices(len(self._items)))]
+        if i < 0:
+            i += len(self._items)
+        if not 0 <= i < len(self._items):
+            raise IndexError(i)
+        if self._items[i] is None:
+            self._items[i] = self._build(i)
+        return self._items[i]
+
+    def __iter__(self):
+        return (self[i] for i in range(len(self._items)))
 
 
 class ObservationKernels:
@@ -53,70 +105,92 @@ class ObservationKernels:
                if ctx is None or (ctx == "init" and init_ctx) or (ctx == c and not init_ctx)]
         ids = np.asarray(ids, dtype=np.int64)
         rc = self._rule_cond
-        ends = np.append(rc.starts[1:], rc.pos.shape[0]).astype(np.int64)
-        cl = [np.arange(rc.starts[r], ends[r]) for r in ids]
-        cl_idx = np.concatenate(cl) if cl else np.zeros(0, dtype=np.int64)
-        lens = np.array([len(x) for x in cl], dtype=np.int64)
-        starts = np.concatenate([[0], np.cumsum(lens)[:-1]]).astype(np.int64) if len(cl) else np.zeros(0, np.int64)
-        block = DNFBlock(rc.pos[cl_idx], rc.neg[cl_idx], starts, bool(np.all(lens == 1)))
+        ends = np.append(rc.starts[1:], rc.n_clauses).astype(np.int64)
+        first, lens = rc.starts[ids], ends[ids] - rc.starts[ids]
+        total = int(lens.sum())
+        starts = (np.cumsum(lens) - lens).astype(np.int64)
+        cl_idx = np.repeat(first - starts, lens) + np.arange(total, dtype=np.int64)
+        block = rc.take(cl_idx, starts, bool(np.all(lens == 1)))
         m = len(ids)
-        B = max([len(self._rule_branches[r]) for r in ids], default=1)
+        branch_lists = [self._rule_branches[r] for r in ids]
+        nb = np.fromiter((len(br) for br in branch_lists), dtype=np.int64, count=m)
+        B = max(1, int(nb.max(initial=1)))
+        # every (rule, branch) as one flat row j * B + b, with its probability and the
+        # observables it reports (true ones also in val)
+        flat = np.concatenate([j * B + np.arange(k, dtype=np.int64) for j, k in enumerate(nb.tolist())]
+                              ) if m else np.zeros(0, np.int64)
+        probs = np.fromiter((br[0] for lst in branch_lists for br in lst), dtype=np.float64,
+                            count=len(flat))
+        n_true = np.fromiter((len(br[1]) for lst in branch_lists for br in lst), dtype=np.int64,
+                             count=len(flat))
+        n_false = np.fromiter((len(br[2]) for lst in branch_lists for br in lst), dtype=np.int64,
+                              count=len(flat))
+        true_ids = np.fromiter((i for lst in branch_lists for br in lst for i in br[1]),
+                               dtype=np.int64, count=int(n_true.sum()))
+        false_ids = np.fromiter((i for lst in branch_lists for br in lst for i in br[2]),
+                                dtype=np.int64, count=int(n_false.sum()))
+        t_rows, f_rows = np.repeat(flat, n_true), np.repeat(flat, n_false)
+        Wo = self.obs_words
+        val_rows = MaskRows.from_pairs(t_rows, true_ids, m * B, Wo)
+        rep_rows = MaskRows.from_pairs(np.concatenate([t_rows, f_rows]),
+                                       np.concatenate([true_ids, false_ids]), m * B, Wo)
+        rep = rep_rows.dense().reshape(m, B, Wo)
+        val = val_rows.dense().reshape(m, B, Wo)
+        # cumulative branch probabilities: the same sequential sums as before, padded
+        # with 2.0, the last live branch set to 1
         cum = np.full((m, B), 2.0)
-        rep = np.zeros((m, B, self.obs_words), dtype=np.uint64)
-        val = np.zeros((m, B, self.obs_words), dtype=np.uint64)
-        branches = []
-        for j, r in enumerate(ids):
-            acc = 0.0
-            br = []
-            live = [(p, t, f) for p, t, f in self._rule_branches[r]]
-            for b, (p, t, f) in enumerate(live):
-                acc += p
-                cum[j, b] = acc
-                rep[j, b] = ids_to_words(tuple(t) + tuple(f), self.obs_words)
-                val[j, b] = ids_to_words(t, self.obs_words)
-                br.append((p, words_to_int(rep[j, b]), words_to_int(val[j, b])))
-            if live:
-                cum[j, len(live) - 1] = 1.0
-            branches.append(br)
-        ctx = _ObsContext(ids, block, cum, rep, val, branches)
+        prob = np.zeros((m, B))
+        prob.reshape(-1)[flat] = probs
+        acc = np.zeros(m)
+        for b in range(B):
+            live = nb > b
+            acc = np.where(live, acc + prob[:, b], acc)
+            cum[live, b] = acc[live]
+        has = nb > 0
+        cum[np.flatnonzero(has), nb[has] - 1] = 1.0
+        ctx = _ObsContext(ids, block, cum, rep, val, None)
+        ctx.prob = prob
+        ctx.raw = (branch_lists, rep_rows, val_rows, B)
         self._prepare_likelihood(ctx)
         return ctx
 
     def _prepare_likelihood(self, ctx: _ObsContext) -> None:
-        """Arrays for the vectorized likelihood: per-rule scopes, branch probabilities,
-        the obs-nothing state of each branch, and which rules can overlap."""
-        m, B = ctx.cum.shape
+        """Arrays for the vectorized likelihood: per-rule scopes, the obs-nothing state of
+        each branch, and which rules can overlap."""
+        m = ctx.cum.shape[0]
         nb = np.zeros(self.obs_words, dtype=np.uint64)
         if self._nothing >= 0:
             nb[self._nothing >> 6] = _U1 << np.uint64(self._nothing & 63)
-        prob = np.zeros((m, B))
-        for j, br in enumerate(ctx.branches):
-            for b, (p, _, _) in enumerate(br):
-                prob[j, b] = p
-        ctx.prob = prob
         ctx.scope = np.bitwise_or.reduce(ctx.rep, axis=1) & ~nb if m else np.zeros((0, self.obs_words), np.uint64)
         has_n = (ctx.rep & nb).any(axis=2)
         true_n = (ctx.val & nb).any(axis=2)
         ctx.nstate = np.where(has_n, np.where(true_n, 2, 1), 0)
-        # rules reporting a common observable (their conditions may still exclude each other)
-        by_obs: dict[int, list[int]] = {}
-        for j in range(m):
-            x = words_to_int(ctx.scope[j])
-            while x:
-                low = x & -x
-                by_obs.setdefault(low.bit_length() - 1, []).append(j)
-                x ^= low
-        pairs = set()
+        # rules reporting a common observable (their conditions may still exclude each
+        # other): the rules of every observable, observables in the order a scan of the
+        # rules (then of their observables) first meets them; give up on pairs once more
+        # than ``limit`` distinct ones would be needed
+        if m:
+            rule, obs = MaskRows.from_dense(ctx.scope).literals()  # sorted by rule, then obs
+        else:
+            rule = obs = np.zeros(0, np.int64)
+        order = np.lexsort((rule, obs))
+        rule, obs = rule[order], obs[order]
+        bounds = np.flatnonzero(np.concatenate(([True], obs[1:] != obs[:-1], [True]))) if len(obs) else np.zeros(1, np.int64)
+        first_rule = rule[bounds[:-1]]
+        first_obs = obs[bounds[:-1]]
         limit = 8 * m + 10_000
-        for rules in by_obs.values():
-            if len(rules) * (len(rules) - 1) // 2 + len(pairs) > limit:
+        keys: set = set()
+        for g in np.lexsort((first_obs, first_rule)).tolist():
+            rs = rule[bounds[g]:bounds[g + 1]]
+            n = len(rs)
+            if n * (n - 1) // 2 + len(keys) > limit:
                 ctx.pairs = None
                 return
-            for i, j in enumerate(rules):
-                for k in rules[i + 1:]:
-                    pairs.add((j, k))
-        srt = sorted(pairs)
-        ctx.pairs = (np.array([p[0] for p in srt], dtype=np.int64), np.array([p[1] for p in srt], dtype=np.int64))
+            if n > 1:
+                i, k = np.triu_indices(n, 1)
+                keys.update((rs[i] * m + rs[k]).tolist())
+        srt = np.array(sorted(keys), dtype=np.int64)
+        ctx.pairs = (srt // max(m, 1), srt % max(m, 1))
 
     def _context(self, action: int) -> _ObsContext:
         if action == INIT:

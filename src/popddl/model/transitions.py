@@ -28,7 +28,7 @@ class TransitionKernels:
     def applicable(self, states: np.ndarray) -> np.ndarray:
         s = self._states(states)
         n = s.shape[0]
-        step = max(1, _CHUNK // max(1, self._pre.pos.shape[0]))
+        step = max(1, _CHUNK // max(1, self._pre.n_clauses))
         if n <= step:
             return self._pre.eval(s)
         return np.concatenate([self._pre.eval(s[i:i + step]) for i in range(0, n, step)], axis=0)
@@ -37,7 +37,7 @@ class TransitionKernels:
         cs = self._pre_sets.get(action)
         if cs is None:
             a0, a1 = self._pre_start[action], self._pre_end[action]
-            cs = self._pre_sets[action] = ClauseSet(self._pre.pos[a0:a1], self._pre.neg[a0:a1])
+            cs = self._pre_sets[action] = self._pre.clause_range(int(a0), int(a1))
         return cs
 
     def applicable_action(self, states: np.ndarray, action: int) -> np.ndarray:
@@ -54,8 +54,8 @@ class TransitionKernels:
     def _effects(self, s: np.ndarray, action: int, k: np.ndarray):
         """Add/delete masks and rewards of local outcome ``k[i]`` in state ``s[i]``."""
         o0 = self.out_start[action]
-        add = self.out_add[o0 + k]
-        dele = self.out_del[o0 + k]
+        add = self._masks["out_add"].take_dense(o0 + k)
+        dele = self._masks["out_del"].take_dense(o0 + k)
         rew = self.out_reward[o0 + k].copy()
         p0, p1 = self.part_start[action], self.part_start[action + 1]
         if p1 > p0:
@@ -63,15 +63,18 @@ class TransitionKernels:
             if hit is None:
                 c0 = self._part_cond.starts[p0]
                 c1 = self._part_clause_end[p1 - 1]
+                parts = np.arange(p0, p1)
                 hit = self._part_sets[action] = (
-                    ClauseSet(self._part_cond.pos[c0:c1], self._part_cond.neg[c0:c1]),
-                    self._part_cond.starts[p0:p1] - c0)
-            cs, starts = hit
+                    self._part_cond.clause_range(int(c0), int(c1)),
+                    self._part_cond.starts[p0:p1] - c0,
+                    self._masks["part_add"].take_dense(parts),
+                    self._masks["part_del"].take_dense(parts))
+            cs, starts, part_add, part_del = hit
             held = np.logical_or.reduceat(cs.sat(s), starts, axis=1)
             active = held & (k[:, None] == self.part_outcome[p0:p1][None, :])
             m = active[:, :, None]
-            add = add | np.bitwise_or.reduce(np.where(m, self.part_add[p0:p1][None], np.uint64(0)), axis=1)
-            dele = dele | np.bitwise_or.reduce(np.where(m, self.part_del[p0:p1][None], np.uint64(0)), axis=1)
+            add = add | np.bitwise_or.reduce(np.where(m, part_add[None], np.uint64(0)), axis=1)
+            dele = dele | np.bitwise_or.reduce(np.where(m, part_del[None], np.uint64(0)), axis=1)
             rew += active @ self.part_reward[p0:p1]
         return add, dele, rew
 
