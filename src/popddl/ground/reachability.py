@@ -547,8 +547,10 @@ class _Folder:
                 if blocked:
                     return None
                 neg.extend(found)
-        pos_t, neg_t = tuple(sorted(set(pos))), tuple(sorted(set(neg)))
-        if len(pos_t) and len(neg_t) and set(pos_t) & set(neg_t):
+        # sorted and without repeats (one-literal lists, the usual case, are both already)
+        pos_t = tuple(pos) if len(pos) < 2 else tuple(sorted(set(pos)))
+        neg_t = tuple(neg) if len(neg) < 2 else tuple(sorted(set(neg)))
+        if pos_t and neg_t and not set(pos_t).isdisjoint(neg_t):
             return None
         return (pos_t, neg_t)
 
@@ -568,8 +570,12 @@ class _Folder:
         if not lits:
             return ()
         ids = self.atom_id
+        specs = self.specs(lits, names)
+        if len(specs) == 1 and specs[0][0] != 3:  # one literal: no set, no sort
+            i = ids.get(specs[0][1](args))
+            return () if i is None else (i,)
         out = set()
-        for kind, make, lit in self.specs(lits, names):
+        for kind, make, lit in specs:
             a = make(args)
             if kind == 3:
                 out.update(self.pattern_ids(lit, a)[1])
