@@ -966,6 +966,19 @@ _PARENS = re.compile(r";[^\n]*|[()]")
 
 
 def _check_depth(text: str, file: str) -> None:
+    import numpy as np
+
+    # the depth after each parenthesis (comments skipped, a stray ")" at depth 0 ignored) is
+    # the running sum minus its running minimum below 0; only an input that does nest too
+    # deeply is walked again, to say where
+    step = np.fromiter(((1 if c == "(" else -1 if c == ")" else 0) for c in _PARENS.findall(text)),
+                       dtype=np.int64)
+    if len(step) == 0:
+        return
+    total = np.cumsum(step)
+    depths = total - np.minimum(np.minimum.accumulate(total), 0)
+    if int(depths.max()) <= MAX_DEPTH:
+        return
     depth = 0
     for m in _PARENS.finditer(text):
         c = m.group()
