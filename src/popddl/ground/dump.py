@@ -101,16 +101,17 @@ def dump_stage(task: GroundTask, stage: str, model=None) -> object:
             "actions": [],
         }
         for a in range(m.num_actions):
-            c0, c1 = m._pre_start[a], m._pre_end[a]
-            o0, o1 = m.out_start[a], m.out_start[a + 1]
+            pos, neg = m.precondition_rows(a)
+            add, dele = m.outcome_rows(a)
+            o0 = int(m.out_start[a])
             out["actions"].append({
                 "id": a,
                 "action": m.action_names[a],
-                "pre": [{"pos": _hex(m._pre.pos[q]), "neg": _hex(m._pre.neg[q])} for q in range(c0, c1)],
+                "pre": [{"pos": _hex(p), "neg": _hex(n)} for p, n in zip(pos, neg, strict=True)],
                 "outcomes": [
-                    {"prob": float(m.out_prob[k]), "add": _hex(m.out_add[k]), "del": _hex(m.out_del[k]),
-                     "reward": float(m.out_reward[k])}
-                    for k in range(o0, o1)
+                    {"prob": float(m.out_prob[o0 + j]), "add": _hex(add[j]), "del": _hex(dele[j]),
+                     "reward": float(m.out_reward[o0 + j])}
+                    for j in range(len(add))
                 ],
                 "conditional_parts": int(m.part_start[a + 1] - m.part_start[a]),
             })

@@ -148,6 +148,36 @@ class CompiledModel(TransitionKernels, ObservationKernels, LikelihoodKernels):
         """The sparse form of ``out_add``, ``out_del``, ``part_add`` or ``part_del``."""
         return self._masks[name]
 
+    # ------------------------------------------------------------------ read-only views
+
+    @property
+    def precondition(self) -> DNFBlock:
+        """Every action's precondition DNF: clauses ``precondition_range(a)`` of one block
+        (the solvers' ``_pre``; ``pos``/``neg`` are densified on first read)."""
+        return self._pre
+
+    @property
+    def goal(self) -> DNFBlock | None:
+        """The folded goal as a one-DNF block, or ``None`` without a goal."""
+        return self._goal
+
+    def precondition_range(self, action: int) -> tuple[int, int]:
+        """The clauses ``[first, end)`` of ``action``'s precondition in ``precondition``."""
+        return int(self._pre_start[action]), int(self._pre_end[action])
+
+    def precondition_rows(self, action: int) -> tuple[np.ndarray, np.ndarray]:
+        """``(pos, neg)``, ``uint64 (clauses, state_words)``: the clauses of one action's
+        precondition (copies; the block is not densified)."""
+        c0, c1 = self.precondition_range(action)
+        q = np.arange(c0, c1)
+        return self._pre.sp_pos.take_dense(q), self._pre.sp_neg.take_dense(q)
+
+    def outcome_rows(self, action: int) -> tuple[np.ndarray, np.ndarray]:
+        """``(add, delete)``, ``uint64 (outcomes, state_words)``: one action's outcome masks
+        (copies; the tables are not densified)."""
+        k = np.arange(self.out_start[action], self.out_start[action + 1])
+        return self._masks["out_add"].take_dense(k), self._masks["out_del"].take_dense(k)
+
     # ------------------------------------------------------------------ protocol: names
 
     def action_name(self, action: int) -> str:
