@@ -19,8 +19,6 @@ from __future__ import annotations
 
 import re
 
-import numpy as np
-
 from popddl.lang import ast
 from popddl.lang.ast import Span
 from popddl.lang.parser import _EMPTY, _BuildError, parse_number
@@ -79,35 +77,29 @@ class _MetaAt:
 _END = "\x00end"  # two sentinels after the last word: no bounds checks while reading
 
 
-_PIECES = re.compile(r"(;[^\n]*|[()]|[^\s();]+)")  # a comment, a parenthesis or a word
-
-
 def tokenize(text: str):
-    """Words, lines, columns and offsets; parentheses are words of their own. A comment
-    (``;`` to the end of the line) is no word; ``;`` never occurs inside one.
-
-    One ``re.split`` of the whole text and array arithmetic on the piece lengths (a
-    per-line, per-match loop cost a third of reading RockSample(15,15))."""
-    parts = _PIECES.split(text)  # separator, piece, separator, ..., separator
-    ends = np.cumsum(np.fromiter(map(len, parts), dtype=np.int64, count=len(parts)))
-    pieces = parts[1::2]
-    starts = ends[0:-1:2]  # where each piece begins: the end of the separator before it
-    keep = np.fromiter((w[0] != ";" for w in pieces), dtype=bool, count=len(pieces))
-    if not keep.all():
-        pieces = [w for w, k in zip(pieces, keep.tolist(), strict=True) if k]
-        starts = starts[keep]
-    if text.isascii():
-        codes = np.frombuffer(text.encode("ascii"), dtype=np.uint8)
-    else:
-        codes = np.frombuffer(text.encode("utf-32-le"), dtype=np.uint32)
-    newlines = np.flatnonzero(codes == 10)
-    line_index = np.searchsorted(newlines, starts, side="right")  # lines before, 0-based
-    line_start = np.concatenate(([0], newlines + 1))[line_index]
-    end = len(text) + 1  # as if every line, the last too, ended with a newline
-    values = [*pieces, _END, _END]
-    lines = [*(line_index + 1).tolist(), 0, 0]
-    cols = [*(starts - line_start + 1).tolist(), 0, 0]
-    offsets = [*starts.tolist(), end, end]
+    """Words, lines, columns and offsets; parentheses are words of their own."""
+    values: list[str] = []
+    lines: list[int] = []
+    cols: list[int] = []
+    offsets: list[int] = []
+    offset = 0
+    finditer = _WORDS.finditer
+    for lineno, line in enumerate(text.split("\n"), 1):
+        cut = line.find(";")
+        body = line if cut < 0 else line[:cut]  # a comment runs to the end of the line
+        if body and not body.isspace():
+            found = [(m.group(), m.start()) for m in finditer(body)]
+            values += [w for w, _ in found]
+            starts = [a for _, a in found]
+            cols += [a + 1 for a in starts]
+            offsets += [offset + a for a in starts]
+            lines += [lineno] * len(found)
+        offset += len(line) + 1
+    values += [_END, _END]
+    lines += [0, 0]
+    cols += [0, 0]
+    offsets += [offset, offset]
     return values, lines, cols, offsets
 
 
