@@ -8,7 +8,9 @@ logistics problem with about 100,000 ground actions, and kernel throughput.
 Figures are wall-clock (and CPU) on whatever machine runs this; the goals are grounding
 10,000 ground actions in under 1 second and loading 100,000 in under 5 seconds.
 ``--blocks 250 --drawers 100`` gives a tabletop with 100,300 ground actions, but also 50,355
-fluent atoms: the compiled model's dense masks (actions x atoms bits) then dominate.
+fluent atoms (787 words a state): the compiled model keeps its mask tables as sparse rows
+and densifies them only when read (docs/grounding.md, "The compiled model"), so there the
+grounder's per-action work dominates.
 """
 
 from __future__ import annotations

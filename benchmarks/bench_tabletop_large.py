@@ -108,6 +108,28 @@ def classify(rewards: list[float], names: list[str]) -> str:
     return "step_limit"
 
 
+def root_bounds(model, planner) -> str:
+    """The last search's root bounds, trials and expansions, and (factored DESPOT) its root
+    actions with the highest lower bounds: what the move was chosen from."""
+    st = getattr(planner, "stats", None)
+    if st is None:
+        return "no search statistics"
+    text = (f"root [{st.root_lower:.1f}, {st.root_upper:.1f}] after {st.trials} trials, "
+            f"{st.expansions} expansions")
+    try:  # the factored DESPOT's tree (solvers/factored.py, FactoredDespot.best_action)
+        from popddl.solvers import factored_kernels as FK
+
+        first, nq = int(planner.vi[0, FK.V_FIRST_Q]), int(planner.vi[0, FK.V_NQ])
+        kids = sorted(((float(planner.qf[q, FK.Q_LOWER]), float(planner.qf[q, FK.Q_UPPER]),
+                        model.action_name(int(planner.qi[q, FK.Q_ACTION])))
+                       for q in range(first, first + nq)), reverse=True)[:4]
+        text += "; best root actions [lower, upper]: " + "; ".join(
+            f"{n} [{lo:.1f}, {up:.1f}]" for lo, up, n in kids)
+    except (AttributeError, ImportError, IndexError):
+        pass
+    return text
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--drawers", type=int, default=3)
@@ -132,6 +154,9 @@ def main(argv=None) -> int:
     ap.add_argument("--write", default=None, help="also write domain.pddl and problem.pddl here")
     ap.add_argument("--json", default=None, help="write every trial's figures to this file")
     ap.add_argument("--verbose", action="store_true", help="print every step")
+    ap.add_argument("--root-bounds", action="store_true",
+                    help="after each first move, print the search's root bounds and (factored "
+                         "engine) the best root actions by lower bound")
     args = ap.parse_args(argv)
     if not 1 <= args.goal_blocks <= args.blocks or args.drawers < 1:
         ap.error("need 1 <= --goal-blocks <= --blocks and at least one drawer")
@@ -166,6 +191,12 @@ def main(argv=None) -> int:
                            scenarios=args.scenarios, rollout_depth=args.rollout_depth, lambda_=0.0,
                            xi=0.95, upper=args.upper, rollout=args.rollout, r_max=None, c=10.0,
                            horizon=90, seed=args.seed, engine=engine)
+    planners = []
+
+    def make():
+        planners.append(factory())
+        return planners[-1]
+
     per_episode: dict[int, dict] = {}
     last = [None]
     first_step_at = [None]
@@ -181,6 +212,8 @@ def main(argv=None) -> int:
         elif last[0] is not None:
             rec["step"].append(tr.planning_time)  # first move of an episode: its plan only
         last[0] = now
+        if args.root_bounds and tr.step == 1 and planners:
+            print(f"  trial {tr.episode}: first move {tr.action_name}; " + root_bounds(model, planners[-1]))
         rec["rewards"].append(tr.reward)
         rec["actions"].append(tr.action_name)
         rec["plan"].append(tr.planning_time)
@@ -190,7 +223,7 @@ def main(argv=None) -> int:
                   flush=True)
 
     belief = "particle" if engine == "factored" and belief_support > 2_000_000 else "auto"
-    summary, results = run_episodes(model, factory, episodes=args.trials, seed=args.seed,
+    summary, results = run_episodes(model, make, episodes=args.trials, seed=args.seed,
                                     gamma=args.discount, max_steps=args.max_steps, belief=belief,
                                     particles=args.particles, on_step=on_step,
                                     true_state="belief")
