@@ -23,11 +23,14 @@ class ClauseSet:
     costs three lookups whatever the state width.
     """
 
-    __slots__ = ("buckets", "dense_mask", "dense_pos", "never", "plan", "q", "words")
+    __slots__ = ("buckets", "dense_mask", "dense_pos", "few", "never", "plan", "q", "words")
 
     WORDWISE_MAX_WORDS = 4
     _GATHER_BUDGET = 1 << 23  # elements of one (states, clauses, literals) temporary
     _DENSE_MAX = 1 << 12  # (states x clauses x words) up to which one dense test is cheaper
+    # wide states, few clauses (one action's precondition, a goal): the dense test costs
+    # clauses x words per state, less than unpacking 64 x words bits, at any batch size
+    _FEW_WORDS = 1 << 10  # clauses x words up to which a wide set is tested densely
 
     def __init__(self, pos, neg):
         """``pos``/``neg``: ``uint64 (clauses, words)`` arrays or
@@ -35,7 +38,7 @@ class ClauseSet:
         self.q, self.words = pos.shape
         self.buckets = None
         self.plan = []
-        self.dense_mask = self.dense_pos = None
+        self.dense_mask = self.dense_pos = self.few = None
         if self.words <= self.WORDWISE_MAX_WORDS or self.q == 0:
             pos = pos.dense() if isinstance(pos, MaskRows) else pos
             neg = neg.dense() if isinstance(neg, MaskRows) else neg
@@ -49,6 +52,9 @@ class ClauseSet:
         sp, sn = as_mask_rows(pos), as_mask_rows(neg)
         never = sp.overlaps(sn)
         self.never = never if never.any() else None
+        if self.q * self.words <= self._FEW_WORDS:
+            dp, dn = sp.dense(), sn.dense()
+            self.few = (dp | dn, dp.copy())
         lit_p, lit_n = sp.literals(), sn.literals()
 
         def cap(count):
@@ -108,6 +114,12 @@ class ClauseSet:
                 ok = (states[:, :1] & self.dense_mask[:, 0]) == self.dense_pos[:, 0]
             else:
                 ok = ((states[:, None, :] & self.dense_mask) == self.dense_pos).all(axis=2)
+        elif self.few is not None:
+            mask, want = self.few
+            ok = np.empty((n, self.q), dtype=bool)
+            step = max(1, self._GATHER_BUDGET // (self.q * self.words))
+            for i in range(0, n, step):
+                ok[i:i + step] = ((states[i:i + step, None, :] & mask) == want).all(axis=2)
         elif self.buckets is None:
             bad = np.zeros((n, self.q), dtype=np.uint64)
             for k, idx, m, p in self.plan:
