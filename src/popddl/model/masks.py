@@ -58,9 +58,11 @@ class MaskRows:
             raise ValueError(f"bit id out of range for {words} words")
         cell = rows * words + (ids >> 6)
         bits = np.left_shift(_U1, (ids & 63).astype(np.uint64))
-        # OR the bits of each (row, word) cell: sort by cell, reduce each run
-        order = np.argsort(cell, kind="stable")
-        cell, bits = cell[order], bits[order]
+        # OR the bits of each (row, word) cell: sort by cell (the compiler's id lists are
+        # sorted already, and then the sort is skipped), reduce each run
+        if len(cell) > 1 and not (cell[1:] >= cell[:-1]).all():
+            order = np.argsort(cell, kind="stable")
+            cell, bits = cell[order], bits[order]
         if len(cell):
             first = np.flatnonzero(np.concatenate(([True], cell[1:] != cell[:-1])))
             val = np.bitwise_or.reduceat(bits, first)
