@@ -167,8 +167,14 @@ class SplitTest:
     ll_merge: float
     statistic: float  # 2 (ll_split - ll_merge)
     split: bool
+    # significant, but no step of the rarer mode shows its difference by a reliable reading
+    unsupported: bool = False
 
     def describe(self) -> str:
+        if self.unsupported:
+            return (f"likelihood-ratio 2*dLL = {self.statistic:.2f} (> {CHI2_1_95:.2f}), but "
+                    "no step of the rarer mode shows the difference by a reliable reading "
+                    "(only passive readings of a sometimes-misread predicate): merged")
         verdict = "kept apart" if self.split else "merged"
         return (f"likelihood-ratio 2*dLL = {self.statistic:.2f} "
                 f"({'>' if self.split else '<='} {CHI2_1_95:.2f}, chi-square(1) at 95%): {verdict}")

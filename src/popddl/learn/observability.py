@@ -102,16 +102,22 @@ def decide_observability(
     )
 
 
-def observation_samples(grounding, review, preds, raw_truth=False, contexts=None, conditions=None):
+def observation_samples(grounding, review, preds, raw_truth=False, contexts=None, conditions=None,
+                        verified=None):
     """Per (operator or None for s_0, predicate, pattern): [steps, known readings,
     {truth: [n_reported, n_reported_true, n_unreported]}], from the visual readings
     against the replayed states. A failed step with no reading is not counted among the
     steps (for the known fraction) but is an unreported sample. ``contexts(op, pattern)``,
     when given, lists literals a sample's replayed state must satisfy to count.
     ``conditions`` (predicate -> (q, positions)) adds a fourth item: the same counts split
-    by the value of the condition atom ``q(fact args at positions)`` in the state."""
+    by the value of the condition atom ``q(fact args at positions)`` in the state.
+    ``verified(ep, arr)``, when given, returns the mask of readings whose truth is
+    established independently of them (:func:`popddl.learn.verification.verified_mask`);
+    a fifth and sixth item then hold the counts (as the third and fourth) of those
+    readings only."""
     samples: dict[tuple, list] = {}
     for ep, traj, arr in replayed_episodes(grounding, review):
+        vmask = verified(ep, arr) if verified is not None else None
         for t in range(len(ep.steps) + 1):
             step = ep.steps[t - 1] if t else None
             args = step.args if step else []
@@ -136,6 +142,8 @@ def observation_samples(grounding, review, preds, raw_truth=False, contexts=None
                     entry = samples[op, p, pattern] = [
                         0, 0, {True: [0, 0, 0], False: [0, 0, 0]},
                         {c: {True: [0, 0, 0], False: [0, 0, 0]} for c in (True, False)},
+                        {True: [0, 0, 0], False: [0, 0, 0]},
+                        {c: {True: [0, 0, 0], False: [0, 0, 0]} for c in (True, False)},
                     ]
                 cond = None
                 if conditions and p in conditions:
@@ -148,11 +156,17 @@ def observation_samples(grounding, review, preds, raw_truth=False, contexts=None
                 failed = step is not None and step.failed
                 if not (failed and r < 0):
                     entry[0] += 1
+                ver = vmask is not None and bool(vmask[t, j])
                 if r < 0:
                     if not raw_truth:  # no report at all: the rule's "unreported" branch
-                        entry[2][arr.facts[j] in state][2] += 1
+                        truth = arr.facts[j] in state
+                        entry[2][truth][2] += 1
                         if cond is not None:
-                            entry[3][cond][arr.facts[j] in state][2] += 1
+                            entry[3][cond][truth][2] += 1
+                        if ver:
+                            entry[4][truth][2] += 1
+                            if cond is not None:
+                                entry[5][cond][truth][2] += 1
                     continue
                 entry[1] += 1
                 truth = bool(r) if raw_truth else (arr.facts[j] in state)
@@ -161,6 +175,12 @@ def observation_samples(grounding, review, preds, raw_truth=False, contexts=None
                 if cond is not None:
                     entry[3][cond][truth][0] += 1
                     entry[3][cond][truth][1] += r
+                if ver:
+                    entry[4][truth][0] += 1
+                    entry[4][truth][1] += r
+                    if cond is not None:
+                        entry[5][cond][truth][0] += 1
+                        entry[5][cond][truth][1] += r
     return samples
 
 
@@ -187,7 +207,7 @@ def _perception_intents(grounding, review, options, suspect) -> dict[str, tuple[
     for op in sorted(perception):
         fixed = {(lit.predicate, tuple(lit.args)) for lit in models[op].precondition}
         best = None
-        for (o, p, pattern), (n, k, by, _) in samples.items():
+        for (o, p, pattern), (n, k, by, *_) in samples.items():
             if o != op or not any(a.startswith("?arg") for a in pattern) or (p, pattern) in fixed:
                 continue
             if not n or k / n < options.known_fraction:

@@ -22,6 +22,7 @@ from popddl.learn.misreading import CHI2_95, RATE_SAMPLE, condition_templates
 from popddl.learn.observability import observation_samples
 from popddl.learn.options import LearnOptions
 from popddl.learn.readings import replayed_episodes, truth_array
+from popddl.learn.verification import verified_mask
 
 
 def learn_observation_model(
@@ -56,9 +57,24 @@ def learn_observation_model(
         lambda ep, t: t == 0 or models[ep.steps[t - 1].operator].kind == "manipulation",
         concepts,
     )
+    # only readings whose truth other evidence establishes measure the perceiver (a miss
+    # that nothing contradicts would be reconstructed from itself and count as correct)
+    verified = None
+    if not raw_truth and options.verified_readings:
+        changed = {lit.predicate for m in models.values() for mode in m.modes
+                   for lit in mode.effect}
+        static = set(hidden) - changed
+        pre = {name: m.precondition for name, m in models.items()}
+
+        def verified(ep, arr):
+            cols = [j for j, (p, _) in enumerate(arr.parsed) if p in hidden]
+            return verified_mask(ep, arr, cols, static, pre)
+
     samples = observation_samples(
-        grounding, review, hidden, raw_truth, None if raw_truth else contexts, conditions
+        grounding, review, hidden, raw_truth, None if raw_truth else contexts, conditions,
+        verified,
     )
+    samples, verification = _verified_counts(samples, verified is not None)
     pooled = {True: Counter(), False: Counter()}  # passive evidence per predicate
     for (op, p, _), (_, _, by, _) in samples.items():
         if op is None or models[op].kind == "manipulation":
@@ -196,6 +212,8 @@ def learn_observation_model(
                  "uninformative": {"rules": uninformative}}
     if borrowed:
         tests = {**tests, "borrowed": {"rules": borrowed}}
+    if verification:
+        tests = {**tests, "verified_readings": verification}
     rules, replay = _replay_readings(rules, raw)
     return ObservationModel(
         rules=rules, skipped=skipped, conditions=tests, pooling=pooling, replay=replay
@@ -251,6 +269,47 @@ def _emit_rules(rules, skipped, kind, label, op, p, pattern, var_types, context,
 
 # a borrowed side needs at least this many passive readings behind it
 MIN_BORROWED = 5
+
+# a rule side is estimated from its verified readings when it has at least this many
+MIN_VERIFIED = 5
+
+
+def _verified_counts(samples, used):
+    """Each pattern's counts, per truth value (and condition value), taken from the
+    verified readings alone where there are at least :data:`MIN_VERIFIED` of them, else from
+    all readings (as before; listed). The choice depends on how many readings are verified,
+    never on what they read. Returns the 4-item samples and the figures for the report."""
+    out = {}
+    figures = {"min_verified": MIN_VERIFIED, "sides_verified": 0, "sides_all_readings": 0,
+               "readings_dropped": 0, "unverified_sides": []}
+
+    def pick(all_c, ver_c, label):
+        if ver_c[0] + ver_c[2] >= MIN_VERIFIED:
+            figures["sides_verified"] += 1
+            figures["readings_dropped"] += all_c[0] + all_c[2] - ver_c[0] - ver_c[2]
+            return list(ver_c)
+        if all_c[0] + all_c[2]:
+            figures["sides_all_readings"] += 1
+            figures["unverified_sides"].append(
+                f"{label}: {ver_c[0] + ver_c[2]} of {all_c[0] + all_c[2]} verified")
+        return list(all_c)
+
+    for key, (n, k, by, by_cond, vby, vcond) in samples.items():
+        if not used:
+            out[key] = [n, k, by, by_cond]
+            continue
+        op, p, pattern = key
+        name = f"{op or 'init'}/{p}({','.join(pattern)})"
+        nby = {t: pick(by[t], vby[t], f"{name} {'true' if t else 'false'}")
+               for t in (True, False)}
+        ncond = {c: {t: pick(by_cond[c][t], vcond[c][t],
+                             f"{name} {'true' if t else 'false'} cond {c}")
+                     for t in (True, False)} for c in (True, False)}
+        out[key] = [n, k, nby, ncond]
+    if not used:
+        return out, None
+    figures["unverified_sides"] = sorted(figures["unverified_sides"])
+    return out, figures
 
 
 def _borrowed_side(group, no_truth, conditions, p, pattern, context, truth):

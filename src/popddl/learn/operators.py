@@ -32,6 +32,7 @@ from popddl.learn.data import fact_key, parse_fact
 from popddl.learn.evidence import (
     JEFFREYS,
     MisreadRates,
+    SplitTest,
     fit_failure_prior,
     rounded_probabilities,
     split_test,
@@ -101,7 +102,8 @@ def _operator(spec, inst, concepts, tree, options, rates=None, prior=None, judge
     n = len(inst)
     keyed = [(not s.failed, _lifted_changes(s, eff)) for _ep, s, _, eff, *_ in inst]
     fixed = [(ep.name, s.index) in judged for ep, s, *_ in inst]
-    target, revs = _cluster_modes(spec.name, inst, keyed, rates or MisreadRates(), fixed)
+    target, revs = _cluster_modes(spec.name, inst, keyed, rates or MisreadRates(), fixed,
+                                  options.verified_readings)
     revisions += revs
     merged = Counter(target)
     if options.deterministic and merged:
@@ -355,7 +357,7 @@ def _fmt(lits) -> str:
     return "{" + ", ".join(("" if v else "not ") + f"{p}({','.join(a)})" for p, a, v in sorted(lits)) + "}"
 
 
-def _cluster_modes(op: str, inst, keyed, rates: MisreadRates, fixed=None):
+def _cluster_modes(op: str, inst, keyed, rates: MisreadRates, fixed=None, verify=True):
     """Each step's mode, from the evidence. Returns (mode key per step, revisions).
 
     1. **Consistency.** A step is an instance of a mode (same outcome label) when the mode,
@@ -369,6 +371,9 @@ def _cluster_modes(op: str, inst, keyed, rates: MisreadRates, fixed=None):
        merged steps, each priced by the predicate's misreading rate) must exceed the
        chi-square(1) 95% quantile. A merged step's facts follow the common mode (the review
        replays them).
+    3. **Reliable support.** A significant split is still merged when no step of the rarer
+       mode shows a distinguishing fact by a reliable reading (:func:`_reliably_shown`):
+       such a mode's only support is readings the observation noise explains (``verify``).
     """
     n = len(keyed)
     revisions: list[Revision] = []
@@ -442,12 +447,21 @@ def _cluster_modes(op: str, inst, keyed, rates: MisreadRates, fixed=None):
                 if any(fixed[i] and assign[i] == k for i in range(n)):
                     continue
                 cost = 0.0
+                reliable = 0  # steps of k whose distinguishing facts a reliable reading shows
                 for i in range(n):
                     if assign[i] == k:
                         cost += _reading_cost(inst[i], keyed[i], r, rates, cache)
+                        reliable += _reliably_shown(inst[i], keyed[i], r, rates, cache)
                 if cost == -math.inf:
                     continue
                 test = split_test(groups[k], groups[r], n, cost)
+                if test.split and not reliable and verify:
+                    # every step of the rarer mode differs from the common one only in facts
+                    # of a sometimes-misread predicate that no look confirmed after the step
+                    # (a block missed on the only glance after it was placed): the split
+                    # rests on readings the noise explains, so the simpler model wins
+                    test = SplitTest(test.ll_split, test.ll_merge, test.statistic, False,
+                                     unsupported=True)
                 if not test.split and (best is None or test.ll_merge > best[0].ll_merge):
                     best = (test, k, r)
             if best is not None:
@@ -466,13 +480,43 @@ def _cluster_modes(op: str, inst, keyed, rates: MisreadRates, fixed=None):
     return assign, revisions
 
 
-def _reading_cost(x, key, mode, rates: MisreadRates, cache) -> float:
-    """Log-likelihood the readings lose if step ``x`` (changes ``key``) had ``mode``'s effect:
-    every fact on which the two disagree takes the other value from the step until the next
-    change of that fact, and its known readings there are re-priced."""
+def _reliably_shown(x, key, mode, rates: MisreadRates, cache) -> bool:
+    """Does step ``x`` (changes ``key``) show, by a reliable reading, a fact on which its
+    effect and ``mode``'s differ? Reliable: a fact of a predicate never misread in the
+    data (every reading agreed with the reconstruction), or a known reading of the fact
+    right after a successful perception step touching it (a look), before the fact next
+    changes. A fact only read passively, of a predicate that is sometimes misread, or
+    never read after the step, does not count."""
     ep, s, pre, _eff, traj, t = x
+    flips = _flips(key, mode, s, pre)
+    if not flips:
+        return True
+    arr = episode_arrays(ep)
+    nxt = _next_changes(traj, cache)
+    T = len(traj.effects)
+    for fact in flips:
+        j = arr.index.get(fact)
+        if j is None:
+            continue
+        pred = parse_fact(fact)[0]
+        if not any(rates.wrong.get((pred, v, None), 0) for v in (True, False)):
+            if (arr.readings[t + 1:, j] >= 0).any():
+                return True
+            continue
+        end = next((tt for tt in nxt.get(fact, ()) if tt > t), T)
+        for row in range(t + 1, end + 1):
+            st = ep.steps[row - 1]
+            if (st.kind == "perception" and not st.failed and arr.touches[row - 1, j]
+                    and arr.readings[row, j] >= 0):
+                return True
+    return False
+
+
+def _flips(key, mode, s, pre) -> dict[str, bool]:
+    """fact -> its value after the step if the step had ``mode``'s effect instead of its
+    own changes ``key``, for every fact on which the two disagree."""
     changes = key[1]
-    flips: dict[str, bool] = {}  # fact -> its value after the step under the mode
+    flips: dict[str, bool] = {}
     for lit in mode[1] - changes:
         fact = _ground_key(lit, s.args)
         if (fact in pre) != lit[2]:
@@ -481,9 +525,10 @@ def _reading_cost(x, key, mode, rates: MisreadRates, cache) -> float:
         fact = _ground_key(lit, s.args)
         if fact not in flips:
             flips[fact] = fact in pre  # the fact keeps its earlier value
-    if not flips:
-        return 0.0
-    arr = episode_arrays(ep)
+    return flips
+
+
+def _next_changes(traj, cache):
     nxt = cache.get(id(traj))
     if nxt is None:
         nxt = defaultdict(list)
@@ -491,6 +536,19 @@ def _reading_cost(x, key, mode, rates: MisreadRates, cache) -> float:
             for g in eff:
                 nxt[g.fact].append(tt)
         cache[id(traj)] = nxt
+    return nxt
+
+
+def _reading_cost(x, key, mode, rates: MisreadRates, cache) -> float:
+    """Log-likelihood the readings lose if step ``x`` (changes ``key``) had ``mode``'s effect:
+    every fact on which the two disagree takes the other value from the step until the next
+    change of that fact, and its known readings there are re-priced."""
+    ep, s, pre, _eff, traj, t = x
+    flips = _flips(key, mode, s, pre)  # fact -> its value after the step under the mode
+    if not flips:
+        return 0.0
+    arr = episode_arrays(ep)
+    nxt = _next_changes(traj, cache)
     cost = 0.0
     T = len(traj.effects)
     for fact, new in flips.items():

@@ -26,6 +26,10 @@ class LearnOptions:
     # Stage 7: a rule is learned for a (operator, predicate, pattern) only when the
     # pattern's facts have a known visual reading in at least this fraction of the steps.
     known_fraction: float = 0.9
+    # Stage 7 (and the stage-4 mode test): observation likelihoods are estimated from the
+    # readings whose truth other evidence establishes (a look, a precondition of a later
+    # success); False gives the old estimate from every reading (for comparison).
+    verified_readings: bool = True
     # Ablations (paper, section 6.4) and the UniDomain*-style baseline.
     open_pass: bool = False
     no_active_obs: bool = False
