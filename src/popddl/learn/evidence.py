@@ -172,9 +172,10 @@ class SplitTest:
 
     def describe(self) -> str:
         if self.unsupported:
-            return (f"likelihood-ratio 2*dLL = {self.statistic:.2f} (> {CHI2_1_95:.2f}), but "
-                    "no step of the rarer mode shows the difference by a reliable reading "
-                    "(only passive readings of a sometimes-misread predicate): merged")
+            return (f"likelihood-ratio 2*dLL = {self.statistic:.2f}, but no reliable reading "
+                    "shows the merged steps' difference (only passive readings of a "
+                    "sometimes-misread predicate): merged into the mode whose re-priced "
+                    "readings are likelier")
         verdict = "kept apart" if self.split else "merged"
         return (f"likelihood-ratio 2*dLL = {self.statistic:.2f} "
                 f"({'>' if self.split else '<='} {CHI2_1_95:.2f}, chi-square(1) at 95%): {verdict}")

@@ -34,6 +34,7 @@ from popddl.learn.evidence import (
     MisreadRates,
     SplitTest,
     fit_failure_prior,
+    multinomial_ll,
     rounded_probabilities,
     split_test,
 )
@@ -455,15 +456,33 @@ def _cluster_modes(op: str, inst, keyed, rates: MisreadRates, fixed=None, verify
                 if cost == -math.inf:
                     continue
                 test = split_test(groups[k], groups[r], n, cost)
+                src, dst = k, r
                 if test.split and not reliable and verify:
                     # every step of the rarer mode differs from the common one only in facts
                     # of a sometimes-misread predicate that no look confirmed after the step
                     # (a block missed on the only glance after it was placed): the split
-                    # rests on readings the noise explains, so the simpler model wins
+                    # rests on readings the noise explains, so the two are one mode
                     test = SplitTest(test.ll_split, test.ll_merge, test.statistic, False,
                                      unsupported=True)
+                    # ... and which one is the mode the readings say: if no step of the
+                    # common mode is reliably shown either, the direction whose re-priced
+                    # readings are likelier (two glances that missed a block placed into
+                    # an open drawer are cheaper than one that saw a block not there)
+                    if not any(fixed[i] and assign[i] == r for i in range(n)):
+                        back = 0.0
+                        shown = 0
+                        for i in range(n):
+                            if assign[i] == r:
+                                back += _reading_cost(inst[i], keyed[i], k, rates, cache)
+                                shown += _reliably_shown(inst[i], keyed[i], k, rates, cache)
+                        if not shown and back > cost:
+                            rest = n - groups[k] - groups[r]
+                            ll = multinomial_ll([groups[k] + groups[r], rest]) + back
+                            test = SplitTest(test.ll_split, ll, 2.0 * (test.ll_split - ll),
+                                             False, unsupported=True)
+                            src, dst = r, k
                 if not test.split and (best is None or test.ll_merge > best[0].ll_merge):
-                    best = (test, k, r)
+                    best = (test, src, dst)
             if best is not None:
                 break
         if best is None:

@@ -1,0 +1,176 @@
+"""Observation likelihoods from readings whose truth is established independently of them,
+and mode splits that must rest on a reliable reading (docs/learning.md, "Evidence behind
+each choice"). Each dataset is built so that the old rule gives the wrong answer."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from popddl.learn import LearnOptions
+from popddl.learn.readings import replayed_episodes
+from popddl.learn.verification import verified_mask
+
+from .conftest import BASE, Scene
+from .test_stages import op, run_stages
+
+LIQUID = "has_dark_liquid(pink_cup)"
+IN = "in(red_block,yellow_drawer)"
+LOOK_CUP = "look into the pink cup in front of the yellow drawer on the left"
+PICK_CUP = "pick up the pink cup in front of the yellow drawer on the left"
+
+
+def _cups(root):
+    """The first glance at the scene judges the cup's liquid, and nothing later does but a
+    look. Sixteen episodes look into the cup (8 dark, the glance missing 3 of them); sixteen
+    do not (11 dark, the glance missing 3, which the reconstruction can only take for dry
+    cups)."""
+    looked = [(True, 1)] * 5 + [(True, 0)] * 3 + [(False, 0)] * 8
+    unlooked = [(True, 1)] * 8 + [(True, 0)] * 3 + [(False, 0)] * 5
+    for i, (dark, glance) in enumerate(looked + unlooked):
+        sc = Scene(f"episode{i}", "place the pink cup on the top of the yellow drawer",
+                   {**BASE, LIQUID: glance})
+        sc.state[LIQUID] = None  # judged on the first glance only
+        if i < len(looked):
+            sc.step(LOOK_CUP, observe=True, seen={LIQUID: int(dark)}, duration=15)
+        sc.step(PICK_CUP, {"gripper_empty()": 0, "gripper_holding(pink_cup)": 1,
+                           "in_front_of(pink_cup,yellow_drawer)": 0})
+        sc.step("place the pink cup on the top of the yellow drawer on the left",
+                {"gripper_empty()": 1, "gripper_holding(pink_cup)": 0,
+                 "on_top_of(pink_cup,yellow_drawer)": 1})
+        sc.write(root)
+
+
+def _init_rule(obs, truth):
+    return next(r for r in obs.rules if r.kind == "init" and r.predicate == "has_dark_liquid"
+                and r.truth is truth)
+
+
+def test_a_miss_nobody_contradicts_does_not_count_as_a_correct_reading(tmp_path):
+    _cups(tmp_path)
+    new = run_stages(tmp_path)["observation"]
+    old = run_stages(tmp_path, LearnOptions(verified_readings=False))["observation"]
+    # the old estimate: every reading against the reconstruction, so the two unlooked misses
+    # are "correct" readings of dry cups: 13 detections in 16 dark cups
+    assert _init_rule(old, True).p_positive == 0.8125
+    # verified readings only: the eight looked-into dark cups, three of them missed
+    rule = _init_rule(new, True)
+    assert rule.p_positive == 0.625 and rule.samples == 8
+    assert _init_rule(new, False).p_positive == 0.0
+    fig = new.conditions["verified_readings"]
+    assert fig["min_verified"] == 5 and fig["sides_verified"] >= 2
+    assert fig["readings_dropped"] >= 16
+
+
+def test_which_readings_are_verified_does_not_depend_on_their_value(tmp_path):
+    _cups(tmp_path)
+    out = run_stages(tmp_path)
+    models = {m.name: m.precondition for m in out["review"].operators}
+    for ep, _traj, arr in replayed_episodes(out["grounding"], out["review"]):
+        j = arr.index[LIQUID]
+        mask = verified_mask(ep, arr, [j], {"has_dark_liquid"}, models)
+        saved = arr.readings.copy()
+        try:
+            known = arr.readings[:, j] >= 0
+            arr.readings[known, j] = 1 - arr.readings[known, j]  # every reading flipped
+            flipped = verified_mask(ep, arr, [j], {"has_dark_liquid"}, models)
+        finally:
+            arr.readings[:] = saved
+        assert np.array_equal(mask, flipped)
+        looked = any(s.kind == "perception" for s in ep.steps)
+        # the first glance is verified exactly where a look follows it; the look itself has
+        # no other look to confirm it
+        assert bool(mask[0, j]) is looked
+        if looked:
+            assert not mask[1, j]
+
+
+def test_a_precondition_of_a_later_success_verifies_a_reading(tmp_path):
+    # the opening shows the block 3 times in 6 where the pick proves it was inside; in 6
+    # further episodes nothing is taken out and the opening shows it every time
+    for i in range(12):
+        taken = i < 6
+        seen = 1 if (not taken or i % 2 == 0) else 0
+        sc = Scene(f"episode{i}", "open the yellow drawer", {**BASE, IN: 0})
+        sc.state[IN] = None
+        sc.step("open the yellow drawer on the left", {"open(yellow_drawer)": 1, IN: 1},
+                seen={IN: seen}, duration=25.0)
+        if taken:
+            sc.step("pick up the red block in the yellow drawer on the left",
+                    {"gripper_empty()": 0, "gripper_holding(red_block)": 1, IN: 0})
+        sc.write(tmp_path)
+    out = run_stages(tmp_path)
+    models = {m.name: m.precondition for m in out["review"].operators}
+    pick = op(out["review"], "pick_up_object_in_object_on_left")
+    assert any(lit.predicate == "in" and lit.value for lit in pick.precondition)
+    for ep, _traj, arr in replayed_episodes(out["grounding"], out["review"]):
+        j = arr.index[IN]
+        mask = verified_mask(ep, arr, [j], set(), models)
+        taken = len(ep.steps) == 2
+        # after the opening: verified by the pick's precondition where there was a pick
+        assert bool(mask[1, j]) is taken
+        # after the pick the fact has changed: a new segment, nothing verifies it
+        if taken:
+            assert not mask[2, j]
+
+
+def _placements(root, *, look_after_miss: bool):
+    """Eight take-outs (closed drawer reported empty or not at all, opening shows the block,
+    three looks, pick) make
+    ``in`` partially observable and its open-drawer readings nearly always right; then five
+    placements into the open drawer, each the last step, the glance after two of five
+    missing the block. With ``look_after_miss`` a look confirms that the block is not there
+    (it bounced out): then the second mode is real."""
+    for i in range(8):
+        # the closed drawer is reported empty (or not at all) whatever it holds
+        sc = Scene(f"out{i}", "take out the red block", {**BASE, IN: 0 if i % 2 else None})
+        sc.state[IN] = 1
+        sc.step("open the yellow drawer on the left", {"open(yellow_drawer)": 1},
+                duration=25.0)
+        if i < 3:
+            sc.step("look into the yellow drawer on the left", observe=True, duration=15)
+        sc.step("pick up the red block in the yellow drawer on the left",
+                {"gripper_empty()": 0, "gripper_holding(red_block)": 1, IN: 0})
+        sc.write(root)
+    for i in range(5):
+        missed = i % 2 == 1
+        holding = {**BASE, "gripper_empty()": 0, "gripper_holding(red_block)": 1,
+                   "open(yellow_drawer)": 1, IN: 0}
+        sc = Scene(f"into{i}", "place the red block into the yellow drawer", holding)
+        if missed and look_after_miss:
+            sc.step("place the red block into the yellow drawer on the left",
+                    {"gripper_empty()": 1, "gripper_holding(red_block)": 0})
+            sc.step("look into the yellow drawer on the left", observe=True, duration=15)
+        else:
+            sc.step("place the red block into the yellow drawer on the left",
+                    {"gripper_empty()": 1, "gripper_holding(red_block)": 0, IN: 1},
+                    seen={IN: 0} if missed else None)
+        sc.write(root)
+
+
+def _place_modes(out):
+    place = op(out["operators"], "place_object_into_object_on_left")
+    return [m for m in place.modes if m.label.startswith("success")]
+
+
+def test_a_mode_that_only_misread_glances_support_is_not_split_off(tmp_path):
+    _placements(tmp_path, look_after_miss=False)
+    old = run_stages(tmp_path, LearnOptions(verified_readings=False), until="observation")
+    # the old rule: the likelihood-ratio test alone keeps "placed, but not in" apart
+    assert len(_place_modes(old)) == 2
+    out = run_stages(tmp_path)
+    modes = _place_modes(out)
+    assert len(modes) == 1
+    assert any(lit.predicate == "in" and lit.value for lit in modes[0].effect)
+    revs = [r for r in out["operators"].revisions if r.kind == "effect revised"
+            and "place_object_into_object_on_left" in r.detail]
+    assert {r.episode for r in revs} == {"into1", "into3"}
+    assert all("no reliable reading shows the merged steps' difference" in r.detail
+               for r in revs)
+
+
+def test_a_mode_a_look_confirms_stays_a_mode(tmp_path):
+    _placements(tmp_path, look_after_miss=True)
+    out = run_stages(tmp_path)
+    modes = _place_modes(out)
+    assert len(modes) == 2
+    assert sorted(any(lit.predicate == "in" for lit in m.effect) for m in modes) == [False, True]
