@@ -36,12 +36,7 @@ def reconstruct(
     ``EM_PASSES`` times)."""
     episodes = []
     revisions: list[Revision] = []
-    hidden_preds = set()
-    for ep in grounding.episodes:
-        for v in [ep.initial_visual] + [st.visual for st in ep.steps]:
-            for key, val in (v or {}).items():
-                if val is None:
-                    hidden_preds.add(key.split("(", 1)[0])
+    hidden_preds = _sometimes_unknown(grounding)
     for ep in grounding.episodes:
         if ep.initial_visual is None and all(st.visual is None for st in ep.steps):
             # a text-only episode in a run with scene data (--extend across the two
@@ -233,6 +228,26 @@ def reconstruct_episode(
         goal=[g for g in ep.goal if g not in dropped],
     )
     return traj, revisions
+
+
+def _sometimes_unknown(grounding: Grounding) -> set[str]:
+    """Predicates with an unknown reading somewhere in the data."""
+    hidden = set()
+    for ep in grounding.episodes:
+        for v in [ep.initial_visual] + [st.visual for st in ep.steps]:
+            for key, val in (v or {}).items():
+                if val is None:
+                    hidden.add(key.split("(", 1)[0])
+    return hidden
+
+
+def reading_conditions(grounding: Grounding, trajectories, concepts) -> dict[str, list]:
+    """``Reconstruction.conditions`` for trajectories reconstructed another way (the LLM
+    backend's): for each sometimes-unknown predicate, the condition atom its misreading
+    rates are split by, chosen by the same test against these trajectories."""
+    trajs = {t.name: t for t in trajectories}
+    rates = _evidence_rates(grounding, trajs, _sometimes_unknown(grounding), concepts)
+    return {p: [q, list(idx)] for p, (q, idx) in rates.conditions.items()}
 
 
 def _evidence_rates(grounding: Grounding, trajs, hidden, concepts) -> MisreadRates:

@@ -203,8 +203,11 @@ def reconstruction(backend, grounding, concepts, options):
 
     vocab = Vocabulary(concepts)
     base = None
+    base_conditions = None
     if "effects" not in backend.stages or "initial_state" not in backend.stages:
-        base = {t.name: t for t in backend.base.reconstruction(grounding, concepts, options).episodes}
+        offline = backend.base.reconstruction(grounding, concepts, options)
+        base = {t.name: t for t in offline.episodes}
+        base_conditions = offline.conditions
     moments = backend.moments
     if "effects" in backend.stages:
         pairs = [(ep, t) for ep in grounding.episodes for t in range(1, len(ep.steps) + 1)]
@@ -222,8 +225,16 @@ def reconstruction(backend, grounding, concepts, options):
                            list(ep.goal), [])
 
     done = backend.client.map(one, grounding.episodes)
-    return Reconstruction(episodes=[d[0] for d in done],
-                          revisions=[r for d in done for r in d[1]])
+    episodes = [d[0] for d in done]
+    # the misreading rates of the later stages are split by each sometimes-unknown
+    # predicate's condition atom: the base's when it reconstructed a part, else chosen by
+    # the same test against the model's trajectories
+    if base_conditions is None:
+        from popddl.learn.reconstruction import reading_conditions
+
+        base_conditions = reading_conditions(grounding, episodes, concepts)
+    return Reconstruction(episodes=episodes, revisions=[r for d in done for r in d[1]],
+                          conditions=base_conditions)
 
 
 def _effects(backend, vocab, moments, ep, t) -> dict[str, bool]:
@@ -456,7 +467,8 @@ def review(backend, grounding, reconstruction, operators, concepts, options):
                                           kind="vlm review revised", detail=note))
         reconstruction = Reconstruction(
             episodes=[revised.get(t.name, t) for t in result.trajectories],
-            revisions=list(reconstruction.revisions) + vlm_revisions)  # (they stay as judged)
+            revisions=list(reconstruction.revisions) + vlm_revisions,  # (they stay as judged)
+            conditions=dict(reconstruction.conditions))
         operators = backend.base.operators(grounding, reconstruction, concepts, options)
         result = backend.base.review(grounding, reconstruction, operators, concepts, options)
     unresolved = [Revision(stage="review", episode=sm.episode, step=sm.step,
