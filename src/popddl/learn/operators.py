@@ -500,12 +500,12 @@ def _cluster_modes(op: str, inst, keyed, rates: MisreadRates, fixed=None, verify
 
 
 def _reliably_shown(x, key, mode, rates: MisreadRates, cache) -> bool:
-    """Does step ``x`` (changes ``key``) show, by a reliable reading, a fact on which its
-    effect and ``mode``'s differ? Reliable: a fact of a predicate never misread in the
-    data (every reading agreed with the reconstruction), or a known reading of the fact
-    right after a successful perception step touching it (a look), before the fact next
-    changes. A fact only read passively, of a predicate that is sometimes misread, or
-    never read after the step, does not count."""
+    """Does step ``x`` (changes ``key``) rest on more than noisy glances where its effect and
+    ``mode``'s differ? False only when every such fact is read in the episode, belongs to a
+    predicate that is sometimes misread in the data, and has no known reading right after a
+    successful perception step touching it (a look) before the fact next changes: then the
+    step's difference is only passive readings the observation noise explains. A fact never
+    read (a text-only dataset) or of a predicate never misread is not judged here (True)."""
     ep, s, pre, _eff, traj, t = x
     flips = _flips(key, mode, s, pre)
     if not flips:
@@ -516,12 +516,10 @@ def _reliably_shown(x, key, mode, rates: MisreadRates, cache) -> bool:
     for fact in flips:
         j = arr.index.get(fact)
         if j is None:
-            continue
+            return True
         pred = parse_fact(fact)[0]
         if not any(rates.wrong.get((pred, v, None), 0) for v in (True, False)):
-            if (arr.readings[t + 1:, j] >= 0).any():
-                return True
-            continue
+            return True
         end = next((tt for tt in nxt.get(fact, ()) if tt > t), T)
         for row in range(t + 1, end + 1):
             st = ep.steps[row - 1]
