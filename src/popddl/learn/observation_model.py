@@ -74,6 +74,7 @@ def learn_observation_model(
         grounding, review, hidden, raw_truth, None if raw_truth else contexts, conditions,
         verified,
     )
+    every = {k: v[:4] for k, v in samples.items()}  # all readings, as before
     samples, verification = _verified_counts(samples, verified is not None)
     pooled = {True: Counter(), False: Counter()}  # passive evidence per predicate
     for (op, p, _), (_, _, by, _) in samples.items():
@@ -91,17 +92,23 @@ def learn_observation_model(
     # does a passive report depend on the truth at all? Tested once per predicate and
     # condition value over every passive reading (the perceiver's property, like the
     # pooling below): where it does not, both rules of a pattern get the pooled counts
+    # (the test counts every reading, as before verified readings: with the verified ones
+    # only, the few verified first glances at a cup are swamped by the unreported later
+    # views, and on 10 episodes the glance was called uninformative; the borrowed sides
+    # below take the verified counts)
     group: dict = defaultdict(lambda: {True: [0, 0, 0], False: [0, 0, 0]})
-    for (o, p, _pat), (_n, _k, by, by_cond) in samples.items():
-        if o is not None and models[o].kind != "manipulation":
-            continue
-        for cv, src in ((None, by), (True, by_cond[True]), (False, by_cond[False])):
-            for truth in (True, False):
-                for i in range(3):
-                    group[p, cv][truth][i] += src[truth][i]
+    group_all: dict = defaultdict(lambda: {True: [0, 0, 0], False: [0, 0, 0]})
+    for target, source in ((group, samples), (group_all, every)):
+        for (o, p, _pat), (_n, _k, by, by_cond) in source.items():
+            if o is not None and models[o].kind != "manipulation":
+                continue
+            for cv, src in ((None, by), (True, by_cond[True]), (False, by_cond[False])):
+                for truth in (True, False):
+                    for i in range(3):
+                        target[p, cv][truth][i] += src[truth][i]
     no_truth = set()
     dependence = {}
-    for key, counts in group.items():
+    for key, counts in group_all.items():
         stat, df, informative = _truth_dependence(counts)
         if df:
             dependence[f"{key[0]}" + ("" if key[1] is None else f" {key[1]}")] = {
