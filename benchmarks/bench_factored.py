@@ -96,7 +96,8 @@ def ours_cmd(args, dom, prob) -> list[str]:
            "run", dom, prob, "--engine", "factored",
            "--budget", f"{args.ours_clock}:{args.time_per_move}", "--episodes",
            str(args.episodes), "--seed", str(args.seed), "--depth", "90", "--max-steps", "90",
-           "--true-state", "belief", "--verbose", "--upper", args.ours_upper, "--no-progress"]
+           "--true-state", "belief", "--verbose", "--upper", args.ours_upper, "--no-progress",
+           "--rollout", args.ours_rollout]
     if args.ours_upper == "trivial":
         cmd += ["--r-max", "10"]
     return cmd
@@ -149,7 +150,8 @@ def section_rocksample(args, tmp: Path) -> None:
           f"run at once; load {os.getloadavg()[0]:.1f}", flush=True)
     logs = Path(args.log_dir) if args.log_dir else tmp
     logs.mkdir(parents=True, exist_ok=True)
-    jobs = [("popddl factored, upper " + args.ours_upper, ours_cmd(args, dom, prob), ours_parse,
+    jobs = [(f"popddl factored, upper {args.ours_upper}, rollout {args.ours_rollout}",
+             ours_cmd(args, dom, prob), ours_parse,
              "episode 0 step 1:")]
     for b in args.cpp_bounds.split(","):
         jobs.append((f"C++ DESPOT -u {b}", cpp_cmd(args, b), cpp_parse, "Round 0 Step 0"))
@@ -362,6 +364,8 @@ def main() -> None:
     ap.add_argument("--search-seconds", type=float, default=2.0)
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--ours-upper", choices=["relaxed", "trivial"], default="relaxed")
+    ap.add_argument("--ours-rollout", choices=["blind", "relaxed"], default="relaxed",
+                    help="rocksample: our default policy")
     ap.add_argument("--cpp-dir", default="/work/ext/despot-src/build")
     ap.add_argument("--cpp-bounds", default="APPROX,MDP")
     ap.add_argument("--ours-clock", choices=["time", "cpu"], default="cpu",

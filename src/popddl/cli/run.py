@@ -98,7 +98,7 @@ def make_planner(model, solver: str, *, gamma: float, time_per_move, trials, dep
     """
     import numpy as np
 
-    from popddl.solvers.policies import BlindPolicy, RandomPolicy
+    from popddl.solvers.policies import BlindPolicy, RandomPolicy, RelaxedPolicy
 
     if solver == "exact":
         from popddl.solvers.exact import ExactSolver
@@ -116,6 +116,11 @@ def make_planner(model, solver: str, *, gamma: float, time_per_move, trials, dep
         b0 = model.initial_belief().sample(256, np.random.default_rng(seed))
         policy = BlindPolicy.best(model, b0, gamma, rollout_depth, np.random.default_rng(seed))
     engine = resolve_engine(model, engine, solver)
+    if rollout == "relaxed":
+        if engine != "factored" or solver != "despot":
+            raise click.UsageError("--rollout relaxed needs --engine factored and the DESPOT "
+                                   "solver")
+        policy = RelaxedPolicy(policy.action)
     if upper == "auto":
         upper = "relaxed" if engine == "factored" else "mdp"
     if engine == "factored":
@@ -209,8 +214,10 @@ def _factored_planner(model, solver, policy, *, gamma, time_per_move, trials, de
               show_default=True,
               help="DESPOT upper bound; auto: mdp on the tabular/numpy engines, relaxed on "
                    "the factored one.")
-@click.option("--rollout", type=click.Choice(["blind", "random"]), default="blind",
-              show_default=True, help="Default policy: best blind action or random.")
+@click.option("--rollout", type=click.Choice(["blind", "random", "relaxed"]), default="blind",
+              show_default=True,
+              help="Default policy: best blind action, random, or relaxed (factored DESPOT: "
+                   "a relaxed plan to the best-supported reward, then the blind action).")
 @click.option("--lower", type=click.Choice(["rollout", "expected"]), default="rollout",
               show_default=True,
               help="DESPOT ℓ0: rollouts on the scenario streams, or the default policy's "

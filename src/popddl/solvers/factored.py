@@ -35,7 +35,7 @@ from popddl.model.random import draw_seeds
 from popddl.solvers import factored_kernels as FK
 from popddl.solvers.budget import clock as budget_clock
 from popddl.solvers.despot import DespotConfig, SearchStats
-from popddl.solvers.policies import BlindPolicy, RandomPolicy
+from popddl.solvers.policies import BlindPolicy, RandomPolicy, RelaxedPolicy
 
 
 class FactoredArrays:
@@ -199,6 +199,10 @@ class FactoredArrays:
         occ_clause = cls[order].astype(np.int64)
         occ_start = np.searchsorted(lits[order], np.arange(2 * nat + 1)).astype(np.int64)
         empty_cl = np.flatnonzero(need == 0).astype(np.int64)
+        # clauses -> their literals (the relaxed plans walk back through them)
+        order_c = np.lexsort((lits, cls))
+        cl_lit = lits[order_c].astype(np.int64)
+        cl_lit_start = np.searchsorted(cls[order_c], np.arange(n_cl + 1)).astype(np.int64)
 
         n_out = len(out_reward)
         oadd, odel = bits(out_add), bits(out_del)
@@ -297,7 +301,7 @@ class FactoredArrays:
         hx_i = tuple(np.ascontiguousarray(x, dtype=i64) for x in (
             need, cl_kind, cl_owner, occ_start, occ_clause, eff_o_start, eff_o_lit, eff_p_start,
             eff_p_lit, part_kind, part_group, grp_atom, empty_cl, out_start, part_glob,
-            part_start, part_owner))
+            part_start, part_owner, cl_lit_start, cl_lit))
         hx_f, hx_f_tight = (tuple(np.ascontiguousarray(x, dtype=np.float64) for x in (
             rep_out, term_out, pv, grp_r, np.array([scal[0], scal[1]])))
             for pv in (part_val, part_tight))
@@ -412,6 +416,15 @@ class FactoredArrays:
         hw_i = tuple(np.zeros(max(n, 1), dtype=np.int64)
                      for n in (nl, n_cl, A, n_part, G, nl, nl))
         hw_i = (*hw_i[:4], np.zeros(G, dtype=np.int64), *hw_i[5:])
+        # the relaxed plans: first achievers of literals, enabling clauses of actions and
+        # parts, first part of each group, a stamp-marked set and stack of literals, and
+        # the plan (actions, layers)
+        hw_i = (*hw_i, np.full(max(nl, 1), -1, dtype=np.int64),
+                np.full(max(A, 1), -1, dtype=np.int64),
+                np.full(max(n_part, 1), -1, dtype=np.int64),
+                np.full(max(G, 1), -1, dtype=np.int64),
+                np.zeros(max(nl, 1) + 1, dtype=np.int64), np.zeros(max(nl, 1), dtype=np.int64),
+                np.zeros(PLAN_MAX, dtype=np.int64), np.zeros(PLAN_MAX, dtype=np.int64))
         hw_f = (np.zeros(max(n_out, 1)), np.zeros(G))
         hbuf = np.zeros((3, self.W), dtype=np.uint64)
         hbuf[2] = atom_mask
@@ -608,6 +621,7 @@ def trivial_bound(r_max: float, gamma: float, D: int) -> np.ndarray:
     return prefix_bound(np.full(D + 1, float(r_max)), gamma, D)
 
 
+PLAN_MAX = 256  # the relaxed default policy's longest plan (longer plans are cut)
 MEMO_SLOTS = 1 << 16  # the rollout memo's size (open addressing, 8 probes, then overwrite)
 UCACHE_SLOTS = 1 << 12  # the relaxed bound's cache of node relaxations, likewise
 
@@ -626,12 +640,15 @@ class FactoredDespot:
         self.config = config
         self.arrays = arrays if arrays is not None else FactoredArrays(model)
         policy = policy if policy is not None else RandomPolicy()
-        if isinstance(policy, BlindPolicy):
+        if isinstance(policy, RelaxedPolicy):
+            self.policy_code = -2 - policy.blind  # the kernels' code of the relaxed policy
+        elif isinstance(policy, BlindPolicy):
             self.policy_code = policy.action
         elif isinstance(policy, RandomPolicy):
             self.policy_code = -1
         else:
-            raise TypeError("FactoredDespot supports BlindPolicy and RandomPolicy rollouts")
+            raise TypeError("FactoredDespot supports BlindPolicy, RandomPolicy and "
+                            "RelaxedPolicy rollouts")
         if upper not in ("relaxed", "trivial"):
             raise ValueError("upper must be 'relaxed' or 'trivial'")
         self.upper = upper
@@ -717,7 +734,7 @@ class FactoredDespot:
                 np.zeros((k1, W), dtype=np.uint64), np.zeros(k1), np.zeros(k1, dtype=np.int64),
                 np.zeros(k1, dtype=np.int64), np.zeros(k1, dtype=np.int64),
                 np.zeros(k1, dtype=np.int64), np.zeros(A, dtype=np.int64),
-                np.zeros(cfg.D + 2, dtype=np.int64), np.zeros((3, W), dtype=np.uint64),
+                np.zeros(cfg.D + 2, dtype=np.int64), np.zeros((5, W), dtype=np.uint64),
                 np.zeros(arr.obs_words, dtype=np.uint64),
                 np.zeros(arr.obs_words, dtype=np.uint64),
                 cfg.gamma ** np.arange(cfg.D + 2, dtype=np.float64)))
@@ -784,7 +801,8 @@ class FactoredDespot:
     def best_action(self) -> int:
         first, nq = int(self.vi[0, FK.V_FIRST_Q]), int(self.vi[0, FK.V_NQ])
         if first < 0 or nq == 0:
-            return self.policy_code if self.policy_code >= 0 else 0
+            code = self.policy_code
+            return code if code >= 0 else (-2 - code if code <= -2 else 0)
         q = first + int(np.argmax(self.qf[first:first + nq, FK.Q_LOWER]))
         return int(self.qi[q, FK.Q_ACTION])
 

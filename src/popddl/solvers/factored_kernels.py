@@ -496,6 +496,7 @@ def expand(node, vi, vf, qi, qf, pool_id, pool_x, cnt, seeds, scr_x, scr_r, scr_
     scale = discounts[depth] / K
     child_scale = discounts[depth + 1] / K
     steps = min(R, D - depth - 1)
+    base = policy if policy > -2 else -2 - policy  # relaxed: -2 - (its blind action)
     nqa = 0
     for a in range(A):
         if allowed[a] == 0:
@@ -552,13 +553,18 @@ def expand(node, vi, vf, qi, qf, pool_id, pool_x, cnt, seeds, scr_x, scr_r, scr_
                 pool_id[npool] = pid
                 for w in range(pool_x.shape[1]):
                     pool_x[npool, w] = scr_x[i, w]
-                lo += rollout(scr_x[i], seeds[pid], depth + 1, steps, gamma, policy, buf, rep,
+                lo += rollout(scr_x[i], seeds[pid], depth + 1, steps, gamma, base, buf, rep,
                               val, tr_i, tr_f, tr_u, ob_i, ob_f, ob_u, pre_pos, pre_neg,
                               goal_pos, goal_neg, memo)
                 npool += 1
                 cnt_c += 1
                 j += 1
             vi[c, V_COUNT] = cnt_c
+            if policy <= -2:
+                lo = relaxed_lower(pool_x, pool_id, vi[c, V_START], cnt_c, seeds, depth + 1,
+                                   steps, gamma, base, lo, buf, rep, val, tr_i, tr_f, tr_u,
+                                   ob_i, ob_f, ob_u, pre_pos, pre_neg, goal_pos, goal_neg,
+                                   hx_i, hx_f, hw_i, hw_f, hbuf, memo)
             lo *= child_scale
             if bound_kind == 1 and depth + 1 < D:
                 up = node_upper(pool_x, vi[c, V_START], cnt_c, D - depth - 1, gamma,
@@ -595,9 +601,12 @@ INF_T = 1 << 40
 
 
 @_jit_inline
-def _reach(lit, t1, lit_t, nxt, nn):
+def _reach(lit, t1, lit_t, nxt, nn, lit_by, src):
+    """Literal ``lit`` reachable from layer ``t1``; ``src`` (an action ``a >= 0``, or
+    ``-1 - p`` for conditional part ``p``) is kept as its first achiever."""
     if lit_t[lit] > t1:
         lit_t[lit] = t1
+        lit_by[lit] = src
         nxt[nn] = lit
         return nn + 1
     return nn
@@ -610,10 +619,10 @@ def _enable_part(p, t, gamma, hx_i, hx_f, hw_i, hw_f, nn, best):
     eff_p_start, eff_p_lit = hx_i[7], hx_i[8]
     part_kind, part_group, part_outcome_g = hx_i[9], hx_i[10], hx_i[14]
     part_val = hx_f[2]
-    lit_t, grp_t, nxt = hw_i[0], hw_i[4], hw_i[6]
+    lit_t, grp_t, nxt, lit_by, grp_part = hw_i[0], hw_i[4], hw_i[6], hw_i[7], hw_i[10]
     acc = hw_f[0]
     for e in range(eff_p_start[p], eff_p_start[p + 1]):
-        nn = _reach(eff_p_lit[e], t + 1, lit_t, nxt, nn)
+        nn = _reach(eff_p_lit[e], t + 1, lit_t, nxt, nn, lit_by, -1 - p)
     kind = part_kind[p]
     term = 0.0
     if kind == 1:
@@ -624,6 +633,7 @@ def _enable_part(p, t, gamma, hx_i, hx_f, hw_i, hw_f, nn, best):
         g = part_group[p]
         if grp_t[g] > t:
             grp_t[g] = t
+            grp_part[g] = p
     elif kind == 3:
         term = part_val[p] * gamma ** t
     return nn, term, best
@@ -636,16 +646,18 @@ def _satisfy(cc, t, gamma, hx_i, hx_f, hw_i, hw_f, nn, best, term_best, goal_t):
     eff_o_start, eff_o_lit = hx_i[5], hx_i[6]
     out_start, part_start, part_owner = hx_i[13], hx_i[15], hx_i[16]
     rep_out, term_out = hx_f[0], hx_f[1]
-    lit_t, act_t, guard_t, nxt = hw_i[0], hw_i[2], hw_i[3], hw_i[6]
+    lit_t, act_t, guard_t, nxt, lit_by = hw_i[0], hw_i[2], hw_i[3], hw_i[6], hw_i[7]
+    act_cl, guard_cl = hw_i[8], hw_i[9]
     acc = hw_f[0]
     kind = cl_kind[cc]
     own = cl_owner[cc]
     if kind == 0:
         if act_t[own] > t:
             act_t[own] = t
+            act_cl[own] = cc
             for o in range(out_start[own], out_start[own + 1]):
                 for x in range(eff_o_start[o], eff_o_start[o + 1]):
-                    nn = _reach(eff_o_lit[x], t + 1, lit_t, nxt, nn)
+                    nn = _reach(eff_o_lit[x], t + 1, lit_t, nxt, nn, lit_by, own)
                 acc[o] += rep_out[o]
                 best = max(best, acc[o])
                 if term_out[o] >= 0.0:
@@ -657,6 +669,7 @@ def _satisfy(cc, t, gamma, hx_i, hx_f, hw_i, hw_f, nn, best, term_best, goal_t):
     elif kind == 1:
         if guard_t[own] > t:
             guard_t[own] = t
+            guard_cl[own] = cc
             if act_t[part_owner[own]] <= t:
                 nn, tv, best = _enable_part(own, t, gamma, hx_i, hx_f, hw_i, hw_f, nn, best)
                 term_best = max(term_best, tv)
@@ -673,7 +686,7 @@ def relaxed_node(P, N, L, gamma, hx_i, hx_f, hw_i, hw_f):
     cl_need, occ_start, occ_clause = hx_i[0], hx_i[3], hx_i[4]
     empty_cl = hx_i[12]
     grp_r, scal = hx_f[3], hx_f[4]
-    lit_t, need, act_t, guard_t, grp_t, front, nxt = hw_i
+    lit_t, need, act_t, guard_t, grp_t, front, nxt = hw_i[:7]
     acc, grp_val = hw_f[0], hw_f[1]
     W = P.shape[0]
     nat2 = lit_t.shape[0]
@@ -834,6 +847,172 @@ def node_upper(pool_x, start, n, L, gamma, cap, hx_i, hx_f, hw_i, hw_f, hbuf, uc
     return total
 
 
+# ---------------------------------------------------------------------------------------
+# The relaxed default policy (``--rollout relaxed``): at a new belief node, the delete
+# relaxation of ``relaxed_node`` from the union of the node's scenarios gives, for the
+# one-shot reward group with the best relaxed value weighted by the share of the node's
+# scenarios that hold its consumed atom, a relaxed plan (each needed literal's first
+# achiever, back from the group's part to layer 0), ordered by layer. Every scenario of
+# the node runs that one action sequence (a step inapplicable in its state is skipped)
+# and then the blind action; the node's default value is the better of that and the
+# blind rollouts. The sequence is a function of the node's scenario set alone.
+
+
+@_jit_inline
+def _push_clause(cc, cl_lit_start, cl_lit, lit_t, mark, stamp, stack, ns):
+    for k in range(cl_lit_start[cc], cl_lit_start[cc + 1]):
+        lit = cl_lit[k]
+        if lit_t[lit] > 0 and mark[lit] != stamp:
+            mark[lit] = stamp
+            stack[ns] = lit
+            ns += 1
+    return ns
+
+
+@_jit_inline
+def _add_step(a, t, plan_a, plan_t, n):
+    for i in range(n):
+        if plan_a[i] == a and plan_t[i] == t:
+            return n
+    if n < plan_a.shape[0]:
+        plan_a[n] = a
+        plan_t[n] = t
+        n += 1
+    return n
+
+
+@_jit
+def relaxed_plan(g, hx_i, hw_i):
+    """The relaxed plan of one-shot group ``g`` after :func:`relaxed_node`: the actions
+    (``hw_i[13][:n]``) with their layers (``hw_i[14][:n]``), in layer order (stable);
+    returns n. Plans longer than the buffer are cut (still a valid open-loop policy)."""
+    part_owner, cl_lit_start, cl_lit = hx_i[16], hx_i[17], hx_i[18]
+    lit_t, grp_t = hw_i[0], hw_i[4]
+    lit_by, act_cl, guard_cl, grp_part = hw_i[7], hw_i[8], hw_i[9], hw_i[10]
+    mark, stack, plan_a, plan_t = hw_i[11], hw_i[12], hw_i[13], hw_i[14]
+    nl = mark.shape[0] - 1
+    mark[nl] += 1  # a fresh stamp: no clearing
+    stamp = mark[nl]
+    p = grp_part[g]
+    a = part_owner[p]
+    n = _add_step(a, grp_t[g], plan_a, plan_t, 0)
+    ns = _push_clause(act_cl[a], cl_lit_start, cl_lit, lit_t, mark, stamp, stack, 0)
+    ns = _push_clause(guard_cl[p], cl_lit_start, cl_lit, lit_t, mark, stamp, stack, ns)
+    while ns > 0:
+        ns -= 1
+        lit = stack[ns]
+        code = lit_by[lit]
+        q = -1
+        b = code
+        if code < 0:
+            q = -1 - code
+            b = part_owner[q]
+        n = _add_step(b, lit_t[lit] - 1, plan_a, plan_t, n)
+        ns = _push_clause(act_cl[b], cl_lit_start, cl_lit, lit_t, mark, stamp, stack, ns)
+        if q >= 0:
+            ns = _push_clause(guard_cl[q], cl_lit_start, cl_lit, lit_t, mark, stamp, stack,
+                              ns)
+    for i in range(1, n):  # insertion sort by layer, stable
+        a_i, t_i = plan_a[i], plan_t[i]
+        j = i - 1
+        while j >= 0 and plan_t[j] > t_i:
+            plan_a[j + 1] = plan_a[j]
+            plan_t[j + 1] = plan_t[j]
+            j -= 1
+        plan_a[j + 1] = a_i
+        plan_t[j + 1] = t_i
+    return n
+
+
+@_jit_inline
+def plan_rollout(s0, seeds_row, start, steps, gamma, plan_a, m, blind, buf, rep, val, tr_i,
+                 tr_f, tr_u, ob_i, ob_f, ob_u, pre_pos, pre_neg, goal_pos, goal_neg, memo):
+    """The discounted return of ``plan_a[:m]`` (inapplicable steps skipped) then the blind
+    action ``blind`` from row ``s0`` on the scenario's streams (rows 3 and 4 of ``buf``)."""
+    W = s0.shape[0]
+    cur = buf[3]
+    nxt = buf[4]
+    for w in range(W):
+        cur[w] = s0[w]
+    value = 0.0
+    disc = 1.0
+    if steps <= 0 or is_terminal(cur, goal_pos, goal_neg):
+        return value
+    t = 0
+    for k in range(m):
+        if t >= steps:
+            break
+        a = plan_a[k]
+        if not applicable(cur, a, pre_pos, pre_neg, tr_i[0]):
+            continue
+        r, _, term = step_state(cur, a, seeds_row[start + t], nxt, buf[2], rep, val, tr_i,
+                                tr_f, tr_u, ob_i, ob_f, ob_u, pre_pos, pre_neg, goal_pos,
+                                goal_neg, False)
+        value += disc * r
+        disc *= gamma
+        t += 1
+        for w in range(W):
+            cur[w] = nxt[w]
+        if term:
+            return value
+    if t < steps:
+        value += disc * rollout(cur, seeds_row, start + t, steps - t, gamma, blind, buf, rep,
+                                val, tr_i, tr_f, tr_u, ob_i, ob_f, ob_u, pre_pos, pre_neg,
+                                goal_pos, goal_neg, memo)
+    return value
+
+
+@_jit
+def relaxed_lower(pool_x, pool_id, start, n, seeds, t0, steps, gamma, blind, blind_sum, buf,
+                  rep, val, tr_i, tr_f, tr_u, ob_i, ob_f, ob_u, pre_pos, pre_neg, goal_pos,
+                  goal_neg, hx_i, hx_f, hw_i, hw_f, hbuf, memo):
+    """Σ over the node's ``n`` scenarios of the relaxed default policy's return: the
+    relaxed plan of the best weighted one-shot group, then ``blind``; ``blind_sum`` (the
+    blind rollouts' sum) when that is not better or there is no group to aim at."""
+    grp_atom = hx_i[11]
+    G = grp_atom.shape[0]
+    if G == 0 or n == 0 or steps <= 1:
+        return blind_sum
+    W = pool_x.shape[1]
+    P = hbuf[0]
+    N = hbuf[1]
+    amask = hbuf[2]
+    for w in range(W):
+        P[w] = np.uint64(0)
+        N[w] = np.uint64(0)
+    for i in range(n):
+        for w in range(W):
+            x = pool_x[start + i, w]
+            P[w] |= x
+            N[w] |= ~x & amask[w]
+    relaxed_node(P, N, steps, gamma, hx_i, hx_f, hw_i, hw_f)
+    grp_val = hw_f[1]
+    best_g = -1
+    best_s = 0.0
+    for g in range(G):
+        if grp_val[g] <= 0.0:
+            continue
+        x = grp_atom[g]
+        c = 0
+        for i in range(n):
+            if (pool_x[start + i, x >> 6] >> np.uint64(x & 63)) & np.uint64(1):
+                c += 1
+        sc = c * grp_val[g]
+        if sc > best_s:
+            best_s = sc
+            best_g = g
+    if best_g < 0:
+        return blind_sum
+    m = relaxed_plan(best_g, hx_i, hw_i)
+    plan_a = hw_i[13]
+    total = 0.0
+    for i in range(n):
+        total += plan_rollout(pool_x[start + i], seeds[pool_id[start + i]], t0, steps, gamma,
+                              plan_a, m, blind, buf, rep, val, tr_i, tr_f, tr_u, ob_i, ob_f,
+                              ob_u, pre_pos, pre_neg, goal_pos, goal_neg, memo)
+    return max(total, blind_sum)
+
+
 @_jit
 def backup(node, vi, vf, qi, qf, cnt, lam):
     first = vi[node, V_FIRST_Q]
@@ -943,13 +1122,18 @@ def init_root(vi, vf, pool_id, pool_x, cnt, seeds, root_ids, root_x, buf, rep, v
               bound_kind, hx_i, hx_f, hw_i, hw_f, hbuf, ucache, memo, policy, K, D, R, gamma, lam):
     n = root_ids.shape[0]
     lo = 0.0
+    base = policy if policy > -2 else -2 - policy
     for i in range(n):
         pool_id[i] = root_ids[i]
         for w in range(pool_x.shape[1]):
             pool_x[i, w] = root_x[i, w]
-        lo += rollout(root_x[i], seeds[root_ids[i]], 0, min(R, D), gamma, policy, buf, rep,
+        lo += rollout(root_x[i], seeds[root_ids[i]], 0, min(R, D), gamma, base, buf, rep,
                       val, tr_i, tr_f, tr_u, ob_i, ob_f, ob_u, pre_pos, pre_neg, goal_pos,
                       goal_neg, memo)
+    if policy <= -2:
+        lo = relaxed_lower(pool_x, pool_id, 0, n, seeds, 0, min(R, D), gamma, base, lo, buf,
+                           rep, val, tr_i, tr_f, tr_u, ob_i, ob_f, ob_u, pre_pos, pre_neg,
+                           goal_pos, goal_neg, hx_i, hx_f, hw_i, hw_f, hbuf, memo)
     if bound_kind == 1 and D > 0 and n > 0:
         up = node_upper(pool_x, 0, n, D, gamma, ub[0], hx_i, hx_f, hw_i, hw_f, hbuf,
                         ucache)

@@ -72,6 +72,22 @@ class BlindPolicy:
         return cls(int(np.argmax(values)))
 
 
+class RelaxedPolicy:
+    """The relaxed-plan default policy of the factored engine (``--rollout relaxed``).
+
+    At each new belief node the factored kernels build the delete relaxation from the
+    union of the node's scenarios, extract a relaxed plan toward the one-shot reward group
+    with the best value weighted by the share of the node's scenarios that hold its
+    consumed atom, and run it open loop in every scenario, then ``blind``; the node keeps
+    the better of that and the blind rollouts (``popddl.solvers.factored_kernels.
+    relaxed_lower``; ``docs/planning.md``, "The factored engine"). Only the factored
+    DESPOT runs it: it has no per-state ``actions``."""
+
+    def __init__(self, blind: int):
+        self.blind = int(blind)
+        self.name = f"relaxed({self.blind})"
+
+
 def step_mixed(model, states: np.ndarray, actions: np.ndarray, seeds: np.ndarray):
     """``model.step`` with one action per state: the model's ``step_many`` if it has one,
     else one ``step`` call per distinct action."""
