@@ -622,6 +622,8 @@ def trivial_bound(r_max: float, gamma: float, D: int) -> np.ndarray:
 
 
 PLAN_MAX = 256  # the relaxed default policy's longest plan (longer plans are cut)
+PLAN_SLOTS = 1 << 12  # its cache of plans by (P, N, steps)
+PLAN_CACHED = 64  # plans longer than this are made again each time
 MEMO_SLOTS = 1 << 16  # the rollout memo's size (open addressing, 8 probes, then overwrite)
 UCACHE_SLOTS = 1 << 12  # the relaxed bound's cache of node relaxations, likewise
 
@@ -661,9 +663,17 @@ class FactoredDespot:
         self._work = None
         # deterministic rollouts by (row, steps), kept across moves: same gamma and policy
         cap = MEMO_SLOTS if memo else 0
-        self._memo = (np.zeros((max(cap, 1), self.arrays.W), dtype=np.uint64),
-                      np.full(cap, -1, dtype=np.int64), np.zeros(cap))
         G = len(self.arrays.relaxed_tables()[0][11])
+        # then the relaxed policy's plans by (P, N, steps) (factored_kernels.relaxed_lower)
+        pcap = PLAN_SLOTS if self.policy_code <= -2 else 0
+        W = self.arrays.W
+        self._memo = (np.zeros((max(cap, 1), W), dtype=np.uint64),
+                      np.full(cap, -1, dtype=np.int64), np.zeros(cap),
+                      np.zeros((max(pcap, 1), 2 * W), dtype=np.uint64),
+                      np.full(pcap, -1, dtype=np.int64), np.full(max(pcap, 1), -1, np.int64),
+                      np.zeros((max(pcap, 1), PLAN_CACHED), dtype=np.int64),
+                      np.zeros(max(pcap, 1), dtype=np.int64),
+                      np.zeros((max(pcap, 1), max(G, 1))))
         ucap = UCACHE_SLOTS if upper == "relaxed" else 0
         self._ucache = (np.zeros((max(ucap, 1), 2 * self.arrays.W), dtype=np.uint64),
                         np.full(ucap, -1, dtype=np.int64), np.zeros(ucap),
@@ -692,6 +702,7 @@ class FactoredDespot:
             hx_f = tight
         if hx_f is not self._ucache_tables:  # the cached relaxations are of other tables
             self._ucache[1][:] = -1
+            self._memo[4][:] = -1  # and the relaxed policy's plans
             self._ucache_tables = hx_f
         return (1 if self.upper == "relaxed" else 0, hx_i, hx_f, *self._work, self._ucache,
                 self._memo)

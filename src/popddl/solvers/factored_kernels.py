@@ -382,7 +382,7 @@ def rollout(s0, seeds_row, start, steps, gamma, policy, buf, rep, val, tr_i, tr_
     the streams (a blind policy whose every action taken had one outcome): such a
     rollout's value is a function of (row, steps) alone, so it is looked up, not
     replayed, with exactly the value a replay gives. Empty keys: no memo."""
-    mk, ms, mv = memo
+    mk, ms, mv = memo[0], memo[1], memo[2]
     W = s0.shape[0]
     A = tr_i[0].shape[0] - 1
     out_start = tr_i[1]
@@ -934,10 +934,50 @@ def plan_rollout(s0, seeds_row, start, steps, gamma, plan_a, m, blind, buf, rep,
     nxt = buf[4]
     for w in range(W):
         cur[w] = s0[w]
+    if steps <= 0 or is_terminal(cur, goal_pos, goal_neg):
+        return 0.0
+    # memo: a plan whose every action, and the blind one, has one outcome draws nothing
+    # from the streams, so its value is a function of (row, steps, plan): kept in the
+    # rollout memo under a key that mixes the plan's hash into the steps
+    mk, ms, mv = memo[0], memo[1], memo[2]
+    out_start = tr_i[1]
+    det = out_start[blind + 1] - out_start[blind] <= 1 and ms.shape[0] > 0
+    hp = np.uint64(m + 1) * np.uint64(0x9E3779B97F4A7C15)
+    for k in range(m):
+        a = plan_a[k]
+        if out_start[a + 1] - out_start[a] > 1:
+            det = False
+        z = hp ^ (np.uint64(a) + np.uint64(0x9E3779B97F4A7C15))
+        z = (z ^ (z >> np.uint64(30))) * np.uint64(0xBF58476D1CE4E5B9)
+        hp = z ^ (z >> np.uint64(31))
+    # bit 62 set: never a blind rollout's key (its steps alone); steps in the low 20 bits
+    mkey = np.int64(np.uint64(1 << 62) | ((hp >> np.uint64(26)) << np.uint64(20))
+                    | np.uint64(steps))
+    if steps >= 1 << 20:
+        det = False
+    slot = 0
+    if det:
+        slot = _memo_slot(s0, mkey, mk, ms)
+        if slot >= 0:
+            return mv[slot]
+    value = _plan_steps(s0, cur, nxt, seeds_row, start, steps, gamma, plan_a, m, blind, buf,
+                        rep, val, tr_i, tr_f, tr_u, ob_i, ob_f, ob_u, pre_pos, pre_neg,
+                        goal_pos, goal_neg, memo)
+    if det:
+        i = -1 - slot
+        for w in range(W):
+            mk[i, w] = s0[w]
+        ms[i] = mkey
+        mv[i] = value
+    return value
+
+
+@_jit_inline
+def _plan_steps(s0, cur, nxt, seeds_row, start, steps, gamma, plan_a, m, blind, buf, rep, val,
+                tr_i, tr_f, tr_u, ob_i, ob_f, ob_u, pre_pos, pre_neg, goal_pos, goal_neg, memo):
+    W = s0.shape[0]
     value = 0.0
     disc = 1.0
-    if steps <= 0 or is_terminal(cur, goal_pos, goal_neg):
-        return value
     t = 0
     for k in range(m):
         if t >= steps:
@@ -960,6 +1000,9 @@ def plan_rollout(s0, seeds_row, start, steps, gamma, plan_a, m, blind, buf, rep,
                                 val, tr_i, tr_f, tr_u, ob_i, ob_f, ob_u, pre_pos, pre_neg,
                                 goal_pos, goal_neg, memo)
     return value
+
+
+SCREEN = 16  # scenarios on which a relaxed plan is tried before the node's others
 
 
 @_jit
@@ -985,8 +1028,43 @@ def relaxed_lower(pool_x, pool_id, start, n, seeds, t0, steps, gamma, blind, bli
             x = pool_x[start + i, w]
             P[w] |= x
             N[w] |= ~x & amask[w]
-    relaxed_node(P, N, steps, gamma, hx_i, hx_f, hw_i, hw_f)
+    # the plan cache (memo[3:]): by (P, N, steps), the groups' relaxed values and the last
+    # plan made there with its group; a plan depends on (P, N, steps, group) alone
+    pk, pL, pg, pplan, plen, pval = memo[3], memo[4], memo[5], memo[6], memo[7], memo[8]
+    pcap = pL.shape[0]
+    slot = -1
+    hit = False
+    if pcap > 0:
+        h = np.uint64(steps) * np.uint64(0x9E3779B97F4A7C15)
+        for w in range(W):
+            for x in (P[w], N[w]):
+                z = h ^ (x + np.uint64(0x9E3779B97F4A7C15))
+                z = (z ^ (z >> np.uint64(30))) * np.uint64(0xBF58476D1CE4E5B9)
+                z = (z ^ (z >> np.uint64(27))) * np.uint64(0x94D049BB133111EB)
+                h = z ^ (z >> np.uint64(31))
+        home = np.int64(h & np.uint64(pcap - 1))
+        slot = home
+        for probe in range(8):
+            i = (home + probe) & (pcap - 1)
+            if pL[i] < 0:
+                slot = i
+                break
+            if pL[i] == steps:
+                same = True
+                for w in range(W):
+                    if pk[i, w] != P[w] or pk[i, W + w] != N[w]:
+                        same = False
+                        break
+                if same:
+                    slot = i
+                    hit = True
+                    break
     grp_val = hw_f[1]
+    if hit:
+        for g in range(G):
+            grp_val[g] = pval[slot, g]
+    else:
+        relaxed_node(P, N, steps, gamma, hx_i, hx_f, hw_i, hw_f)
     best_g = -1
     best_s = 0.0
     for g in range(G):
@@ -1003,10 +1081,41 @@ def relaxed_lower(pool_x, pool_id, start, n, seeds, t0, steps, gamma, blind, bli
             best_g = g
     if best_g < 0:
         return blind_sum
-    m = relaxed_plan(best_g, hx_i, hw_i)
-    plan_a = hw_i[13]
+    if hit and pg[slot] == best_g:
+        m = plen[slot]
+        plan_a = pplan[slot]
+    else:
+        if hit:  # the tables of this key were made for another group: make them again
+            relaxed_node(P, N, steps, gamma, hx_i, hx_f, hw_i, hw_f)
+        m = relaxed_plan(best_g, hx_i, hw_i)
+        plan_a = hw_i[13]
+        if slot >= 0 and m <= pplan.shape[1]:
+            for w in range(W):
+                pk[slot, w] = P[w]
+                pk[slot, W + w] = N[w]
+            pL[slot] = steps
+            pg[slot] = best_g
+            plen[slot] = m
+            for k in range(m):
+                pplan[slot, k] = plan_a[k]
+            for g in range(G):
+                pval[slot, g] = grp_val[g]
+    # a screen: on the node's first SCREEN scenarios the plan must beat the blind action,
+    # or the node keeps the blind rollouts (a choice made from the node's scenarios alone)
     total = 0.0
-    for i in range(n):
+    ns = min(n, SCREEN)
+    if ns < n:
+        blind_s = 0.0
+        for i in range(ns):
+            total += plan_rollout(pool_x[start + i], seeds[pool_id[start + i]], t0, steps,
+                                  gamma, plan_a, m, blind, buf, rep, val, tr_i, tr_f, tr_u,
+                                  ob_i, ob_f, ob_u, pre_pos, pre_neg, goal_pos, goal_neg, memo)
+            blind_s += rollout(pool_x[start + i], seeds[pool_id[start + i]], t0, steps, gamma,
+                               blind, buf, rep, val, tr_i, tr_f, tr_u, ob_i, ob_f, ob_u,
+                               pre_pos, pre_neg, goal_pos, goal_neg, memo)
+        if total <= blind_s:
+            return blind_sum
+    for i in range(ns, n):
         total += plan_rollout(pool_x[start + i], seeds[pool_id[start + i]], t0, steps, gamma,
                               plan_a, m, blind, buf, rep, val, tr_i, tr_f, tr_u, ob_i, ob_f,
                               ob_u, pre_pos, pre_neg, goal_pos, goal_neg, memo)
