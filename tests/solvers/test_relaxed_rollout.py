@@ -36,7 +36,7 @@ def rocksample(tmp_path_factory):
 
 
 def _planner(model, which, relaxed, compiled, **kw):
-    cfg = DespotConfig(**{"K": 12, "D": 8, "rollout_depth": 6, "time_per_move": None,
+    cfg = DespotConfig(**{"K": 40, "D": 8, "rollout_depth": 6, "time_per_move": None,
                           "trials": 8, **kw})
     a = model.action_index(BLIND[which])
     pol = RelaxedPolicy(a) if relaxed else BlindPolicy(a)

@@ -1103,8 +1103,9 @@ def relaxed_lower(pool_x, pool_id, start, n, seeds, t0, steps, gamma, blind, bli
     # a screen: on the node's first SCREEN scenarios the plan must beat the blind action,
     # or the node keeps the blind rollouts (a choice made from the node's scenarios alone)
     total = 0.0
-    ns = min(n, SCREEN)
-    if ns < n:
+    ns = 0
+    if n > SCREEN:
+        ns = SCREEN
         blind_s = 0.0
         for i in range(ns):
             total += plan_rollout(pool_x[start + i], seeds[pool_id[start + i]], t0, steps,
