@@ -195,27 +195,37 @@ def section_small(args, tmp: Path) -> None:
     from popddl.solvers.bounds import MDPUpperBound
     from popddl.solvers.despot import DespotConfig
     from popddl.solvers.factored import FactoredDespot
-    from popddl.solvers.policies import BlindPolicy
+    from popddl.solvers.policies import BlindPolicy, RelaxedPolicy
     from popddl.solvers.simulate import run_episodes
     from popddl.solvers.tabular import TabularDespot, TabularModel
 
     print(f"## Returns: factored against tabular DESPOT ({args.small_episodes} episodes, "
           f"{args.trials} trials/move, K 500, D 90, rollout 20; load "
           f"{os.getloadavg()[0]:.1f})")
-    print("| problem | tabular (MDP bound) | factored (relaxed bound) | factored (trivial) |")
-    print("| --- | --- | --- | --- |")
+    columns = {"tabular": "tabular (MDP bound)", "relaxed": "factored (relaxed bound)",
+               "trivial": "factored (trivial)",
+               "relaxed-rollout": "factored (relaxed bound, relaxed rollouts)"}
+    chosen = [c for c in args.small_planners.split(",") if c in columns]
+    print("| problem | " + " | ".join(columns[c] for c in chosen) + " |")
+    print("| --- " * (len(chosen) + 1) + "|")
     for name, (m, act) in _models(tmp).items():
         if name not in args.problems.split(","):
             continue
         cfg = DespotConfig(K=500, D=90, rollout_depth=20, time_per_move=None, trials=args.trials)
         pol = BlindPolicy(m.action_index(act))
-        tab = TabularModel.build(m)
-        ub = MDPUpperBound(m, cfg.gamma, cfg.D).values(tab.index.states, cfg.D)
         cells = []
         r_max = 10.0 if name == "rs78" else None
-        for planner in (TabularDespot(m, cfg, tab, ub, pol),
-                        FactoredDespot(m, cfg, pol, upper="relaxed"),
-                        FactoredDespot(m, cfg, pol, upper="trivial", r_max=r_max)):
+
+        def make(c, m=m, cfg=cfg, pol=pol, r_max=r_max):
+            if c == "tabular":
+                tab = TabularModel.build(m)
+                ub = MDPUpperBound(m, cfg.gamma, cfg.D).values(tab.index.states, cfg.D)
+                return TabularDespot(m, cfg, tab, ub, pol)
+            if c == "relaxed-rollout":
+                return FactoredDespot(m, cfg, RelaxedPolicy(pol.action), upper="relaxed")
+            return FactoredDespot(m, cfg, pol, upper=c, r_max=r_max if c == "trivial" else None)
+
+        for planner in (make(c) for c in chosen):
             s, _ = run_episodes(m, lambda p=planner: p, episodes=args.small_episodes,
                                 seed=args.seed, gamma=0.95, max_steps=90)
             cells.append(f"{s.mean_discounted_return:.2f} +- {s.se_discounted_return:.2f} "
@@ -361,6 +371,8 @@ def main() -> None:
     ap.add_argument("--small-episodes", type=int, default=20)
     ap.add_argument("--problems", default="tiger,rs78", help="of the small section")
     ap.add_argument("--trials", type=int, default=100)
+    ap.add_argument("--small-planners", default="tabular,relaxed,trivial,relaxed-rollout",
+                    help="columns of the small section")
     ap.add_argument("--search-seconds", type=float, default=2.0)
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--ours-upper", choices=["relaxed", "trivial"], default="relaxed")

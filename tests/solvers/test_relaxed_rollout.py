@@ -44,9 +44,12 @@ def _planner(model, which, relaxed, compiled, **kw):
 
 
 def _tree(d):
+    """The tree's shape exactly and its values to 9 places: at K 40 the compiled and the
+    interpreted sums already differ in the last bits with blind rollouts (K 12, the other
+    twin tests' setting, has at most 16 scenarios a node, so it would skip the screen)."""
     n, nq = d.stats.vnodes, d.stats.qnodes
     return (d.best_action(), d.stats.trials, d.stats.expansions, n, nq,
-            d.vf[:n].round(12).tolist(), d.qf[:nq].round(12).tolist())
+            d.vf[:n].round(9).tolist(), d.qf[:nq].round(9).tolist())
 
 
 @pytest.mark.skipif(not FK.COMPILED, reason="numba (the 'fast' extra) not installed")
@@ -151,3 +154,20 @@ def test_relaxed_plan_reaches_a_good_rock_the_blind_policy_passes_by(rocksample)
         if b.terminal[0]:
             break
     assert not any(has(s[0], i) != has(pick, i) for i in goods)  # no rock sampled
+
+
+def test_cli_rollout_relaxed(capsys, tmp_path):
+    """``popddl run --rollout relaxed`` runs the factored DESPOT with it, and is a usage
+    error on another engine or solver."""
+    import json
+
+    from popddl.cli import main
+
+    args = ["run", *TIGER, "--episodes", "1", "--trials", "5", "--seed", "2", "--json",
+            "--rollout", "relaxed"]
+    assert main([*args, "--engine", "factored"]) == 0
+    assert json.loads(capsys.readouterr().out)["episodes"] == 1
+    assert main([*args, "--engine", "tabular"]) == 2
+    assert "--rollout relaxed" in capsys.readouterr().err
+    assert main([*args, "--engine", "factored", "--solver", "pomcp"]) == 2
+    assert "--rollout relaxed" in capsys.readouterr().err
