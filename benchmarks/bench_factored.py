@@ -259,7 +259,7 @@ def section_throughput(args, tmp: Path) -> None:
     from popddl.solvers.bounds import MDPUpperBound
     from popddl.solvers.despot import DespotConfig
     from popddl.solvers.factored import FactoredDespot
-    from popddl.solvers.policies import BlindPolicy
+    from popddl.solvers.policies import BlindPolicy, RelaxedPolicy
     from popddl.solvers.tabular import TabularDespot, TabularModel
 
     print(f"## Throughput, one {args.search_seconds} s search from b0 (K 500, D 90, rollout "
@@ -267,9 +267,10 @@ def section_throughput(args, tmp: Path) -> None:
           f"DESPOT beside it (its own statistics: expanded nodes over the CPU time of the "
           f"search); load {os.getloadavg()[0]:.1f}", flush=True)
     print("| problem | factored, relaxed bound | factored, trivial bound | tabular, MDP bound | "
+          "factored, relaxed bound, relaxed rollouts | "
           "C++ default bounds (MDP, east) | C++ -u APPROX | factored plan() fixed cost "
           "(outside the kernels, median of 20) |")
-    print("| --- | --- | --- | --- | --- | --- | --- |")
+    print("| --- | --- | --- | --- | --- | --- | --- | --- |")
     for name, (m, act) in _models(tmp).items():
         pol = BlindPolicy(m.action_index(act))
         cfg = DespotConfig(K=500, D=90, rollout_depth=20, time_per_move=args.search_seconds,
@@ -280,7 +281,8 @@ def section_throughput(args, tmp: Path) -> None:
                            pol)
         planners = [FactoredDespot(m, cfg, pol, upper="relaxed"),
                     FactoredDespot(m, cfg, pol, upper="trivial",
-                                   r_max=10.0 if name == "rs78" else None), td]
+                                   r_max=10.0 if name == "rs78" else None), td,
+                    FactoredDespot(m, cfg, RelaxedPolicy(pol.action), upper="relaxed")]
         cells = []
         for p in planners:
             p.warmup()

@@ -116,6 +116,8 @@ def make_planner(model, solver: str, *, gamma: float, time_per_move, trials, dep
         b0 = model.initial_belief().sample(256, np.random.default_rng(seed))
         policy = BlindPolicy.best(model, b0, gamma, rollout_depth, np.random.default_rng(seed))
     engine = resolve_engine(model, engine, solver)
+    if rollout == "auto":
+        rollout = "relaxed" if engine == "factored" and solver == "despot" else "blind"
     if rollout == "relaxed":
         if engine != "factored" or solver != "despot":
             raise click.UsageError("--rollout relaxed needs --engine factored and the DESPOT "
@@ -214,10 +216,11 @@ def _factored_planner(model, solver, policy, *, gamma, time_per_move, trials, de
               show_default=True,
               help="DESPOT upper bound; auto: mdp on the tabular/numpy engines, relaxed on "
                    "the factored one.")
-@click.option("--rollout", type=click.Choice(["blind", "random", "relaxed"]), default="blind",
-              show_default=True,
+@click.option("--rollout", type=click.Choice(["auto", "blind", "random", "relaxed"]),
+              default="auto", show_default=True,
               help="Default policy: best blind action, random, or relaxed (factored DESPOT: "
-                   "a relaxed plan to the best-supported reward, then the blind action).")
+                   "a relaxed plan to the best-supported reward, then the blind action); "
+                   "auto: relaxed on the factored DESPOT, blind elsewhere.")
 @click.option("--lower", type=click.Choice(["rollout", "expected"]), default="rollout",
               show_default=True,
               help="DESPOT ℓ0: rollouts on the scenario streams, or the default policy's "

@@ -771,6 +771,38 @@ def relaxed_node(P, N, L, gamma, hx_i, hx_f, hw_i, hw_f):
     return rep_sum + term_best + goal_v
 
 
+@_jit_inline
+def _pn_slot(P, N, L, keys, Ls):
+    """The slot of (P, N, L) in a cache of node relaxations (keys: rows P | N, Ls: steps,
+    -1 empty; open addressing, 8 probes, then the home slot is overwritten): (slot, hit);
+    slot -1 when the cache has no room at all."""
+    W = P.shape[0]
+    cap = Ls.shape[0]
+    if cap == 0:
+        return -1, False
+    h = np.uint64(L) * np.uint64(0x9E3779B97F4A7C15)
+    for w in range(W):
+        for x in (P[w], N[w]):
+            z = h ^ (x + np.uint64(0x9E3779B97F4A7C15))
+            z = (z ^ (z >> np.uint64(30))) * np.uint64(0xBF58476D1CE4E5B9)
+            z = (z ^ (z >> np.uint64(27))) * np.uint64(0x94D049BB133111EB)
+            h = z ^ (z >> np.uint64(31))
+    home = np.int64(h & np.uint64(cap - 1))
+    for probe in range(8):
+        i = (home + probe) & (cap - 1)
+        if Ls[i] < 0:
+            return i, False
+        if Ls[i] == L:
+            same = True
+            for w in range(W):
+                if keys[i, w] != P[w] or keys[i, W + w] != N[w]:
+                    same = False
+                    break
+            if same:
+                return i, True
+    return home, False
+
+
 @_jit
 def node_upper(pool_x, start, n, L, gamma, cap, hx_i, hx_f, hw_i, hw_f, hbuf, ucache):
     """Σ over the node's ``n`` scenarios (``pool_x[start:start + n]``) of the relaxed
@@ -793,34 +825,7 @@ def node_upper(pool_x, start, n, L, gamma, cap, hx_i, hx_f, hw_i, hw_f, hbuf, uc
     grp_atom = hx_i[11]
     G = grp_atom.shape[0]
     grp_val = hw_f[1]
-    h = np.uint64(L) * np.uint64(0x9E3779B97F4A7C15)
-    for w in range(W):
-        for x in (P[w], N[w]):
-            z = h ^ (x + np.uint64(0x9E3779B97F4A7C15))
-            z = (z ^ (z >> np.uint64(30))) * np.uint64(0xBF58476D1CE4E5B9)
-            z = (z ^ (z >> np.uint64(27))) * np.uint64(0x94D049BB133111EB)
-            h = z ^ (z >> np.uint64(31))
-    ucap = uL.shape[0]
-    slot = -1
-    hit = False
-    if ucap > 0:
-        home = np.int64(h & np.uint64(ucap - 1))
-        slot = home
-        for probe in range(8):
-            i = (home + probe) & (ucap - 1)
-            if uL[i] < 0:
-                slot = i
-                break
-            if uL[i] == L:
-                same = True
-                for w in range(W):
-                    if uk[i, w] != P[w] or uk[i, W + w] != N[w]:
-                        same = False
-                        break
-                if same:
-                    slot = i
-                    hit = True
-                    break
+    slot, hit = _pn_slot(P, N, L, uk, uL)
     if hit:
         shared = us[slot]
         for g in range(G):
@@ -1031,34 +1036,7 @@ def relaxed_lower(pool_x, pool_id, start, n, seeds, t0, steps, gamma, blind, bli
     # the plan cache (memo[3:]): by (P, N, steps), the groups' relaxed values and the last
     # plan made there with its group; a plan depends on (P, N, steps, group) alone
     pk, pL, pg, pplan, plen, pval = memo[3], memo[4], memo[5], memo[6], memo[7], memo[8]
-    pcap = pL.shape[0]
-    slot = -1
-    hit = False
-    if pcap > 0:
-        h = np.uint64(steps) * np.uint64(0x9E3779B97F4A7C15)
-        for w in range(W):
-            for x in (P[w], N[w]):
-                z = h ^ (x + np.uint64(0x9E3779B97F4A7C15))
-                z = (z ^ (z >> np.uint64(30))) * np.uint64(0xBF58476D1CE4E5B9)
-                z = (z ^ (z >> np.uint64(27))) * np.uint64(0x94D049BB133111EB)
-                h = z ^ (z >> np.uint64(31))
-        home = np.int64(h & np.uint64(pcap - 1))
-        slot = home
-        for probe in range(8):
-            i = (home + probe) & (pcap - 1)
-            if pL[i] < 0:
-                slot = i
-                break
-            if pL[i] == steps:
-                same = True
-                for w in range(W):
-                    if pk[i, w] != P[w] or pk[i, W + w] != N[w]:
-                        same = False
-                        break
-                if same:
-                    slot = i
-                    hit = True
-                    break
+    slot, hit = _pn_slot(P, N, steps, pk, pL)
     grp_val = hw_f[1]
     if hit:
         for g in range(G):
