@@ -96,7 +96,8 @@ def ours_cmd(args, dom, prob) -> list[str]:
            "run", dom, prob, "--engine", "factored",
            "--budget", f"{args.ours_clock}:{args.time_per_move}", "--episodes",
            str(args.episodes), "--seed", str(args.seed), "--depth", "90", "--max-steps", "90",
-           "--true-state", "belief", "--verbose", "--upper", args.ours_upper, "--no-progress"]
+           "--true-state", "belief", "--verbose", "--upper", args.ours_upper, "--no-progress",
+           "--rollout", args.ours_rollout]
     if args.ours_upper == "trivial":
         cmd += ["--r-max", "10"]
     return cmd
@@ -149,7 +150,8 @@ def section_rocksample(args, tmp: Path) -> None:
           f"run at once; load {os.getloadavg()[0]:.1f}", flush=True)
     logs = Path(args.log_dir) if args.log_dir else tmp
     logs.mkdir(parents=True, exist_ok=True)
-    jobs = [("popddl factored, upper " + args.ours_upper, ours_cmd(args, dom, prob), ours_parse,
+    jobs = [(f"popddl factored, upper {args.ours_upper}, rollout {args.ours_rollout}",
+             ours_cmd(args, dom, prob), ours_parse,
              "episode 0 step 1:")]
     for b in args.cpp_bounds.split(","):
         jobs.append((f"C++ DESPOT -u {b}", cpp_cmd(args, b), cpp_parse, "Round 0 Step 0"))
@@ -193,27 +195,37 @@ def section_small(args, tmp: Path) -> None:
     from popddl.solvers.bounds import MDPUpperBound
     from popddl.solvers.despot import DespotConfig
     from popddl.solvers.factored import FactoredDespot
-    from popddl.solvers.policies import BlindPolicy
+    from popddl.solvers.policies import BlindPolicy, RelaxedPolicy
     from popddl.solvers.simulate import run_episodes
     from popddl.solvers.tabular import TabularDespot, TabularModel
 
     print(f"## Returns: factored against tabular DESPOT ({args.small_episodes} episodes, "
           f"{args.trials} trials/move, K 500, D 90, rollout 20; load "
           f"{os.getloadavg()[0]:.1f})")
-    print("| problem | tabular (MDP bound) | factored (relaxed bound) | factored (trivial) |")
-    print("| --- | --- | --- | --- |")
+    columns = {"tabular": "tabular (MDP bound)", "relaxed": "factored (relaxed bound)",
+               "trivial": "factored (trivial)",
+               "relaxed-rollout": "factored (relaxed bound, relaxed rollouts)"}
+    chosen = [c for c in args.small_planners.split(",") if c in columns]
+    print("| problem | " + " | ".join(columns[c] for c in chosen) + " |")
+    print("| --- " * (len(chosen) + 1) + "|")
     for name, (m, act) in _models(tmp).items():
         if name not in args.problems.split(","):
             continue
         cfg = DespotConfig(K=500, D=90, rollout_depth=20, time_per_move=None, trials=args.trials)
         pol = BlindPolicy(m.action_index(act))
-        tab = TabularModel.build(m)
-        ub = MDPUpperBound(m, cfg.gamma, cfg.D).values(tab.index.states, cfg.D)
         cells = []
         r_max = 10.0 if name == "rs78" else None
-        for planner in (TabularDespot(m, cfg, tab, ub, pol),
-                        FactoredDespot(m, cfg, pol, upper="relaxed"),
-                        FactoredDespot(m, cfg, pol, upper="trivial", r_max=r_max)):
+
+        def make(c, m=m, cfg=cfg, pol=pol, r_max=r_max):
+            if c == "tabular":
+                tab = TabularModel.build(m)
+                ub = MDPUpperBound(m, cfg.gamma, cfg.D).values(tab.index.states, cfg.D)
+                return TabularDespot(m, cfg, tab, ub, pol)
+            if c == "relaxed-rollout":
+                return FactoredDespot(m, cfg, RelaxedPolicy(pol.action), upper="relaxed")
+            return FactoredDespot(m, cfg, pol, upper=c, r_max=r_max if c == "trivial" else None)
+
+        for planner in (make(c) for c in chosen):
             s, _ = run_episodes(m, lambda p=planner: p, episodes=args.small_episodes,
                                 seed=args.seed, gamma=0.95, max_steps=90)
             cells.append(f"{s.mean_discounted_return:.2f} +- {s.se_discounted_return:.2f} "
@@ -247,7 +259,7 @@ def section_throughput(args, tmp: Path) -> None:
     from popddl.solvers.bounds import MDPUpperBound
     from popddl.solvers.despot import DespotConfig
     from popddl.solvers.factored import FactoredDespot
-    from popddl.solvers.policies import BlindPolicy
+    from popddl.solvers.policies import BlindPolicy, RelaxedPolicy
     from popddl.solvers.tabular import TabularDespot, TabularModel
 
     print(f"## Throughput, one {args.search_seconds} s search from b0 (K 500, D 90, rollout "
@@ -255,9 +267,10 @@ def section_throughput(args, tmp: Path) -> None:
           f"DESPOT beside it (its own statistics: expanded nodes over the CPU time of the "
           f"search); load {os.getloadavg()[0]:.1f}", flush=True)
     print("| problem | factored, relaxed bound | factored, trivial bound | tabular, MDP bound | "
+          "factored, relaxed bound, relaxed rollouts | "
           "C++ default bounds (MDP, east) | C++ -u APPROX | factored plan() fixed cost "
           "(outside the kernels, median of 20) |")
-    print("| --- | --- | --- | --- | --- | --- | --- |")
+    print("| --- | --- | --- | --- | --- | --- | --- | --- |")
     for name, (m, act) in _models(tmp).items():
         pol = BlindPolicy(m.action_index(act))
         cfg = DespotConfig(K=500, D=90, rollout_depth=20, time_per_move=args.search_seconds,
@@ -268,7 +281,8 @@ def section_throughput(args, tmp: Path) -> None:
                            pol)
         planners = [FactoredDespot(m, cfg, pol, upper="relaxed"),
                     FactoredDespot(m, cfg, pol, upper="trivial",
-                                   r_max=10.0 if name == "rs78" else None), td]
+                                   r_max=10.0 if name == "rs78" else None), td,
+                    FactoredDespot(m, cfg, RelaxedPolicy(pol.action), upper="relaxed")]
         cells = []
         for p in planners:
             p.warmup()
@@ -359,9 +373,13 @@ def main() -> None:
     ap.add_argument("--small-episodes", type=int, default=20)
     ap.add_argument("--problems", default="tiger,rs78", help="of the small section")
     ap.add_argument("--trials", type=int, default=100)
+    ap.add_argument("--small-planners", default="tabular,relaxed,trivial,relaxed-rollout",
+                    help="columns of the small section")
     ap.add_argument("--search-seconds", type=float, default=2.0)
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--ours-upper", choices=["relaxed", "trivial"], default="relaxed")
+    ap.add_argument("--ours-rollout", choices=["blind", "relaxed"], default="relaxed",
+                    help="rocksample: our default policy")
     ap.add_argument("--cpp-dir", default="/work/ext/despot-src/build")
     ap.add_argument("--cpp-bounds", default="APPROX,MDP")
     ap.add_argument("--ours-clock", choices=["time", "cpu"], default="cpu",
