@@ -221,6 +221,9 @@ def learn_observation_model(
         tests = {**tests, "borrowed": {"rules": borrowed}}
     if verification:
         tests = {**tests, "verified_readings": verification}
+    rules, certain = _no_conclusive_category(rules, raw, noisy)
+    if certain:
+        tests = {**tests, "conclusive_categories": {"rules": certain}}
     rules, replay = _replay_readings(rules, raw)
     return ObservationModel(
         rules=rules, skipped=skipped, conditions=tests, pooling=pooling, replay=replay
@@ -453,6 +456,49 @@ def _truth_dependence(by):
         return 0.0, 0, True
     stat = 2.0 * (multinomial_ll(a) + multinomial_ll(b) - multinomial_ll(pooled))
     return stat, used - 1, stat > CHI2_95[used - 1]
+
+
+def _probabilities(r) -> list[float]:
+    return [r.p_positive, round(1.0 - r.p_positive - r.p_unreported, 6), r.p_unreported]
+
+
+def _no_conclusive_category(rules, raw, noisy):
+    """A report category (reported true, reported false, unreported) that one truth value's
+    rule gives probability 0 while its sibling rule (same perception, the other truth value)
+    gives it some mass makes a single reading conclusive: an infinite likelihood ratio.
+    From a finite sample that is not warranted (seven hits in seven sightings happen in half
+    of the samples of a perceiver that misses one time in ten, and a miss the model calls
+    impossible makes one empty glance prove the block absent). Such a rule gets the
+    posterior mean under Jeffreys' prior (half a pseudo-count on every category either
+    sibling uses) from its own readings. Categories neither sibling shows stay at 0 (no
+    evidence that they happen), and a reading that is uninformative because both siblings
+    give the same distribution is left alone. Only passive and initial rules of a
+    predicate that the data show misread somewhere (``noisy``) are revised: there the
+    perceiver is known to err, so a perfect record in one context is a small sample's
+    luck; an active look, or a passive reading of a never-misread fact, keeps its
+    frequencies (with two to four looks per context, smoothing would call a reliable look
+    unreliable). Returns the rules and the revised names."""
+    by_name = {r.name: r for r in rules}
+    out, revised = [], []
+    for r in rules:
+        counts = raw.get(r.name, ([], None))[0]
+        stem, _, side = r.name.rpartition("_")
+        sibling = by_name.get(f"{stem}_{'false' if side == 'true' else 'true'}")
+        if (not counts or sibling is None or side not in ("true", "false")
+                or r.kind == "active" or r.predicate not in noisy):
+            out.append(r)
+            continue
+        own, other = _probabilities(r), _probabilities(sibling)
+        support = [a > 0 or b > 0 for a, b in zip(own, other, strict=True)]
+        if not any(a <= 0.0 < b for a, b in zip(own, other, strict=True)):
+            out.append(r)
+            continue
+        mass = [c + 0.5 if u else 0.0 for c, u in zip(counts, support, strict=True)]
+        p_pos, _, p_none = rounded_probabilities(mass)
+        revised.append(f"{r.name}: {counts} -> Jeffreys' posterior mean "
+                       f"{[p_pos, round(1.0 - p_pos - p_none, 6), p_none]}")
+        out.append(r.model_copy(update={"p_positive": p_pos, "p_unreported": p_none}))
+    return out, revised
 
 
 def _replay_readings(rules, raw):
