@@ -278,12 +278,14 @@ def test_contradictions_make_a_predicate_partially_observable(tmp_path):
 def test_passive_and_initial_observation_rules(tmp_path):
     _hidden_world(tmp_path, mixed=True)
     rules = {r.name: r for r in run_stages(tmp_path)["observation"].rules}
-    # after opening the drawer its content is seen exactly
-    # (the rules are split by the condition the data single out: whether the drawer is open)
+    # after opening the drawer its content was seen right both times (the rules are split
+    # by the condition the data single out: whether the drawer is open); two sightings do
+    # not prove a perfect detector of a predicate the data show misread, so each side is
+    # Jeffreys' posterior mean: 2.5 of 3 seen, 0.5 of 3 falsely seen
     true = rules["passive_open_object_on_left_in_open_true"]
-    assert true.p_positive == 1.0 and true.pattern == ["?obs0", "?arg0"]
+    assert true.p_positive == 0.833333 and true.pattern == ["?obs0", "?arg0"]
     assert true.samples == 2
-    assert rules["passive_open_object_on_left_in_open_false"].p_positive == 0.0
+    assert rules["passive_open_object_on_left_in_open_false"].p_positive == 0.166667
     cond = {(x.predicate, tuple(x.args), x.value) for x in [*true.context, *true.condition]}
     assert ("open", ("?arg0",), True) in cond
     # before any action the closed drawer's content is unknown: no initial rule

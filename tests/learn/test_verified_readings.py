@@ -55,7 +55,12 @@ def test_a_miss_nobody_contradicts_does_not_count_as_a_correct_reading(tmp_path)
     # verified readings only: the eight looked-into dark cups, three of them missed
     rule = _init_rule(new, True)
     assert rule.p_positive == 0.625 and rule.samples == 8
-    assert _init_rule(new, False).p_positive == 0.0
+    # no false glance in the eight looked-into dry cups, but the glance is known to err
+    # (it missed three dark cups), so a false report is not called impossible: Jeffreys'
+    # posterior mean, half a pseudo-count on each report (0.5 of 9)
+    assert _init_rule(new, False).p_positive == round(0.5 / 9, 6)
+    assert any(x.startswith("init_init_has_dark_liquid_false: [0, 8, 0]")
+               for x in new.conditions["conclusive_categories"]["rules"])
     fig = new.conditions["verified_readings"]
     assert fig["min_verified"] == 5 and fig["sides_verified"] >= 2
     assert fig["readings_dropped"] >= 16
@@ -174,3 +179,35 @@ def test_a_mode_a_look_confirms_stays_a_mode(tmp_path):
     modes = _place_modes(out)
     assert len(modes) == 2
     assert sorted(any(lit.predicate == "in" for lit in m.effect) for m in modes) == [False, True]
+
+
+def _rule(name, kind, truth, p_pos, p_none=0.0, predicate="in"):
+    from popddl.learn.artifacts import ObservationRuleSpec
+    return ObservationRuleSpec(name=name, kind=kind, operator="op", predicate=predicate,
+                               pattern=["?arg0"], var_types={"?arg0": "t"}, context=[],
+                               truth=truth, p_positive=p_pos, p_unreported=p_none, samples=9)
+
+
+def test_a_perfect_record_of_a_fallible_perceiver_is_not_a_perfect_detector():
+    from popddl.learn.observation_model import _no_conclusive_category
+
+    raw = {"passive_x_true": ([9, 0, 0], None), "passive_x_false": ([0, 9, 0], None),
+           "passive_u_true": ([0, 2, 0], None), "passive_u_false": ([0, 2, 0], None),
+           "active_x_true": ([3, 0, 0], None), "active_x_false": ([0, 3, 0], None)}
+    rules = [_rule("passive_x_true", "passive", True, 1.0),
+             _rule("passive_x_false", "passive", False, 0.0),
+             _rule("passive_u_true", "passive", True, 0.0),  # same report either way
+             _rule("passive_u_false", "passive", False, 0.0),
+             _rule("active_x_true", "active", True, 1.0),
+             _rule("active_x_false", "active", False, 0.0)]
+    out, revised = _no_conclusive_category(rules, raw, noisy={"in"})
+    got = {r.name: r.p_positive for r in out}
+    # nine hits in nine: a miss gets half a pseudo-count, never probability 0
+    assert got["passive_x_true"] == 0.95 and got["passive_x_false"] == 0.05
+    # an uninformative pair (both sides say "false") and the active look keep their counts
+    assert got["passive_u_true"] == 0.0 and got["active_x_true"] == 1.0
+    assert [x.split(":")[0] for x in revised] == ["passive_x_true", "passive_x_false"]
+    # a predicate the data never show misread keeps its perfect record
+    out, revised = _no_conclusive_category(rules, raw, noisy=set())
+    assert revised == [] and {r.name: r.p_positive for r in out} == {
+        r.name: r.p_positive for r in rules}

@@ -221,7 +221,8 @@ def learn_observation_model(
         tests = {**tests, "borrowed": {"rules": borrowed}}
     if verification:
         tests = {**tests, "verified_readings": verification}
-    rules, certain = _no_conclusive_category(rules, raw, noisy)
+    # (Open-Pass takes every reading for the truth: nothing there is misread)
+    rules, certain = _no_conclusive_category(rules, raw, set() if raw_truth else noisy)
     if certain:
         tests = {**tests, "conclusive_categories": {"rules": certain}}
     rules, replay = _replay_readings(rules, raw)
