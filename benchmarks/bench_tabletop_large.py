@@ -3,7 +3,7 @@ task, N trials of `popddl run`'s factored engine at a per-move budget.
 
     nice -n 5 python benchmarks/bench_tabletop_large.py [--drawers 3 --cups 8 --blocks 12]
         [--goal-blocks 2] [--trials 50] [--budget time:0.4] [--seed 0] [--max-steps 60]
-        [--discount 0.99] [--scenarios 500] [--depth 50] [--rollout blind] [--json FILE]
+        [--discount 0.99] [--scenarios 500] [--depth 50] [--rollout auto] [--json FILE]
         [--write DIR] [--verbose]
 
 The model (written to ``--write DIR`` if given) is the world's true domain
@@ -145,7 +145,8 @@ def main(argv=None) -> int:
     ap.add_argument("--scenarios", type=int, default=500)
     ap.add_argument("--depth", type=int, default=50)
     ap.add_argument("--rollout-depth", type=int, default=20)
-    ap.add_argument("--rollout", default="blind", choices=["blind", "random"])
+    ap.add_argument("--rollout", default="auto", choices=["auto", "blind", "random", "relaxed"],
+                    help="popddl run's default policy (auto: relaxed on the factored DESPOT)")
     ap.add_argument("--upper", default="auto", choices=["auto", "relaxed", "trivial"])
     ap.add_argument("--particles", type=int, default=2000)
     ap.add_argument("--engine", default="factored", choices=["factored", "tabular", "numpy", "auto"],
