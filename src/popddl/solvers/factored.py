@@ -978,8 +978,8 @@ class FactoredPomcp:
                     hq, ho, hv = hq2, ho2, hv2
                 self._mod.pomcp_simulations(todo, base, particles, vN, vfirst, qN, qV, hq, ho,
                                             hv, cnt, path_q, path_v, path_r, buf, rep, val, *margs, self.policy_code,
-                                            cfg.depth, cfg.gamma, cfg.c, cfg.n_init,
-                                            cfg.v_init)
+                                            int(cfg.depth), float(cfg.gamma), float(cfg.c),
+                                            int(cfg.n_init), float(cfg.v_init))
                 if cfg.trials is not None and cnt[FK.P_SIMS] >= cfg.trials:
                     break
                 if deadline is None:

@@ -1043,7 +1043,7 @@ def relaxed_lower(pool_x, pool_id, start, n, seeds, t0, steps, gamma, blind, bli
             grp_val[g] = pval[slot, g]
     else:
         relaxed_node(P, N, steps, gamma, hx_i, hx_f, hw_i, hw_f)
-    best_g = -1
+    best_g = np.int64(-1)
     best_s = 0.0
     for g in range(G):
         if grp_val[g] <= 0.0:
@@ -1147,7 +1147,7 @@ def run_trials(max_trials, vi, vf, qi, qf, pool_id, pool_x, cnt, seeds, scr_x, s
     for _ in range(max_trials):
         if vi[0, V_FIRST_Q] >= 0 and vf[0, V_UPPER] - vf[0, V_LOWER] <= epsilon:
             return 1
-        cur = 0
+        cur = np.int64(0)
         plen = 1
         path[0] = 0
         full = False
@@ -1219,11 +1219,14 @@ def init_root(vi, vf, pool_id, pool_x, cnt, seeds, root_ids, root_x, buf, rep, v
                       val, tr_i, tr_f, tr_u, ob_i, ob_f, ob_u, pre_pos, pre_neg, goal_pos,
                       goal_neg, memo)
     if policy <= -2:
-        lo = relaxed_lower(pool_x, pool_id, 0, n, seeds, 0, min(R, D), gamma, base, lo, buf,
+        # (np.int64 zeros, not literal ones: a literal argument makes numba compile a
+        # second specialisation of the callee, minutes on a cold cache)
+        lo = relaxed_lower(pool_x, pool_id, np.int64(0), n, seeds, np.int64(0), min(R, D),
+                           gamma, base, lo, buf,
                            rep, val, tr_i, tr_f, tr_u, ob_i, ob_f, ob_u, pre_pos, pre_neg,
                            goal_pos, goal_neg, hx_i, hx_f, hw_i, hw_f, hbuf, memo)
     if bound_kind == 1 and D > 0 and n > 0:
-        up = node_upper(pool_x, 0, n, D, gamma, ub[0], hx_i, hx_f, hw_i, hw_f, hbuf,
+        up = node_upper(pool_x, np.int64(0), n, D, gamma, ub[0], hx_i, hx_f, hw_i, hw_f, hbuf,
                         ucache)
     else:
         up = ub[0] * n
