@@ -13,7 +13,6 @@ import time
 
 from popddl.ground.compile import compile_task
 from popddl.ground.config import DEFAULT_CONFIG, GroundConfig
-from popddl.ground.mutex import find_mutex_groups
 from popddl.ground.normalize import NormTask, normalize
 from popddl.ground.reachability import ground_task
 from popddl.ground.task import GroundTask
@@ -34,16 +33,16 @@ def _run(domain, problem, config, naive: bool) -> GroundTask:
         t1 = time.perf_counter()
         task = ground_task(norm, config, naive=naive)
         t2 = time.perf_counter()
-        if config.find_mutex_groups:
-            task.mutex_groups = find_mutex_groups(task)
-        t3 = time.perf_counter()
-    task.timings.update({"normalize": t1 - t0, "ground": t2 - t1, "mutex": t3 - t2})
+    # the mutex groups are synthesised when first read (GroundTask.mutex_groups), and their
+    # time is added to the timings then
+    task.timings.update({"normalize": t1 - t0, "ground": t2 - t1})
     task.config = config
     return task
 
 
 def ground(domain: ast.Domain, problem: ast.Problem | None, config: GroundConfig | None = None) -> GroundTask:
-    """Normalize, ground by reachability (static facts folded away) and find mutex groups."""
+    """Normalize and ground by reachability (static facts folded away); the mutex groups
+    are found when ``task.mutex_groups`` is first read."""
     return _run(domain, problem, config, naive=False)
 
 

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 
 from popddl.ground.task import FactoredBelief, GroundTask, atom_text
@@ -46,6 +48,10 @@ def _belief(fb: FactoredBelief, words: int) -> CompiledBelief:
         factors.append((rows, probs, f.kind))
         spans.append(f.span)
     return CompiledBelief(words, ids_to_words(fb.certain, words), factors, spans)
+
+
+def _invariant_groups(task: GroundTask) -> tuple[tuple[int, ...], ...]:
+    return tuple(tuple(g.atoms) for g in task.mutex_groups if g.invariant)
 
 
 def compile_task(task: GroundTask, config) -> CompiledModel:
@@ -117,7 +123,7 @@ def compile_task(task: GroundTask, config) -> CompiledModel:
         init=_belief(task.init, words) if task.init is not None else None,
         nothing=nothing,
         spans=spans,
-        mutex_groups=tuple(tuple(g.atoms) for g in task.mutex_groups if g.invariant),
+        mutex_groups=functools.partial(_invariant_groups, task),  # on first read
         static_atoms=tuple(atom_text(a) for a in task.static_atoms),
         max_observation_support=config.max_observation_support,
     )

@@ -7,6 +7,7 @@ changed) are folded away and only listed for reporting.
 
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass, field
 
 from popddl.diagnostics import Diagnostic
@@ -116,9 +117,30 @@ class GroundTask:
     goal: GDNF | None
     goal_reward: float
     action_schemas: tuple[str, ...]
-    mutex_groups: tuple[MutexGroup, ...] = ()
+    mutex_found: tuple[MutexGroup, ...] | None = None  # None: not synthesised yet
     timings: dict[str, float] = field(default_factory=dict)
     diagnostics: list[Diagnostic] = field(default_factory=list)
     summary_static_count: int = 0
     norm: object = None  # the NormTask, for dumps
     config: object = None
+
+    @property
+    def mutex_groups(self) -> tuple[MutexGroup, ...]:
+        """The mutex groups (``ground/mutex.py``), synthesised on first read: planning never
+        reads them (only the dumps and the POMDPX/PDDL writers do), and on a 100,000-action
+        task they cost a seventh of the load. ``GroundConfig(find_mutex_groups=False)``
+        gives none."""
+        if self.mutex_found is None:
+            if self.config is not None and not getattr(self.config, "find_mutex_groups", True):
+                self.mutex_found = ()
+            else:
+                from popddl.ground.mutex import find_mutex_groups  # mutex imports this module
+
+                t0 = time.perf_counter()
+                self.mutex_found = tuple(find_mutex_groups(self))
+                self.timings["mutex"] = time.perf_counter() - t0
+        return self.mutex_found
+
+    @mutex_groups.setter
+    def mutex_groups(self, groups) -> None:
+        self.mutex_found = tuple(groups)

@@ -83,7 +83,8 @@ class CompiledModel(TransitionKernels, ObservationKernels, LikelihoodKernels):
         self.rule_names = tuple(rule_names)
         self.inapplicable_reward = float(inapplicable_reward)
         self.goal_reward = float(goal_reward)
-        self.mutex_groups = tuple(mutex_groups)
+        # a tuple, or a function that gives it when first read (the grounder's synthesis)
+        self._mutex_groups = mutex_groups if callable(mutex_groups) else tuple(mutex_groups)
         self.static_atoms = tuple(static_atoms)
         self.max_observation_support = max_observation_support
         self._pre: DNFBlock = pre
@@ -123,6 +124,13 @@ class CompiledModel(TransitionKernels, ObservationKernels, LikelihoodKernels):
         self._action_index = {n: i for i, n in enumerate(self.action_names)}
 
     # ------------------------------------------------------------------ mask tables
+
+    @property
+    def mutex_groups(self) -> tuple[tuple[int, ...], ...]:
+        """Groups of atom ids of which at most one is true in every reachable state."""
+        if callable(self._mutex_groups):
+            self._mutex_groups = tuple(self._mutex_groups())
+        return self._mutex_groups
 
     @property
     def out_add(self) -> np.ndarray:
