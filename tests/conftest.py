@@ -4,7 +4,8 @@ The suite runs on every core (``-n auto --dist loadgroup`` in pyproject.toml). N
 each kernel once per worker process, and on a fresh clone (empty cache) the factored kernels
 alone take several minutes to compile. So every test that calls them goes into one group,
 run by one worker, and that group is put first so its compile overlaps the rest of the suite
-on the other workers instead of ending it.
+on the other workers instead of ending it. The tests of a file that builds a fixture once per
+module (a learned run, a local model server, a Dask cluster) also stay together.
 """
 
 from __future__ import annotations
@@ -18,17 +19,29 @@ FACTORED_KERNEL_FILES = (
 )
 
 
-def _in_factored_group(item: pytest.Item) -> bool:
-    path = item.nodeid.split("::", 1)[0]
-    return path in FACTORED_KERNEL_FILES
+_WIDE_SCOPES = ("class", "module", "package")
+
+
+def _uses_a_wide_fixture(item: pytest.Item) -> bool:
+    """Whether the test uses a fixture built once per class, module or package (a learned
+    run, a model server, a cluster): its file then stays on one worker, so the fixture is
+    built once."""
+    info = getattr(item, "_fixtureinfo", None)
+    for defs in getattr(info, "name2fixturedefs", {}).values():
+        if defs and str(getattr(defs[-1], "scope", "")) in _WIDE_SCOPES:
+            return True
+    return False
 
 
 def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
     first, rest = [], []
     for item in items:
-        if _in_factored_group(item):
+        path = item.nodeid.split("::", 1)[0]
+        if path in FACTORED_KERNEL_FILES:
             item.add_marker(pytest.mark.xdist_group("factored-kernels"))
             first.append(item)
-        else:
-            rest.append(item)
+            continue
+        if _uses_a_wide_fixture(item):
+            item.add_marker(pytest.mark.xdist_group(path))
+        rest.append(item)
     items[:] = first + rest
