@@ -4,6 +4,8 @@ each choice"). Each dataset is built so that the old rule gives the wrong answer
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
 
 from popddl.learn import LearnOptions
@@ -200,7 +202,7 @@ def test_a_perfect_record_of_a_fallible_perceiver_is_not_a_perfect_detector():
              _rule("passive_u_false", "passive", False, 0.0),
              _rule("active_x_true", "active", True, 1.0),
              _rule("active_x_false", "active", False, 0.0)]
-    out, revised = _no_conclusive_category(rules, raw, noisy={"in"})
+    out, revised, _ = _no_conclusive_category(rules, raw, noisy={"in"})
     got = {r.name: r.p_positive for r in out}
     # nine hits in nine: a miss gets half a pseudo-count, never probability 0
     assert got["passive_x_true"] == 0.95 and got["passive_x_false"] == 0.05
@@ -208,6 +210,79 @@ def test_a_perfect_record_of_a_fallible_perceiver_is_not_a_perfect_detector():
     assert got["passive_u_true"] == 0.0 and got["active_x_true"] == 1.0
     assert [x.split(":")[0] for x in revised] == ["passive_x_true", "passive_x_false"]
     # a predicate the data never show misread keeps its perfect record
-    out, revised = _no_conclusive_category(rules, raw, noisy=set())
+    out, revised, _ = _no_conclusive_category(rules, raw, noisy=set())
     assert revised == [] and {r.name: r.p_positive for r in out} == {
         r.name: r.p_positive for r in rules}
+
+
+def _one_reading_side(perception):
+    from popddl.learn.observation_model import _no_conclusive_category
+
+    # a block not in the drawer, looked at once after this operator and reported absent;
+    # its sibling (block in the drawer) was missed once in ten
+    raw = {"passive_x_true": ([9, 1, 0], None), "passive_x_false": ([0, 1, 0], None)}
+    rules = [_rule("passive_x_true", "passive", True, 0.9),
+             _rule("passive_x_false", "passive", False, 0.0)]
+    out, revised, priors = _no_conclusive_category(
+        rules, raw, noisy={"in"}, perception={"passive_x_false": perception})
+    return {r.name: r.p_positive for r in out}["passive_x_false"], revised, priors
+
+
+def test_a_side_of_one_reading_takes_the_pooled_perception_of_its_predicate():
+    # the other patterns of the predicate saw 200 absent blocks and never one falsely: the
+    # one-reading side lands near that pooled rate (Jeffreys' centre 0.5 / 201), not at the
+    # 0.25 of Jeffreys' prior on its own reading (the previous rule), and never at 0
+    others = [[0, 40, 5]] * 5
+    p, revised, priors = _one_reading_side([*others, [0, 1, 0]])
+    centre = 0.5 / 201.5
+    assert 0.0 < p <= 2 * centre and p != 0.25
+    prior = priors["passive_x_false"]
+    assert prior["prior"] == "pooled perception" and prior["pooled_readings"] == [0, 201, 25]
+    assert prior["strength"] > 0 and prior["posterior_mean"][0] == p
+    assert revised[0].startswith("passive_x_false: [0, 1, 0] -> pooled perception")
+    # the unrevised sibling keeps its own frequencies, and says so
+    assert priors["passive_x_true"] == {"readings": [9, 1, 0], "prior": "group pooling"}
+
+
+def test_the_prior_strength_is_how_well_the_patterns_agree():
+    # six patterns agree on one false sighting in ten: empirical Bayes picks the strongest
+    # prior, and the one-reading side takes the shared rate
+    p, _, priors = _one_reading_side([*[[3, 27, 0]] * 6, [0, 1, 0]])
+    assert priors["passive_x_false"]["strength"] == 1024.0 and abs(p - 0.1) < 0.005
+    # patterns that disagree (never, or two times in three): the weakest prior, so the
+    # side's one reading counts as much as the pooled mean (40 of 121)
+    p, _, priors = _one_reading_side([[0, 30, 0], [20, 10, 0], [0, 30, 0], [20, 10, 0],
+                                      [0, 1, 0]])
+    assert priors["passive_x_false"]["strength"] == 1.0
+    assert p == round((40.5 / 122) / 2, 6)
+    # with no other pattern there is no pooled perception: Jeffreys' prior on the side
+    p, _, priors = _one_reading_side([[0, 1, 0]])
+    assert p == 0.25 and priors["passive_x_false"]["prior"] == "Jeffreys"
+    assert "no other pattern" in priors["passive_x_false"]["why"]
+
+
+def test_the_world_side_of_one_reading_lands_near_the_pooled_rate(tmp_path):
+    """116 of the world's demonstrations (seed 0): after a block is placed into the right
+    drawer, another block not in that open drawer is read once (absent). The previous rule
+    gave it Jeffreys' 0.25 of a false sighting (the world's is 0); the pooled perception of
+    an absent block in an open drawer has hundreds of readings and no false sighting."""
+    from popddl.learn import learn
+    from popddl.tabletop.demos import generate_dataset
+
+    generate_dataset(tmp_path / "demos", seed=0, scale=4, workers=1)
+    res = learn(tmp_path / "demos", tmp_path / "run")
+    report = json.loads((tmp_path / "run" / "report.json").read_text(encoding="utf-8"))
+    priors = report["observation_conditions"]["rule_priors"]
+    small = {k: v for k, v in priors.items() if v["prior"] == "pooled perception"
+             and sum(v["readings"]) <= 3}
+    assert "passive_place_object_into_object_on_right_in_open_false" in small
+    for name, prior in small.items():
+        pooled = prior["pooled_readings"]
+        assert sum(pooled) >= 100
+        i = next(i for i, c in enumerate(prior["readings"]) if c == 0)
+        rate = pooled[i] / sum(pooled)
+        assert 0.0 < prior["posterior_mean"][i] < rate + 0.01, name
+        assert prior["posterior_mean"][i] != 0.25
+    # and the domain says so
+    text = res.domain_path.read_text(encoding="utf-8")
+    assert "passive_place_object_into_object_on_right_in_open_false" in text

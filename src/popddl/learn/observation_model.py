@@ -89,6 +89,7 @@ def learn_observation_model(
     borrowed: list[str] = []  # active rules with a side taken from the passive readings
     raw: dict = {}
     uninformative: list[str] = []
+    side_cv: dict = {}  # rule stem -> the condition value its samples have (None: any)
     # does a passive report depend on the truth at all? Tested once per predicate and
     # condition value over every passive reading (the perceiver's property, like the
     # pooling below): where it does not, both rules of a pattern get the pooled counts
@@ -173,6 +174,7 @@ def learn_observation_model(
                         LiftedLiteral(predicate=q, args=atom_args, value=cv)]
                     variants.append((cond, by_cond[cv], ("_" if cv else "_not_") + q, cv))
             for cond, vby, suffix, cv in variants:
+                side_cv[f"{kind}_{label}_{p}{suffix}"] = cv
                 borrowed_side = None
                 if not as_passive and min(vby[True][0] + vby[True][2],
                                           vby[False][0] + vby[False][2]) == 0:
@@ -222,9 +224,36 @@ def learn_observation_model(
     if verification:
         tests = {**tests, "verified_readings": verification}
     # (Open-Pass takes every reading for the truth: nothing there is misread)
-    rules, certain = _no_conclusive_category(rules, raw, set() if raw_truth else noisy)
+    # the pooled passive perception of each rule side's predicate, truth value and
+    # condition value (every passive pattern's verified readings): the centre of the
+    # small-side prior below
+    per_pattern: dict = defaultdict(list)  # (p, condition value, truth) -> count vectors
+    for (o, p, _pat), (_n, _k, by, by_cond) in samples.items():
+        if o is not None and models[o].kind != "manipulation":
+            continue
+        for cv, src in ((None, by), (True, by_cond[True]), (False, by_cond[False])):
+            for truth in (True, False):
+                n, pos, none = src[truth]
+                if n + none:
+                    per_pattern[p, cv, truth].append([pos, n - pos, none])
+    perception = {}
+    for name, (_counts, key) in raw.items():
+        cv = side_cv.get(name.rpartition("_")[0])
+        if key[0] == "passive" and (key[1], cv, key[2]) in per_pattern:
+            perception[name] = per_pattern[key[1], cv, key[2]]
+    rules, certain, priors = _no_conclusive_category(
+        rules, raw, set() if raw_truth else noisy, perception)
     if certain:
-        tests = {**tests, "conclusive_categories": {"rules": certain}}
+        tests = {**tests, "conclusive_categories": {
+            "rules": certain, "strengths": list(PRIOR_STRENGTHS)}}
+    for name, prior in priors.items():
+        if prior["prior"] == "group pooling":
+            key = raw[name][1]
+            label = f"{key[0]} {key[1]} {'true' if key[2] else 'false'}" + "".join(
+                f" {'' if v else 'not '}{q}" for q, v in key[3])
+            prior["strength"] = pooling.get(label, {}).get("strength", 0.0)
+    if priors:
+        tests = {**tests, "rule_priors": priors}
     rules, replay = _replay_readings(rules, raw)
     return ObservationModel(
         rules=rules, skipped=skipped, conditions=tests, pooling=pooling, replay=replay
@@ -463,43 +492,118 @@ def _probabilities(r) -> list[float]:
     return [r.p_positive, round(1.0 - r.p_positive - r.p_unreported, 6), r.p_unreported]
 
 
-def _no_conclusive_category(rules, raw, noisy):
+# the strengths (in readings) empirical Bayes chooses among for the small-side prior; 0 is
+# "the patterns do not share a rate" (each pattern under its own Jeffreys prior)
+PRIOR_STRENGTHS = (0.0, 1.0, 2.0, 4.0, 8.0, 16.0, 32.0, 64.0, 128.0, 256.0, 1024.0)
+
+
+def _shared_rate_strength(vectors, category, centre):
+    """Empirical Bayes for one report category: do the patterns of a pooled perception share
+    its rate? Each pattern's count of ``category`` against the rest is Beta-binomial with
+    mean ``centre`` (never 0 or 1) and strength kappa; kappa 0 stands for "each pattern has
+    its own rate", each under Jeffreys' Beta(1/2, 1/2). Returns the kappa of
+    :data:`PRIOR_STRENGTHS` with the largest marginal likelihood (ties to the weaker)."""
+    from math import lgamma
+
+    def log_beta(a, b):
+        return lgamma(a) + lgamma(b) - lgamma(a + b)
+
+    best = None
+    for kappa in PRIOR_STRENGTHS:
+        a, b = (0.5, 0.5) if kappa == 0.0 else (kappa * centre, kappa * (1.0 - centre))
+        ll = sum(log_beta(v[category] + a, sum(v) - v[category] + b) - log_beta(a, b)
+                 for v in vectors)
+        key = (round(ll, 9), -kappa)
+        if best is None or key > best[0]:
+            best = (key, kappa)
+    return best[1]
+
+
+def _jeffreys_centre(counts, support):
+    """The posterior mean of ``counts`` under Jeffreys' prior (half a pseudo-count on each
+    category of ``support``; 0 elsewhere)."""
+    mass = [c + 0.5 if u else 0.0 for c, u in zip(counts, support, strict=True)]
+    total = sum(mass)
+    return [m / total for m in mass]
+
+
+def _no_conclusive_category(rules, raw, noisy, perception=None):
     """A report category (reported true, reported false, unreported) that one truth value's
     rule gives probability 0 while its sibling rule (same perception, the other truth value)
     gives it some mass makes a single reading conclusive: an infinite likelihood ratio.
     From a finite sample that is not warranted (seven hits in seven sightings happen in half
     of the samples of a perceiver that misses one time in ten, and a miss the model calls
-    impossible makes one empty glance prove the block absent). Such a rule gets the
-    posterior mean under Jeffreys' prior (half a pseudo-count on every category either
-    sibling uses) from its own readings. Categories neither sibling shows stay at 0 (no
-    evidence that they happen), and a reading that is uninformative because both siblings
-    give the same distribution is left alone. Only passive and initial rules of a
-    predicate that the data show misread somewhere (``noisy``) are revised: there the
-    perceiver is known to err, so a perfect record in one context is a small sample's
-    luck; an active look, or a passive reading of a never-misread fact, keeps its
-    frequencies (with two to four looks per context, smoothing would call a reliable look
-    unreliable). Returns the rules and the revised names."""
+    impossible makes one empty glance prove the block absent).
+
+    Such a rule gets the posterior mean of its own readings under a Dirichlet prior centred
+    on the **pooled perception** of its predicate: ``perception[name]`` lists the count
+    vectors ``[reported true, reported false, unreported]`` of every passive pattern of the
+    predicate with the same truth value and condition value; the centre is their sum under
+    Jeffreys' prior, so it is never at the 0/1 boundary. The prior's strength is chosen by
+    empirical Bayes (:func:`_shared_rate_strength`, for each conclusive category; the
+    smallest): a large one where the patterns agree on the category's rate (a block not in
+    an open drawer, reported absent once, then takes the false-report rate of the hundreds
+    of readings that agree, not 0.25), and 0 where they do not (the pooled perception is no
+    guide to this context: a block in a closed drawer is never seen, in an open one nine
+    times in ten); then, as without a pooled perception, the rule gets Jeffreys' prior on
+    its own readings (half a pseudo-count per category). Either way no category is
+    conclusive, and a large side keeps close to its own frequencies under a weak prior.
+    Categories neither sibling shows stay at 0 (no evidence that they happen), and a reading
+    that is uninformative because both siblings give the same distribution is left alone.
+    Only passive and initial rules of a predicate that the data show misread somewhere
+    (``noisy``) are revised: there the perceiver is known to err, so a perfect record in one
+    context is a small sample's luck; an active look, or a passive reading of a never-misread
+    fact, keeps its frequencies (with two to four looks per context, smoothing would call a
+    reliable look unreliable). Returns the rules, the revised names and, per rule with
+    readings of its own, the prior it got."""
+    perception = perception or {}
     by_name = {r.name: r for r in rules}
-    out, revised = [], []
+    out, revised, priors = [], [], {}
     for r in rules:
         counts = raw.get(r.name, ([], None))[0]
         stem, _, side = r.name.rpartition("_")
         sibling = by_name.get(f"{stem}_{'false' if side == 'true' else 'true'}")
+        if counts:
+            priors[r.name] = {"readings": list(counts), "prior": "group pooling"}
         if (not counts or sibling is None or side not in ("true", "false")
                 or r.kind == "active" or r.predicate not in noisy):
             out.append(r)
             continue
         own, other = _probabilities(r), _probabilities(sibling)
         support = [a > 0 or b > 0 for a, b in zip(own, other, strict=True)]
-        if not any(a <= 0.0 < b for a, b in zip(own, other, strict=True)):
+        conclusive = [i for i, (a, b) in enumerate(zip(own, other, strict=True)) if a <= 0.0 < b]
+        if not conclusive:
             out.append(r)
             continue
-        mass = [c + 0.5 if u else 0.0 for c, u in zip(counts, support, strict=True)]
+        # the pooled perception: every pattern's readings (the side's own among them); it
+        # says more than the side only where some other pattern has readings
+        vectors = list(perception.get(r.name) or [])
+        others = list(vectors)
+        if list(counts) in others:
+            others.remove(list(counts))
+        pooled = [sum(col) for col in zip(*vectors, strict=True)] if vectors else [0, 0, 0]
+        kappa = 0.0
+        informative = any(sum(c for c, u in zip(v, support, strict=True) if u) for v in others)
+        if informative:
+            centre = _jeffreys_centre(pooled, support)
+            kappa = min(_shared_rate_strength(vectors, i, centre[i]) for i in conclusive)
+        if kappa > 0:
+            mass = [c + kappa * m for c, m in zip(counts, centre, strict=True)]
+            prior = {"prior": "pooled perception", "pooled_readings": pooled,
+                     "patterns": len(vectors), "centre": [round(m, 6) for m in centre],
+                     "strength": kappa}
+        else:
+            mass = [c + 0.5 if u else 0.0 for c, u in zip(counts, support, strict=True)]
+            prior = {"prior": "Jeffreys", "pooled_readings": pooled, "patterns": len(vectors),
+                     "why": "the patterns do not share the rate" if informative else
+                     "no other pattern of the predicate has readings in these categories"}
         p_pos, _, p_none = rounded_probabilities(mass)
-        revised.append(f"{r.name}: {counts} -> Jeffreys' posterior mean "
-                       f"{[p_pos, round(1.0 - p_pos - p_none, 6), p_none]}")
+        result = [p_pos, round(1.0 - p_pos - p_none, 6), p_none]
+        priors[r.name] = {"readings": list(counts), **prior, "posterior_mean": result}
+        revised.append(f"{r.name}: {counts} -> {prior['prior']} posterior mean {result}"
+                       + (f" (strength {kappa:g})" if kappa else ""))
         out.append(r.model_copy(update={"p_positive": p_pos, "p_unreported": p_none}))
-    return out, revised
+    return out, revised, priors
 
 
 def _replay_readings(rules, raw):
