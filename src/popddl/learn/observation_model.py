@@ -225,8 +225,8 @@ def learn_observation_model(
         tests = {**tests, "verified_readings": verification}
     # (Open-Pass takes every reading for the truth: nothing there is misread)
     # the pooled passive perception of each rule side's predicate, truth value and
-    # condition value (every passive pattern's verified readings): the centre of the
-    # small-side prior below
+    # condition value (every passive pattern's counts, verified ones where a side has
+    # MIN_VERIFIED of them, as for the rules): the prior of _no_conclusive_category
     per_pattern: dict = defaultdict(list)  # (p, condition value, truth) -> count vectors
     for (o, p, _pat), (_n, _k, by, by_cond) in samples.items():
         if o is not None and models[o].kind != "manipulation":
@@ -538,16 +538,18 @@ def _no_conclusive_category(rules, raw, noisy, perception=None):
     Such a rule gets the posterior mean of its own readings under a Dirichlet prior centred
     on the **pooled perception** of its predicate: ``perception[name]`` lists the count
     vectors ``[reported true, reported false, unreported]`` of every passive pattern of the
-    predicate with the same truth value and condition value; the centre is their sum under
-    Jeffreys' prior, so it is never at the 0/1 boundary. The prior's strength is chosen by
-    empirical Bayes (:func:`_shared_rate_strength`, for each conclusive category; the
-    smallest): a large one where the patterns agree on the category's rate (a block not in
-    an open drawer, reported absent once, then takes the false-report rate of the hundreds
-    of readings that agree, not 0.25), and 0 where they do not (the pooled perception is no
-    guide to this context: a block in a closed drawer is never seen, in an open one nine
-    times in ten); then, as without a pooled perception, the rule gets Jeffreys' prior on
-    its own readings (half a pseudo-count per category). Either way no category is
-    conclusive, and a large side keeps close to its own frequencies under a weak prior.
+    predicate with the same truth value and condition value, the side's own among them;
+    the centre is their sum under Jeffreys' prior (on the categories either sibling shows),
+    so it is never at the 0/1 boundary. The prior's strength is chosen by empirical Bayes
+    (:func:`_shared_rate_strength`, for each conclusive category; the smallest): a strong
+    prior where the patterns agree on a rate (six patterns with one false sighting in ten:
+    1024 readings), the weakest (1 reading) where they disagree or all show 0, which cannot
+    tell strengths apart (a block not in an open drawer, reported absent once, then lands
+    near the false-report rate 0.5 / (N + 1) of the N readings pooled, not at 0.25), and 0
+    where even that fits worse than a rate per pattern. With strength 0, or where no other
+    pattern has readings in the side's categories, the rule gets Jeffreys' prior on its own
+    readings (half a pseudo-count per category). Either way no category is conclusive, and
+    a large side keeps close to its own frequencies under a weak prior.
     Categories neither sibling shows stay at 0 (no evidence that they happen), and a reading
     that is uninformative because both siblings give the same distribution is left alone.
     Only passive and initial rules of a predicate that the data show misread somewhere
