@@ -281,13 +281,12 @@ def test_passive_and_initial_observation_rules(tmp_path):
     # after opening the drawer its content was seen right both times (the rules are split
     # by the condition the data single out: whether the drawer is open); two sightings do
     # not prove a perfect detector of a predicate the data show misread. No other pattern
-    # sees a block in an open drawer, so the true side is Jeffreys' posterior mean (2.5 of 3
-    # seen); the false side's prior is the pooled perception of an absent block in an open
-    # drawer (4 readings, none a false sighting: centre 0.5 / 5, strength 1): 0.1 / 3
+    # has a verified reading of a block in an open drawer (no pooled perception), so each
+    # side is Jeffreys' posterior mean: 2.5 of 3 seen, 0.5 of 3 falsely seen
     true = rules["passive_open_object_on_left_in_open_true"]
     assert true.p_positive == 0.833333 and true.pattern == ["?obs0", "?arg0"]
     assert true.samples == 2
-    assert rules["passive_open_object_on_left_in_open_false"].p_positive == 0.033333
+    assert rules["passive_open_object_on_left_in_open_false"].p_positive == 0.166667
     cond = {(x.predicate, tuple(x.args), x.value) for x in [*true.context, *true.condition]}
     assert ("open", ("?arg0",), True) in cond
     # before any action the closed drawer's content is unknown: no initial rule

@@ -230,12 +230,11 @@ def _one_reading_side(perception):
 
 def test_a_side_of_one_reading_takes_the_pooled_perception_of_its_predicate():
     # the other patterns of the predicate saw 200 absent blocks and never one falsely: the
-    # one-reading side lands near that pooled rate (Jeffreys' centre 0.5 / 201), not at the
-    # 0.25 of Jeffreys' prior on its own reading (the previous rule), and never at 0
+    # one-reading side takes that pooled rate (Jeffreys' centre 0.5 / 202), not the 0.25
+    # of Jeffreys' prior on its own reading (the previous rule), and never 0
     others = [[0, 40, 5]] * 5
     p, revised, priors = _one_reading_side([*others, [0, 1, 0]])
-    centre = 0.5 / 201.5
-    assert 0.0 < p <= 2 * centre and p != 0.25
+    assert p == round(0.5 / 202, 6)
     prior = priors["passive_x_false"]
     assert prior["prior"] == "pooled perception" and prior["pooled_readings"] == [0, 201, 25]
     assert prior["strength"] > 0 and prior["posterior_mean"][0] == p
@@ -250,11 +249,13 @@ def test_the_prior_strength_is_how_well_the_patterns_agree():
     p, _, priors = _one_reading_side([*[[3, 27, 0]] * 6, [0, 1, 0]])
     assert priors["passive_x_false"]["strength"] == 1024.0 and abs(p - 0.1) < 0.005
     # patterns that disagree (never, or two times in three): the weakest prior, so the
-    # side's one reading counts as much as the pooled mean (40 of 121)
+    # side's one reading would count as much as the pooled mean (40 of 121): 0.166; but a
+    # category the side never shows keeps at least the smaller of the pooled rate and the
+    # side's own Jeffreys rate (0.5 of 2), so it is 0.25
     p, _, priors = _one_reading_side([[0, 30, 0], [20, 10, 0], [0, 30, 0], [20, 10, 0],
                                       [0, 1, 0]])
     assert priors["passive_x_false"]["strength"] == 1.0
-    assert p == round((40.5 / 122) / 2, 6)
+    assert p == 0.25
     # with no other pattern there is no pooled perception: Jeffreys' prior on the side
     p, _, priors = _one_reading_side([[0, 1, 0]])
     assert p == 0.25 and priors["passive_x_false"]["prior"] == "Jeffreys"
@@ -265,7 +266,8 @@ def test_the_world_side_of_one_reading_lands_near_the_pooled_rate(tmp_path):
     """116 of the world's demonstrations (seed 0): after a block is placed into the right
     drawer, another block not in that open drawer is read once (absent). The previous rule
     gave it Jeffreys' 0.25 of a false sighting (the world's is 0); the pooled perception of
-    an absent block in an open drawer has hundreds of readings and no false sighting."""
+    an absent block in an open drawer (its verified readings over every pattern) has no
+    false sighting, and the side takes its Jeffreys rate."""
     from popddl.learn import learn
     from popddl.tabletop.demos import generate_dataset
 
@@ -274,15 +276,14 @@ def test_the_world_side_of_one_reading_lands_near_the_pooled_rate(tmp_path):
     report = json.loads((tmp_path / "run" / "report.json").read_text(encoding="utf-8"))
     priors = report["observation_conditions"]["rule_priors"]
     small = {k: v for k, v in priors.items() if v["prior"] == "pooled perception"
-             and sum(v["readings"]) <= 3}
+             and sum(v["readings"]) <= 3 and k.endswith("_false")}
     assert "passive_place_object_into_object_on_right_in_open_false" in small
     for name, prior in small.items():
         pooled = prior["pooled_readings"]
-        assert sum(pooled) >= 100
-        i = next(i for i, c in enumerate(prior["readings"]) if c == 0)
-        rate = pooled[i] / sum(pooled)
-        assert 0.0 < prior["posterior_mean"][i] < rate + 0.01, name
-        assert prior["posterior_mean"][i] != 0.25
+        assert sum(pooled) >= 5 and pooled[0] == 0  # no verified false sighting
+        assert prior["posterior_mean"][0] == prior["centre"][0] == round(
+            0.5 / (sum(pooled) + 1), 6), name
+        assert 0.0 < prior["posterior_mean"][0] < 0.1
     # and the domain says so
     text = res.domain_path.read_text(encoding="utf-8")
     assert "passive_place_object_into_object_on_right_in_open_false" in text

@@ -75,6 +75,9 @@ def learn_observation_model(
         verified,
     )
     every = {k: v[:4] for k, v in samples.items()}  # all readings, as before
+    # verified readings only, every side (the pooled perception of the small-side prior)
+    only_verified = ({k: v[4:6] for k, v in samples.items()}
+                     if verified is not None else {k: v[2:4] for k, v in samples.items()})
     samples, verification = _verified_counts(samples, verified is not None)
     pooled = {True: Counter(), False: Counter()}  # passive evidence per predicate
     for (op, p, _), (_, _, by, _) in samples.items():
@@ -225,10 +228,11 @@ def learn_observation_model(
         tests = {**tests, "verified_readings": verification}
     # (Open-Pass takes every reading for the truth: nothing there is misread)
     # the pooled passive perception of each rule side's predicate, truth value and
-    # condition value (every passive pattern's counts, verified ones where a side has
-    # MIN_VERIFIED of them, as for the rules): the prior of _no_conclusive_category
+    # condition value (every passive pattern's verified readings: an unverified reading
+    # agrees with the reconstruction by construction, so a pool of them would show a
+    # perfect perceiver): the prior of _no_conclusive_category
     per_pattern: dict = defaultdict(list)  # (p, condition value, truth) -> count vectors
-    for (o, p, _pat), (_n, _k, by, by_cond) in samples.items():
+    for (o, p, _pat), (by, by_cond) in only_verified.items():
         if o is not None and models[o].kind != "manipulation":
             continue
         for cv, src in ((None, by), (True, by_cond[True]), (False, by_cond[False])):
@@ -537,8 +541,8 @@ def _no_conclusive_category(rules, raw, noisy, perception=None):
 
     Such a rule gets the posterior mean of its own readings under a Dirichlet prior centred
     on the **pooled perception** of its predicate: ``perception[name]`` lists the count
-    vectors ``[reported true, reported false, unreported]`` of every passive pattern of the
-    predicate with the same truth value and condition value, the side's own among them;
+    vectors ``[reported true, reported false, unreported]`` of the *verified* readings of
+    every passive pattern of the predicate with the same truth value and condition value;
     the centre is their sum under Jeffreys' prior (on the categories either sibling shows),
     so it is never at the 0/1 boundary. The prior's strength is chosen by empirical Bayes
     (:func:`_shared_rate_strength`, for each conclusive category; the smallest): a strong
@@ -548,8 +552,12 @@ def _no_conclusive_category(rules, raw, noisy, perception=None):
     near the false-report rate 0.5 / (N + 1) of the N readings pooled, not at 0.25), and 0
     where even that fits worse than a rate per pattern. With strength 0, or where no other
     pattern has readings in the side's categories, the rule gets Jeffreys' prior on its own
-    readings (half a pseudo-count per category). Either way no category is conclusive, and
-    a large side keeps close to its own frequencies under a weak prior.
+    readings (half a pseudo-count per category). A category the side never shows keeps at
+    least the smaller of the pooled centre and the side's own Jeffreys rate: with all-zero
+    patterns the weakest prior would put the side far below the pool (nine hits in nine,
+    pooled with 38 more, would give a miss 0.001 and one empty glance would prove a block
+    absent). Either way no category is conclusive, and a large side keeps close to its own
+    frequencies.
     Categories neither sibling shows stay at 0 (no evidence that they happen), and a reading
     that is uninformative because both siblings give the same distribution is left alone.
     Only passive and initial rules of a predicate that the data show misread somewhere
@@ -591,6 +599,19 @@ def _no_conclusive_category(rules, raw, noisy, perception=None):
             kappa = min(_shared_rate_strength(vectors, i, centre[i]) for i in conclusive)
         if kappa > 0:
             mass = [c + kappa * m for c, m in zip(counts, centre, strict=True)]
+            # a side is never surer of a category it never shows than both the pool it
+            # is part of and its own readings: the category keeps at least the smaller of
+            # the pooled rate and the side's Jeffreys rate (a perfect record in 9 verified
+            # sightings, pooled with 30 more, must not call a miss one in a thousand)
+            total = sum(mass)
+            own_j = _jeffreys_centre(counts, support)
+            floor = {i: min(centre[i], own_j[i]) for i in conclusive}
+            floor = {i: f for i, f in floor.items() if mass[i] / total < f}
+            if floor:
+                rest = sum(m for i, m in enumerate(mass) if i not in floor)
+                left = 1.0 - sum(floor.values())
+                mass = [floor[i] if i in floor else m * left / rest
+                        for i, m in enumerate(mass)]
             prior = {"prior": "pooled perception", "pooled_readings": pooled,
                      "patterns": len(vectors), "centre": [round(m, 6) for m in centre],
                      "strength": kappa}
