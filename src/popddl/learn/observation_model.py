@@ -602,7 +602,7 @@ def _no_conclusive_category(rules, raw, noisy, perception=None):
             # a side is never surer of a category it never shows than both the pool it
             # is part of and its own readings: the category keeps at least the smaller of
             # the pooled rate and the side's Jeffreys rate (a perfect record in 9 verified
-            # sightings, pooled with 30 more, must not call a miss one in a thousand)
+            # sightings, pooled with 38 more, must not call a miss one in a thousand)
             total = sum(mass)
             own_j = _jeffreys_centre(counts, support)
             floor = {i: min(centre[i], own_j[i]) for i in conclusive}
