@@ -280,8 +280,9 @@ def test_passive_and_initial_observation_rules(tmp_path):
     rules = {r.name: r for r in run_stages(tmp_path)["observation"].rules}
     # after opening the drawer its content was seen right both times (the rules are split
     # by the condition the data single out: whether the drawer is open); two sightings do
-    # not prove a perfect detector of a predicate the data show misread, so each side is
-    # Jeffreys' posterior mean: 2.5 of 3 seen, 0.5 of 3 falsely seen
+    # not prove a perfect detector of a predicate the data show misread. No other pattern
+    # has a verified reading of a block in an open drawer (no pooled perception), so each
+    # side is Jeffreys' posterior mean: 2.5 of 3 seen, 0.5 of 3 falsely seen
     true = rules["passive_open_object_on_left_in_open_true"]
     assert true.p_positive == 0.833333 and true.pattern == ["?obs0", "?arg0"]
     assert true.samples == 2
