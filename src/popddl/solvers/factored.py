@@ -16,7 +16,8 @@ Bounds (per scenario, discounted from the scenario's depth; see ``docs/planning.
   scenarios (literals "atom true" / "atom false" only become reachable), which gives the
   first step at which each reward source can fire; repeatable rewards are summed per step,
   one-shot rewards (parts consuming an atom nothing adds) once and only in the scenarios
-  where the atom holds, terminal rewards once (``FactoredArrays.relaxed_tables``).
+  where the atom holds, terminal rewards once, and step costs on every step before the
+  episode can end (``FactoredArrays.relaxed_tables``, ``factored_kernels.relaxed_node``).
   Admissible for every scenario, not only in expectation;
 - upper ``"trivial"``: the largest one-step reward r_max on every remaining step (or
   ``r_max`` given); it also caps the relaxed bound.
@@ -151,17 +152,19 @@ class FactoredArrays:
         (hx_i, hx_f) as the kernel reads them, computed once. Reward sources by class:
 
         - an outcome whose effects make a goal clause true whatever the state is
-          *terminal*: its reward and every positive part of it, once, on the last step;
-          a positive part whose effects (with its outcome's) make a goal clause true is
-          terminal likewise;
+          *terminal*: its own reward, once, on the last step; each positive part of it,
+          and a positive part whose effects (with its outcome's) make a goal clause
+          true, is a terminal part: its outcome's reward and every positive part of that
+          outcome, once, from the layer its guard can hold;
         - a positive part that *consumes* an atom x (its guard, or its action's
           precondition, needs x in every clause; the part or its outcome deletes x; and
           no outcome or part of the model adds x) is *one-shot*: after it x stays false,
           so all parts consuming x earn at most once, and only in a scenario where x
           holds (group value: the best sum of one outcome's parts of the group);
-        - every other positive reward is *repeatable*: a step earns at most the best
-          enabled outcome's reward plus its enabled repeatable parts.
-        Negative rewards are dropped (an upper bound)."""
+        - every other reward is *repeatable*: a step earns at most the best enabled
+          outcome's reward (negative too: step costs count) plus its enabled repeatable
+          parts, or the inapplicable reward.
+        Negative parts are dropped (an upper bound: a guarded penalty may not fire)."""
         cached = getattr(self, "_relaxed_tables", None)
         if cached is not None:
             return cached
@@ -239,8 +242,11 @@ class FactoredArrays:
             return bool((hit & ok_goal).any())
 
         always = np.array([makes_goal(oadd[o], odel[o], o) for o in range(n_out)], dtype=bool)
-        rep_out = np.where(always, 0.0, np.maximum(out_reward, 0.0))
-        term_out = np.where(always, np.maximum(out_reward, 0.0) + out_pos_parts, -1.0)
+        # step costs count: an ordinary outcome's own reward, negative or not; an outcome
+        # that always ends the episode is never an ordinary step, and as a terminal step
+        # earns its own reward (its positive parts are terminal parts, below)
+        rep_out = np.where(always, -np.inf, out_reward)
+        term_out = np.where(always, out_reward, -np.inf)
         added_anywhere = oadd.any(axis=0) | padd.any(axis=0)
         pre_common = np.ones((A, nat), dtype=bool)
         for a in range(A):
@@ -268,11 +274,11 @@ class FactoredArrays:
                 continue
             o = part_glob[p]
             a = part_owner[p]
-            if always[o]:
-                continue  # counted by the outcome's terminal value
-            if makes_goal(oadd[o] | padd[p], odel[o] | pdel[p], o):
+            if always[o] or makes_goal(oadd[o] | padd[p], odel[o] | pdel[p], o):
+                # terminal: the step that fires it ends the episode and earns at most its
+                # outcome's reward and every positive part of that outcome
                 part_kind[p] = 3
-                part_val[p] = max(out_reward[o], 0.0) + out_pos_parts[o]
+                part_val[p] = out_reward[o] + out_pos_parts[o]
                 part_tight[p] = part_val[p]
                 if anchors is not None:  # less what cannot fire beside p
                     same = np.flatnonzero(part_glob == o)
@@ -301,7 +307,10 @@ class FactoredArrays:
         hx_i = tuple(np.ascontiguousarray(x, dtype=i64) for x in (
             need, cl_kind, cl_owner, occ_start, occ_clause, eff_o_start, eff_o_lit, eff_p_start,
             eff_p_lit, part_kind, part_group, grp_atom, empty_cl, out_start, part_glob,
-            part_start, part_owner, cl_lit_start, cl_lit))
+            part_start, part_owner, cl_lit_start, cl_lit,
+            # how many terminal sources (terminal parts and outcomes): the goal-directed
+            # default policy runs only where there is one
+            np.array([int((part_kind == 3).sum() + always.sum())])))
         hx_f, hx_f_tight = (tuple(np.ascontiguousarray(x, dtype=np.float64) for x in (
             rep_out, term_out, pv, grp_r, np.array([scal[0], scal[1]])))
             for pv in (part_val, part_tight))
@@ -424,9 +433,13 @@ class FactoredArrays:
                 np.full(max(n_part, 1), -1, dtype=np.int64),
                 np.full(max(G, 1), -1, dtype=np.int64),
                 np.zeros(max(nl, 1) + 1, dtype=np.int64), np.zeros(max(nl, 1), dtype=np.int64),
-                np.zeros(PLAN_MAX, dtype=np.int64), np.zeros(PLAN_MAX, dtype=np.int64))
-        hw_f = (np.zeros(max(n_out, 1)), np.zeros(G))
-        hbuf = np.zeros((3, self.W), dtype=np.uint64)
+                np.zeros(PLAN_MAX, dtype=np.int64), np.zeros(PLAN_MAX, dtype=np.int64),
+                # the goal-directed plan, and the best terminal source (kind, id, layer)
+                np.zeros(PLAN_MAX, dtype=np.int64), np.zeros(3, dtype=np.int64))
+        hw_f = (np.zeros(max(n_out, 1)), np.zeros(G), np.full(1, -np.inf))
+        # rows: the node's union (P, N), the atom mask, and the goal plan's state, next
+        # state and N
+        hbuf = np.zeros((6, self.W), dtype=np.uint64)
         hbuf[2] = atom_mask
         return hw_i, hw_f, hbuf
 
@@ -442,8 +455,10 @@ class FactoredArrays:
         with np.errstate(over="ignore"):
             none = (np.zeros((1, 2 * self.W), dtype=np.uint64), np.zeros(0, dtype=np.int64),
                     np.zeros(0), np.zeros((1, 1)))  # no cache
-            return float(mod.node_upper(s, 0, len(s), int(L), float(gamma), float(cap), hx_i,
-                                        hx_f, hw_i, hw_f, hbuf, none))
+            mod.node_union(s, np.int64(0), np.int64(len(s)), hbuf)
+            return float(mod.node_upper(s, np.int64(0), np.int64(len(s)), np.int64(L),
+                                        float(gamma), float(cap), hx_i, hx_f, hw_i, hw_f, hbuf,
+                                        none))
 
     def _outcome_rewards(self, P: np.ndarray | None, N: np.ndarray | None) -> np.ndarray:
         """Per outcome: its reward plus every positive conditional part whose guard can hold
@@ -628,12 +643,25 @@ MEMO_SLOTS = 1 << 16  # the rollout memo's size (open addressing, 8 probes, then
 UCACHE_SLOTS = 1 << 12  # the relaxed bound's cache of node relaxations, likewise
 
 
+def default_policy(model, config: DespotConfig, seed: int = 0) -> RelaxedPolicy:
+    """The factored DESPOT's default policy when none is given, the same as ``popddl run
+    --rollout auto``: the relaxed (goal-directed) policy over the best blind action from
+    256 draws of b0 (both drawn from ``numpy.random.default_rng(seed)``, as the CLI does
+    with its ``--seed``)."""
+    b0 = model.initial_belief().sample(256, np.random.default_rng(seed))
+    blind = BlindPolicy.best(model, b0, config.gamma, config.rollout_depth,
+                             np.random.default_rng(seed))
+    return RelaxedPolicy(blind.action)
+
+
 class FactoredDespot:
     """DESPOT on packed states (:mod:`popddl.solvers.factored_kernels`).
 
     ``upper``: ``"relaxed"`` (default) or ``"trivial"`` (with ``r_max``, computed from the
-    model's reward tables when omitted); ``policy``: :class:`BlindPolicy` or
-    :class:`RandomPolicy`. ``compiled=False`` forces the interpreted twin."""
+    model's reward tables when omitted); ``policy``: :class:`RelaxedPolicy`,
+    :class:`BlindPolicy` or :class:`RandomPolicy`; None (the default) is
+    :func:`default_policy`, the CLI's ``--rollout auto``. ``compiled=False`` forces the
+    interpreted twin."""
 
     def __init__(self, model, config: DespotConfig, policy=None, upper: str = "relaxed",
                  r_max: float | None = None, compiled: bool | None = None,
@@ -641,7 +669,8 @@ class FactoredDespot:
         self.model = model
         self.config = config
         self.arrays = arrays if arrays is not None else FactoredArrays(model)
-        policy = policy if policy is not None else RandomPolicy()
+        if policy is None:
+            policy = default_policy(model, config)
         if isinstance(policy, RelaxedPolicy):
             self.policy_code = -2 - policy.blind  # the kernels' code of the relaxed policy
         elif isinstance(policy, BlindPolicy):

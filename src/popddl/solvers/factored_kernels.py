@@ -560,6 +560,8 @@ def expand(node, vi, vf, qi, qf, pool_id, pool_x, cnt, seeds, scr_x, scr_r, scr_
                 cnt_c += 1
                 j += 1
             vi[c, V_COUNT] = cnt_c
+            if policy <= -2 or (bound_kind == 1 and depth + 1 < D):
+                node_union(pool_x, vi[c, V_START], cnt_c, hbuf)
             if policy <= -2:
                 lo = relaxed_lower(pool_x, pool_id, vi[c, V_START], cnt_c, seeds, depth + 1,
                                    steps, gamma, base, lo, buf, rep, val, tr_i, tr_f, tr_u,
@@ -613,9 +615,23 @@ def _reach(lit, t1, lit_t, nxt, nn, lit_by, src):
 
 
 @_jit_inline
+def _term_source(kind, x, v, t, gamma, hw_i, hw_f):
+    """A terminal reward source (``kind`` 1: part ``x``, 2: action ``x``) of value ``v``
+    enabled at layer ``t``: kept as the goal-directed plan's target when its discounted
+    value is the best so far (``hw_i[16]``: kind, id, layer; ``hw_f[2][0]``: the value)."""
+    tsrc, tbest = hw_i[16], hw_f[2]
+    dv = v * gamma ** t
+    if dv > tbest[0]:
+        tbest[0] = dv
+        tsrc[0] = kind
+        tsrc[1] = x
+        tsrc[2] = t
+
+
+@_jit_inline
 def _enable_part(p, t, gamma, hx_i, hx_f, hw_i, hw_f, nn, best):
     """Part ``p`` fires from layer ``t``: its effects at ``t + 1``, its reward by class.
-    Returns (next-frontier length, best terminal value, best repeatable step)."""
+    Returns (next-frontier length, its terminal value or -inf, best repeatable step)."""
     eff_p_start, eff_p_lit = hx_i[7], hx_i[8]
     part_kind, part_group, part_outcome_g = hx_i[9], hx_i[10], hx_i[14]
     part_val = hx_f[2]
@@ -624,7 +640,7 @@ def _enable_part(p, t, gamma, hx_i, hx_f, hw_i, hw_f, nn, best):
     for e in range(eff_p_start[p], eff_p_start[p + 1]):
         nn = _reach(eff_p_lit[e], t + 1, lit_t, nxt, nn, lit_by, -1 - p)
     kind = part_kind[p]
-    term = 0.0
+    term = -np.inf
     if kind == 1:
         o = part_outcome_g[p]
         acc[o] += part_val[p]
@@ -635,13 +651,15 @@ def _enable_part(p, t, gamma, hx_i, hx_f, hw_i, hw_f, nn, best):
             grp_t[g] = t
             grp_part[g] = p
     elif kind == 3:
-        term = part_val[p] * gamma ** t
+        term = part_val[p]
+        _term_source(np.int64(1), p, term, t, gamma, hw_i, hw_f)
     return nn, term, best
 
 
 @_jit_inline
 def _satisfy(cc, t, gamma, hx_i, hx_f, hw_i, hw_f, nn, best, term_best, goal_t):
-    """Clause ``cc`` holds from layer ``t``: enable its action, its part or the goal."""
+    """Clause ``cc`` holds from layer ``t``: enable its action, its part or the goal.
+    ``term_best``: the best (undiscounted) terminal value enabled so far."""
     cl_kind, cl_owner = hx_i[1], hx_i[2]
     eff_o_start, eff_o_lit = hx_i[5], hx_i[6]
     out_start, part_start, part_owner = hx_i[13], hx_i[15], hx_i[16]
@@ -660,8 +678,9 @@ def _satisfy(cc, t, gamma, hx_i, hx_f, hw_i, hw_f, nn, best, term_best, goal_t):
                     nn = _reach(eff_o_lit[x], t + 1, lit_t, nxt, nn, lit_by, own)
                 acc[o] += rep_out[o]
                 best = max(best, acc[o])
-                if term_out[o] >= 0.0:
-                    term_best = max(term_best, term_out[o] * gamma ** t)
+                if term_out[o] > -np.inf:
+                    term_best = max(term_best, term_out[o])
+                    _term_source(np.int64(2), own, term_out[o], t, gamma, hw_i, hw_f)
             for p in range(part_start[own], part_start[own + 1]):
                 if guard_t[p] <= t:
                     nn, tv, best = _enable_part(p, t, gamma, hx_i, hx_f, hw_i, hw_f, nn, best)
@@ -681,13 +700,26 @@ def _satisfy(cc, t, gamma, hx_i, hx_f, hw_i, hw_f, nn, best, term_best, goal_t):
 @_jit
 def relaxed_node(P, N, L, gamma, hx_i, hx_f, hw_i, hw_f):
     """From the literal sets ``P`` (atoms that can be true) and ``N`` (can be false), over
-    ``L`` steps: returns the bound's part shared by every scenario (repeatable plus terminal
-    rewards) and leaves in ``hw_f[1][g]`` the discounted value of one-shot group ``g``."""
+    ``L`` steps: returns the bound's part shared by every scenario and leaves in
+    ``hw_f[1][g]`` the discounted value of one-shot group ``g`` (and in ``hw_i[16]`` the
+    best terminal source, the goal-directed plan's target).
+
+    Step costs count: step ``t`` earns at most ``c_t``, the best reward of an outcome
+    enabled by layer ``t`` (negative ones too; the inapplicable reward is always
+    possible), and an episode that ends at step ``T`` earns at most ``S_T + γ^T X_T``
+    (``S_T``: the discounted sum of ``c_0 .. c_{T-1}``; ``X_T``: the best terminal value
+    enabled by layer ``T``) or, ending by an ordinary step, ``S_{T+1}`` once the goal is
+    reachable by layer ``T + 1``; an episode that does not end earns at most ``S_L``.
+    The shared part is the largest of these, plus the goal reward at the first layer
+    the goal can hold."""
     cl_need, occ_start, occ_clause = hx_i[0], hx_i[3], hx_i[4]
     empty_cl = hx_i[12]
     grp_r, scal = hx_f[3], hx_f[4]
     lit_t, need, act_t, guard_t, grp_t, front, nxt = hw_i[:7]
     acc, grp_val = hw_f[0], hw_f[1]
+    tsrc, tbest = hw_i[16], hw_f[2]
+    tsrc[0] = 0
+    tbest[0] = -np.inf
     W = P.shape[0]
     nat2 = lit_t.shape[0]
     for i in range(nat2):
@@ -722,10 +754,11 @@ def relaxed_node(P, N, L, gamma, hx_i, hx_f, hw_i, hw_f):
                 lit_t[lit] = 0
                 front[nf] = lit
                 nf += 1
-    best = max(scal[1], 0.0)  # the best repeatable step reward so far (inapplicable >= 0)
-    term_best = 0.0
+    best = scal[1]  # c_t: the best step reward so far (an inapplicable action always pays it)
+    term_best = -np.inf  # X_t
     goal_t = INF_T
-    rep_sum = 0.0
+    S = 0.0
+    stop = -np.inf  # the best episode that ends before L
     disc = 1.0
     t = 0
     while t < L:
@@ -742,17 +775,14 @@ def relaxed_node(P, N, L, gamma, hx_i, hx_f, hw_i, hw_f):
                 if need[cc] == 0:
                     nn, best, term_best, goal_t = _satisfy(cc, t, gamma, hx_i, hx_f, hw_i,
                                                            hw_f, nn, best, term_best, goal_t)
-        rep_sum += disc * best
+        if goal_t <= t:  # an ordinary step t - 1 may have ended the episode
+            stop = max(stop, S)
+        if term_best > -np.inf:  # a terminal step at t
+            stop = max(stop, S + disc * term_best)
+        S += disc * best
         disc *= gamma
         t += 1
-        if nn == 0:  # fixpoint: every later layer repeats this one
-            nf = 0
-            while t < L:
-                rep_sum += disc * best
-                disc *= gamma
-                t += 1
-            break
-        for i in range(nn):
+        for i in range(nn):  # at the fixpoint nn is 0: every later layer repeats this one
             front[i] = nxt[i]
         nf = nn
     # literals of layer L (made true by the last step) still count for the goal
@@ -768,7 +798,7 @@ def relaxed_node(P, N, L, gamma, hx_i, hx_f, hw_i, hw_f):
         goal_v = max(scal[0], 0.0) * gamma ** (goal_t - 1)
     for g in range(grp_t.shape[0]):
         grp_val[g] = grp_r[g] * gamma ** grp_t[g] if grp_t[g] < L else 0.0
-    return rep_sum + term_best + goal_v
+    return max(S, stop) + goal_v
 
 
 @_jit_inline
@@ -804,11 +834,11 @@ def _pn_slot(P, N, L, keys, Ls):
 
 
 @_jit
-def node_upper(pool_x, start, n, L, gamma, cap, hx_i, hx_f, hw_i, hw_f, hbuf, ucache):
-    """Σ over the node's ``n`` scenarios (``pool_x[start:start + n]``) of the relaxed
-    bound, each at most ``cap`` (the trivial bound of the depth). ``ucache`` = (keys,
-    steps, shared, groups): the relaxation's results by (P, N, L), which is all they
-    depend on (the caller empties it when the tables change)."""
+def node_union(pool_x, start, n, hbuf):
+    """The literal sets of a node's ``n`` scenarios (``pool_x[start:start + n]``): in
+    ``hbuf[0]`` the atoms true in some scenario (P), in ``hbuf[1]`` those false in some
+    (N; ``hbuf[2]`` masks the atom bits). Made once per new node, read by
+    :func:`node_upper` and :func:`relaxed_lower`."""
     W = pool_x.shape[1]
     P = hbuf[0]
     N = hbuf[1]
@@ -821,6 +851,18 @@ def node_upper(pool_x, start, n, L, gamma, cap, hx_i, hx_f, hw_i, hw_f, hbuf, uc
             x = pool_x[start + i, w]
             P[w] |= x
             N[w] |= ~x & amask[w]
+
+
+@_jit
+def node_upper(pool_x, start, n, L, gamma, cap, hx_i, hx_f, hw_i, hw_f, hbuf, ucache):
+    """Σ over the node's ``n`` scenarios (``pool_x[start:start + n]``) of the relaxed
+    bound, each at most ``cap`` (the trivial bound of the depth); the caller has put the
+    scenarios' union in ``hbuf`` (:func:`node_union`). ``ucache`` = (keys,
+    steps, shared, groups): the relaxation's results by (P, N, L), which is all they
+    depend on (the caller empties it when the tables change)."""
+    W = pool_x.shape[1]
+    P = hbuf[0]
+    N = hbuf[1]
     uk, uL, us, ug = ucache
     grp_atom = hx_i[11]
     G = grp_atom.shape[0]
@@ -886,23 +928,24 @@ def _add_step(a, t, plan_a, plan_t, n):
     return n
 
 
-@_jit
-def relaxed_plan(g, hx_i, hw_i):
-    """The relaxed plan of one-shot group ``g`` after :func:`relaxed_node`: the actions
-    (``hw_i[13][:n]``) with their layers (``hw_i[14][:n]``), in layer order (stable);
-    returns n. Plans longer than the buffer are cut (still a valid open-loop policy)."""
+@_jit_inline
+def _backchain(a, p, t, hx_i, hw_i):
+    """The relaxed plan of action ``a`` at layer ``t`` (and its part ``p`` when ``p >= 0``)
+    after :func:`relaxed_node`: the actions (``hw_i[13][:n]``) with their layers
+    (``hw_i[14][:n]``), in layer order (stable), each needed literal's first achiever back
+    to layer 0; returns n. Plans longer than the buffer are cut (still a valid open-loop
+    policy)."""
     part_owner, cl_lit_start, cl_lit = hx_i[16], hx_i[17], hx_i[18]
-    lit_t, grp_t = hw_i[0], hw_i[4]
-    lit_by, act_cl, guard_cl, grp_part = hw_i[7], hw_i[8], hw_i[9], hw_i[10]
+    lit_t = hw_i[0]
+    lit_by, act_cl, guard_cl = hw_i[7], hw_i[8], hw_i[9]
     mark, stack, plan_a, plan_t = hw_i[11], hw_i[12], hw_i[13], hw_i[14]
     nl = mark.shape[0] - 1
     mark[nl] += 1  # a fresh stamp: no clearing
     stamp = mark[nl]
-    p = grp_part[g]
-    a = part_owner[p]
-    n = _add_step(a, grp_t[g], plan_a, plan_t, 0)
+    n = _add_step(a, t, plan_a, plan_t, 0)
     ns = _push_clause(act_cl[a], cl_lit_start, cl_lit, lit_t, mark, stamp, stack, 0)
-    ns = _push_clause(guard_cl[p], cl_lit_start, cl_lit, lit_t, mark, stamp, stack, ns)
+    if p >= 0:
+        ns = _push_clause(guard_cl[p], cl_lit_start, cl_lit, lit_t, mark, stamp, stack, ns)
     while ns > 0:
         ns -= 1
         lit = stack[ns]
@@ -927,6 +970,27 @@ def relaxed_plan(g, hx_i, hw_i):
         plan_a[j + 1] = a_i
         plan_t[j + 1] = t_i
     return n
+
+
+@_jit
+def relaxed_plan(g, hx_i, hw_i):
+    """The relaxed plan of one-shot group ``g`` after :func:`relaxed_node`
+    (:func:`_backchain` of the group's first part)."""
+    p = hw_i[10][g]
+    return _backchain(hx_i[16][p], p, hw_i[4][g], hx_i, hw_i)
+
+
+@_jit
+def relaxed_term_plan(hx_i, hw_i):
+    """The relaxed plan of the best terminal source of the last :func:`relaxed_node`
+    (``hw_i[16]``: kind 1 a part, 2 an action; 0: none, returns 0)."""
+    tsrc = hw_i[16]
+    if tsrc[0] == 0:
+        return np.int64(0)
+    x = tsrc[1]
+    if tsrc[0] == 1:
+        return _backchain(hx_i[16][x], x, tsrc[2], hx_i, hw_i)
+    return _backchain(x, np.int64(-1), tsrc[2], hx_i, hw_i)
 
 
 @_jit_inline
@@ -1014,9 +1078,106 @@ SCREEN = 16  # scenarios on which a relaxed plan is tried before the node's othe
 def relaxed_lower(pool_x, pool_id, start, n, seeds, t0, steps, gamma, blind, blind_sum, buf,
                   rep, val, tr_i, tr_f, tr_u, ob_i, ob_f, ob_u, pre_pos, pre_neg, goal_pos,
                   goal_neg, hx_i, hx_f, hw_i, hw_f, hbuf, memo):
-    """Σ over the node's ``n`` scenarios of the relaxed default policy's return: the
-    relaxed plan of the best weighted one-shot group, then ``blind``; ``blind_sum`` (the
-    blind rollouts' sum) when that is not better or there is no group to aim at."""
+    """Σ over the node's ``n`` scenarios of the relaxed default policy's return: the best
+    of the blind rollouts (``blind_sum``), the one-shot group plan
+    (:func:`_group_lower`) and the goal-directed plan (:func:`_terminal_lower`). The
+    caller has put the node's union in ``hbuf`` (:func:`node_union`)."""
+    if n == 0 or steps <= 1:
+        return blind_sum
+    lo = _group_lower(pool_x, pool_id, start, n, seeds, t0, steps, gamma, blind, blind_sum,
+                      buf, rep, val, tr_i, tr_f, tr_u, ob_i, ob_f, ob_u, pre_pos, pre_neg,
+                      goal_pos, goal_neg, hx_i, hx_f, hw_i, hw_f, hbuf, memo)
+    if hx_i[19][0] > 0:
+        lo = max(lo, _terminal_lower(pool_x, pool_id, start, n, seeds, t0, steps, gamma,
+                                     blind, buf, rep, val, tr_i, tr_f, tr_u, ob_i, ob_f, ob_u,
+                                     pre_pos, pre_neg, goal_pos, goal_neg, hx_i, hx_f, hw_i,
+                                     hw_f, hbuf, memo))
+    return lo
+
+
+TERM_ROUNDS = 8  # relaxed plans (each from the state the last one reached) per goal plan
+
+
+@_jit
+def _terminal_lower(pool_x, pool_id, start, n, seeds, t0, steps, gamma, blind, buf, rep, val,
+                    tr_i, tr_f, tr_u, ob_i, ob_f, ob_u, pre_pos, pre_neg, goal_pos, goal_neg,
+                    hx_i, hx_f, hw_i, hw_f, hbuf, memo):
+    """Σ over the node's scenarios of the goal-directed plan's return, or -inf when there
+    is none. The plan is made on the node's first scenario (its row and its streams, so a
+    function of the node's scenario set): a relaxed plan from its state to the best
+    terminal source (:func:`relaxed_term_plan`) is run without its terminal step, then
+    made again from the state reached (the delete relaxation forgets what a step undoes,
+    and outcomes may fail), up to ``TERM_ROUNDS`` times; the terminal step is appended
+    only once a relaxation from the reached state has the source enabled at layer 0 (its
+    guard holds there: reporting pays in that scenario). Every scenario of the node then
+    runs the sequence open loop (inapplicable steps skipped), then ``blind``."""
+    W = pool_x.shape[1]
+    amask = hbuf[2]
+    cur = hbuf[3]
+    nxt = hbuf[4]
+    N = hbuf[5]
+    tsrc = hw_i[16]
+    plan_a = hw_i[13]
+    tplan = hw_i[15]
+    cap = tplan.shape[0]
+    for w in range(W):
+        cur[w] = pool_x[start, w]
+    srow = seeds[pool_id[start]]
+    mt = 0
+    t = 0
+    for _ in range(TERM_ROUNDS):
+        if t >= steps:
+            break
+        for w in range(W):
+            N[w] = ~cur[w] & amask[w]
+        relaxed_node(cur, N, steps - t, gamma, hx_i, hx_f, hw_i, hw_f)
+        m = relaxed_term_plan(hx_i, hw_i)
+        if m == 0:
+            break
+        if m == 1 and tsrc[2] == 0:  # the source's guard holds now: the terminal step
+            if mt < cap:
+                tplan[mt] = plan_a[0]
+                mt += 1
+            break
+        moved = False
+        done = False
+        for k in range(m - 1):
+            if t >= steps or mt >= cap:
+                break
+            a = plan_a[k]
+            if not applicable(cur, a, pre_pos, pre_neg, tr_i[0]):
+                continue
+            _, _, term = step_state(cur, a, srow[t0 + t], nxt, buf[2], rep, val, tr_i, tr_f,
+                                    tr_u, ob_i, ob_f, ob_u, pre_pos, pre_neg, goal_pos,
+                                    goal_neg, False)
+            tplan[mt] = a
+            mt += 1
+            t += 1
+            moved = True
+            for w in range(W):
+                cur[w] = nxt[w]
+            if term:
+                done = True
+                break
+        if done or not moved:
+            break
+    if mt == 0:
+        return -np.inf
+    total = 0.0
+    for i in range(n):
+        total += plan_rollout(pool_x[start + i], seeds[pool_id[start + i]], t0, steps, gamma,
+                              tplan, mt, blind, buf, rep, val, tr_i, tr_f, tr_u, ob_i, ob_f,
+                              ob_u, pre_pos, pre_neg, goal_pos, goal_neg, memo)
+    return total
+
+
+@_jit
+def _group_lower(pool_x, pool_id, start, n, seeds, t0, steps, gamma, blind, blind_sum, buf,
+                 rep, val, tr_i, tr_f, tr_u, ob_i, ob_f, ob_u, pre_pos, pre_neg, goal_pos,
+                 goal_neg, hx_i, hx_f, hw_i, hw_f, hbuf, memo):
+    """Σ over the node's ``n`` scenarios of the one-shot plan's return: the relaxed plan of
+    the best weighted one-shot group, then ``blind``; ``blind_sum`` (the blind rollouts'
+    sum) when that is not better or there is no group to aim at."""
     grp_atom = hx_i[11]
     G = grp_atom.shape[0]
     if G == 0 or n == 0 or steps <= 1:
@@ -1024,15 +1185,6 @@ def relaxed_lower(pool_x, pool_id, start, n, seeds, t0, steps, gamma, blind, bli
     W = pool_x.shape[1]
     P = hbuf[0]
     N = hbuf[1]
-    amask = hbuf[2]
-    for w in range(W):
-        P[w] = np.uint64(0)
-        N[w] = np.uint64(0)
-    for i in range(n):
-        for w in range(W):
-            x = pool_x[start + i, w]
-            P[w] |= x
-            N[w] |= ~x & amask[w]
     # the plan cache (memo[3:]): by (P, N, steps), the groups' relaxed values and the last
     # plan made there with its group; a plan depends on (P, N, steps, group) alone
     pk, pL, pg, pplan, plen, pval = memo[3], memo[4], memo[5], memo[6], memo[7], memo[8]
@@ -1218,6 +1370,8 @@ def init_root(vi, vf, pool_id, pool_x, cnt, seeds, root_ids, root_x, buf, rep, v
         lo += rollout(root_x[i], seeds[root_ids[i]], 0, min(R, D), gamma, base, buf, rep,
                       val, tr_i, tr_f, tr_u, ob_i, ob_f, ob_u, pre_pos, pre_neg, goal_pos,
                       goal_neg, memo)
+    if policy <= -2 or (bound_kind == 1 and D > 0 and n > 0):
+        node_union(pool_x, np.int64(0), n, hbuf)
     if policy <= -2:
         # (np.int64 zeros, not literal ones: a literal argument makes numba compile a
         # second specialisation of the callee, minutes on a cold cache)

@@ -78,10 +78,13 @@ class RelaxedPolicy:
     At each new belief node the factored kernels build the delete relaxation from the
     union of the node's scenarios, extract a relaxed plan toward the one-shot reward group
     with the best value weighted by the share of the node's scenarios that hold its
-    consumed atom, and run it open loop in every scenario, then ``blind``; the node keeps
-    the better of that and the blind rollouts (``popddl.solvers.factored_kernels.
-    relaxed_lower``; ``docs/planning.md``, "The factored engine"). Only the factored
-    DESPOT runs it: it has no per-state ``actions``."""
+    consumed atom, and run it open loop in every scenario, then ``blind``; where the model
+    has a terminal reward source (a goal-making outcome or part, such as a task's report
+    action) it also makes a goal-directed plan on the node's first scenario, ending with
+    the terminal step only when that pays there; the node keeps the best of these and the
+    blind rollouts (``popddl.solvers.factored_kernels.relaxed_lower``;
+    ``docs/planning.md``, "The factored engine"). Only the factored DESPOT runs it: it
+    has no per-state ``actions``. ``FactoredDespot``'s default policy."""
 
     def __init__(self, blind: int):
         self.blind = int(blind)
