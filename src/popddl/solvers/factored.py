@@ -122,8 +122,12 @@ class FactoredArrays:
         self.ob_i = (np.asarray(model.action_schema, dtype=np.int64), ctx_start, cstart,
                      np.array([model._nothing], dtype=np.int64), rule_key, *rk[:5])
         self.ob_f = cat(cum, (0, B), np.float64)
+        rep_all = cat(rep, (0, B, Wo), np.uint64)
+        # per rule, every observable atom one of its branches can report
+        cover = np.ascontiguousarray(np.bitwise_or.reduce(rep_all, axis=1) if len(rep_all)
+                                     else np.zeros((0, Wo), dtype=np.uint64), dtype=np.uint64)
         self.ob_u = (cat(pos, (0, W), np.uint64), cat(neg, (0, W), np.uint64),
-                     cat(rep, (0, B, Wo), np.uint64), cat(val, (0, B, Wo), np.uint64), rk[5])
+                     rep_all, cat(val, (0, B, Wo), np.uint64), rk[5], cover)
         self.obs_words = Wo
 
     def kernel_args(self):
@@ -665,7 +669,8 @@ class FactoredDespot:
 
     def __init__(self, model, config: DespotConfig, policy=None, upper: str = "relaxed",
                  r_max: float | None = None, compiled: bool | None = None,
-                 arrays: FactoredArrays | None = None, memo: bool = True):
+                 arrays: FactoredArrays | None = None, memo: bool = True,
+                 merge_noise: bool = True):
         self.model = model
         self.config = config
         self.arrays = arrays if arrays is not None else FactoredArrays(model)
@@ -703,6 +708,8 @@ class FactoredDespot:
                       np.zeros((max(pcap, 1), PLAN_CACHED), dtype=np.int64),
                       np.zeros(max(pcap, 1), dtype=np.int64),
                       np.zeros((max(pcap, 1), max(G, 1))))
+        self.merge_noise = bool(merge_noise)
+        self._memo = self._memo + self._merge_buffers(config.K)
         ucap = UCACHE_SLOTS if upper == "relaxed" else 0
         self._ucache = (np.zeros((max(ucap, 1), 2 * self.arrays.W), dtype=np.uint64),
                         np.full(ucap, -1, dtype=np.int64), np.zeros(ucap),
@@ -713,6 +720,14 @@ class FactoredDespot:
         self._scratch = None
         self.kernel_seconds = 0.0
         self.stats = SearchStats()
+
+    def _merge_buffers(self, K: int) -> tuple:
+        """memo[9:]: the children's observation masks and reading sources per scenario,
+        the mask of the readings left out, and the flag (``merge_noise``)."""
+        k1, Wo = max(int(K), 1), self.arrays.obs_words
+        return (np.zeros((k1, Wo), dtype=np.uint64), np.zeros((k1, Wo), dtype=np.uint64),
+                np.full((k1, 64 * Wo), -1, dtype=np.int64), np.zeros(Wo, dtype=np.uint64),
+                np.array([1 if self.merge_noise else 0], dtype=np.int64))
 
     def _bound(self, root_x: np.ndarray) -> np.ndarray:
         """The per-depth cap of every scenario's bound: the trivial bound."""
@@ -756,6 +771,8 @@ class FactoredDespot:
         root_x = np.ascontiguousarray(states[live])
         ub = self._bound(root_x)
         K = cfg.K
+        if self._memo[9].shape[0] < K:  # a larger K than the planner was built for
+            self._memo = self._memo[:9] + self._merge_buffers(K)
         # the tree and the scratch buffers of the last search are reused: the kernels write
         # every node, pool row and scratch cell before they read it, so only the counters
         # start from zero (allocating them anew was most of a plan()'s fixed cost)

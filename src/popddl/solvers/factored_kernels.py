@@ -267,7 +267,8 @@ def observe_key(s, a, seed, rep, val, ob_i, ob_f, ob_u):
     ctx_of, ctx_start, rule_cstart, nothing = ob_i[0], ob_i[1], ob_i[2], ob_i[3]
     k_start, k_atom, k_rule, f_start, f_rule = ob_i[5], ob_i[6], ob_i[7], ob_i[8], ob_i[9]
     rule_cum = ob_f
-    rule_pos, rule_neg, rule_rep, rule_val, key_mask = ob_u
+    rule_pos, rule_neg, rule_rep, rule_val = ob_u[0], ob_u[1], ob_u[2], ob_u[3]
+    key_mask = ob_u[4]
     Wo = rep.shape[0]
     for w in range(Wo):
         rep[w] = np.uint64(0)
@@ -310,6 +311,13 @@ def observe_key(s, a, seed, rep, val, ob_i, ob_f, ob_u):
             if other:
                 rep[nw] &= ~nbit
                 val[nw] &= ~nbit
+    return obs_hash(rep, val)
+
+
+@_jit_inline
+def obs_hash(rep, val):
+    """The 64-bit key of an observation's masks (0: the empty observation)."""
+    Wo = rep.shape[0]
     h = np.uint64(0x243F6A8885A308D3)
     empty = True
     for w in range(Wo):
@@ -324,6 +332,53 @@ def observe_key(s, a, seed, rep, val, ob_i, ob_f, ob_u):
         return np.int64(0)
     key = np.int64(h >> np.uint64(1))
     return key if key != 0 else np.int64(1)
+
+
+@_jit_inline
+def _cover_rule(r, s, sig, rule_pos, rule_neg, rule_cstart, cover):
+    """Rule ``r``, when its condition holds in ``s``, is the source of each observable atom
+    it can report (``cover[r]``): ``sig[x]`` becomes r, or -2 once two rules report x."""
+    if not dnf_holds(s, rule_pos, rule_neg, rule_cstart[r], rule_cstart[r + 1]):
+        return
+    for w in range(cover.shape[1]):
+        x = cover[r, w]
+        while x != np.uint64(0):
+            low = x & (~x + np.uint64(1))
+            x ^= low
+            b = 64 * w + low_bit_index(low)
+            if sig[b] == -1:
+                sig[b] = r
+            elif sig[b] != r:
+                sig[b] = -2
+
+
+@_jit_inline
+def obs_sources(s, a, sig, ob_i, ob_u):
+    """Per observable atom, the one ground rule whose branch gives its reading after
+    ``a`` into successor ``s`` (-1: none reports it; -2: several)."""
+    ctx_of, rule_cstart = ob_i[0], ob_i[2]
+    k_start, k_atom, k_rule, f_start, f_rule = ob_i[5], ob_i[6], ob_i[7], ob_i[8], ob_i[9]
+    rule_pos, rule_neg, key_mask, cover = ob_u[0], ob_u[1], ob_u[4], ob_u[5]
+    for b in range(sig.shape[0]):
+        sig[b] = -1
+    c = ctx_of[a]
+    for i in range(f_start[c], f_start[c + 1]):
+        _cover_rule(f_rule[i], s, sig, rule_pos, rule_neg, rule_cstart, cover)
+    k0, k1 = k_start[c], k_start[c + 1]
+    if k1 > k0:
+        for w in range(s.shape[0]):
+            x = s[w] & key_mask[c, w]
+            while x != np.uint64(0):
+                low = x & (~x + np.uint64(1))
+                x ^= low
+                atom = 64 * w + low_bit_index(low)
+                i = first_at(k_atom, k0, k1, atom)
+                while i < k1 and k_atom[i] == atom:
+                    _cover_rule(k_rule[i], s, sig, rule_pos, rule_neg, rule_cstart, cover)
+                    i += 1
+    nothing = ob_i[3][0]
+    if nothing >= 0:  # its reading depends on the others': never merged
+        sig[nothing] = -2
 
 
 @_jit_inline
@@ -461,6 +516,34 @@ def stable_argsort(keys, n, idx, tmp):
             idx[i] = tmp[i]
 
 
+@_jit_inline
+def merge_noise(nlive, o_rep, o_val, o_sig, o_drop, scr_o, rep, val):
+    """The children's observation keys without the readings that cannot tell the node's
+    scenarios apart: an observable atom reported in every scenario by the same ground rule
+    (or by none) has one distribution in all of them, so its reading is noise; the keys
+    hash the rest (an executable policy that ignores those readings, which tell it
+    nothing)."""
+    Wo = rep.shape[0]
+    for w in range(Wo):
+        o_drop[w] = np.uint64(0)
+    for b in range(o_sig.shape[1]):
+        r0 = o_sig[0, b]
+        if r0 == -2:
+            continue
+        same = True
+        for i in range(1, nlive):
+            if o_sig[i, b] != r0:
+                same = False
+                break
+        if same:
+            o_drop[b >> 6] |= np.uint64(1) << np.uint64(b & 63)
+    for i in range(nlive):
+        for w in range(Wo):
+            rep[w] = o_rep[i, w] & ~o_drop[w]
+            val[w] = o_val[i, w] & ~o_drop[w]
+        scr_o[i] = obs_hash(rep, val)
+
+
 @_jit
 def expand(node, vi, vf, qi, qf, pool_id, pool_x, cnt, seeds, scr_x, scr_r, scr_o, scr_t,
            order_buf, sort_buf, allow_buf, buf, rep, val, tr_i, tr_f, tr_u, ob_i, ob_f, ob_u, pre_pos, pre_neg,
@@ -493,6 +576,9 @@ def expand(node, vi, vf, qi, qf, pool_id, pool_x, cnt, seeds, scr_x, scr_r, scr_
             or npool + n_allowed * n > pool_id.shape[0]:
         return False
     vi[node, V_FIRST_Q] = nq
+    o_rep, o_val, o_sig, o_drop, o_flag = memo[9], memo[10], memo[11], memo[12], memo[13]
+    merge = o_flag[0] != 0
+    Wo = rep.shape[0]
     scale = discounts[depth] / K
     child_scale = discounts[depth + 1] / K
     steps = min(R, D - depth - 1)
@@ -517,7 +603,14 @@ def expand(node, vi, vf, qi, qf, pool_id, pool_x, cnt, seeds, scr_x, scr_r, scr_
             if not term:  # terminal successors leave the tree (they earn nothing more)
                 scr_o[nlive] = o
                 scr_t[nlive] = pid
+                if merge:
+                    for w in range(Wo):
+                        o_rep[nlive, w] = rep[w]
+                        o_val[nlive, w] = val[w]
+                    obs_sources(scr_x[nlive], a, o_sig[nlive], ob_i, ob_u)
                 nlive += 1
+        if merge and nlive > 1:
+            merge_noise(nlive, o_rep, o_val, o_sig, o_drop, scr_o, rep, val)
         qf[q, Q_REWARD] = scale * total_r
         if nlive == 0:
             qf[q, Q_LOWER] = qf[q, Q_REWARD] - lam
@@ -993,7 +1086,7 @@ def relaxed_term_plan(hx_i, hw_i):
     return _backchain(x, np.int64(-1), tsrc[2], hx_i, hw_i)
 
 
-@_jit_inline
+@_jit
 def plan_rollout(s0, seeds_row, start, steps, gamma, plan_a, m, blind, buf, rep, val, tr_i,
                  tr_f, tr_u, ob_i, ob_f, ob_u, pre_pos, pre_neg, goal_pos, goal_neg, memo):
     """The discounted return of ``plan_a[:m]`` (inapplicable steps skipped) then the blind
