@@ -140,3 +140,28 @@ def test_library_default_policy_is_the_cli_auto_choice(tabletop):
                        rollout="auto", r_max=None, c=10.0, horizon=90, seed=0,
                        engine="factored")()
     assert cli.policy_code == d.policy_code
+
+
+@pytest.mark.parametrize("compiled", [False, True] if FK.COMPILED else [False])
+def test_noise_readings_do_not_split_a_node(tabletop, compiled):
+    """Looking at the cup in front of a closed drawer: every scenario's closed drawers give
+    their 0.7 / 0.3 readings by the same ground rules (noise), and only the cup's liquid
+    tells the scenarios apart, so the look has at most two children (one per reading of
+    the liquid) with the merge and many without it; opening the free drawer splits by
+    what it holds."""
+    m = tabletop
+    look = m.action_index("look_into_object_in_front_of_object_on_right c0 d1")
+    report = m.action_index("report_completion")
+    kids = {}
+    for merge in (True, False):
+        cfg = DespotConfig(K=60, D=6, rollout_depth=4, time_per_move=None, trials=1,
+                           gamma=GAMMA)
+        d = FactoredDespot(m, cfg, BlindPolicy(report), compiled=compiled, merge_noise=merge)
+        d.plan(ExactBelief.initial(m), np.random.default_rng(4))
+        first, nq = int(d.vi[0, FK.V_FIRST_Q]), int(d.vi[0, FK.V_NQ])
+        kids[merge] = {int(d.qi[q, FK.Q_ACTION]): int(d.qi[q, FK.Q_NV])
+                       for q in range(first, first + nq)}
+    assert 1 <= kids[True][look] <= 2
+    assert kids[False][look] > 10
+    opened = m.action_index("open_object_on_left d0")
+    assert kids[True][opened] >= 3  # b0 and b1 each in d0 or not, seen once it is open
