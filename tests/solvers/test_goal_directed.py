@@ -165,3 +165,33 @@ def test_noise_readings_do_not_split_a_node(tabletop, compiled):
     assert kids[False][look] > 10
     opened = m.action_index("open_object_on_left d0")
     assert kids[True][opened] >= 3  # b0 and b1 each in d0 or not, seen once it is open
+
+
+def test_the_search_observes_the_readings_that_matter(tabletop):
+    """observe="relevant" (the default): the search's observation function keeps the
+    readings of atoms that are uncertain in b0 and appear in a positive reward's
+    condition, here where the two goal blocks are; the cup's liquid (only a penalty
+    depends on it) is left out, so a look at the cup no longer splits the root. Bad
+    values are refused."""
+    m = tabletop
+    arr = FactoredArrays(m)
+    keep = arr.relevant_observables()
+    names = list(m.observable_names)
+    kept = {n for i, n in enumerate(names) if (int(keep[i >> 6]) >> (i & 63)) & 1}
+    assert kept == {f"(obs_in b{b} d{d})" for b in (0, 1) for d in (0, 1)}
+    look = m.action_index("look_into_object_in_front_of_object_on_right c0 d1")
+    kids = {}
+    for observe in ("relevant", "all"):
+        cfg = DespotConfig(K=60, D=6, rollout_depth=4, time_per_move=None, trials=1,
+                           gamma=GAMMA)
+        d = FactoredDespot(m, cfg, BlindPolicy(m.action_index("report_completion")),
+                           observe=observe)
+        d.plan(ExactBelief.initial(m), np.random.default_rng(4))
+        first, nq = int(d.vi[0, FK.V_FIRST_Q]), int(d.vi[0, FK.V_NQ])
+        kids[observe] = {int(d.qi[q, FK.Q_ACTION]): int(d.qi[q, FK.Q_NV])
+                         for q in range(first, first + nq)}
+    assert kids["relevant"][look] == 1
+    assert kids["all"][look] == 2
+    with pytest.raises(ValueError, match="observe"):
+        FactoredDespot(m, DespotConfig(K=4, D=2, trials=1, time_per_move=None),
+                       observe="everything")

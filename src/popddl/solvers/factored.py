@@ -130,6 +130,65 @@ class FactoredArrays:
                      rep_all, cat(val, (0, B, Wo), np.uint64), rk[5], cover)
         self.obs_words = Wo
 
+    def relevant_observables(self, n: int = 256) -> np.ndarray:
+        """The observable atoms (a ``uint64`` mask of ``obs_words``) whose readings can tell
+        something that matters: an observation rule reports them whose condition mentions
+        an atom that is uncertain in b0 (true in some of ``n`` draws, false in others, seeded
+        ``default_rng(0)``) and appears in the condition of a positive reward (the guard
+        of a positive conditional part, the precondition of an action with a positive
+        outcome, the goal when it pays). The nothing-observation atom is always kept;
+        every atom is kept when none qualifies."""
+        W, Wo = self.W, self.obs_words
+        u = np.uint64
+        full = np.full(Wo, np.iinfo(np.uint64).max, dtype=u)
+        try:
+            s = np.ascontiguousarray(self.model.initial_belief().sample(
+                n, np.random.default_rng(0)), dtype=u).reshape(-1, W)
+        except Exception:  # a belief that cannot be sampled: keep every reading
+            return full
+        uncertain = np.bitwise_or.reduce(s, axis=0) & ~np.bitwise_and.reduce(s, axis=0)
+        pre_start, out_start, _, _, part_cstart = self.tr_i[:5]
+        _, out_reward, part_reward, scal = self.tr_f
+        ppos, pneg = self.tr_u[4], self.tr_u[5]
+        need = np.zeros(W, dtype=u)
+        for p in np.flatnonzero(part_reward > 0):
+            rows = slice(part_cstart[p], part_cstart[p + 1])
+            need |= np.bitwise_or.reduce(ppos[rows] | pneg[rows], axis=0, initial=u(0))
+        owners = np.repeat(np.arange(self.A), np.diff(out_start))
+        for a in np.unique(owners[out_reward > 0]):
+            rows = slice(pre_start[a], pre_start[a + 1])
+            need |= np.bitwise_or.reduce(self.pre_pos[rows] | self.pre_neg[rows], axis=0,
+                                         initial=u(0))
+        if scal[0] > 0 and len(self.goal_pos):
+            need |= np.bitwise_or.reduce(self.goal_pos | self.goal_neg, axis=0)
+        hot = need & uncertain
+        rpos, rneg, cover = self.ob_u[0], self.ob_u[1], self.ob_u[5]
+        cstart = self.ob_i[2]
+        keep = np.zeros(Wo, dtype=u)
+        for r in range(len(cover)):
+            rows = slice(cstart[r], cstart[r + 1])
+            cond = np.bitwise_or.reduce(rpos[rows] | rneg[rows], axis=0, initial=u(0))
+            if (cond & hot).any():
+                keep |= cover[r]
+        if not keep.any():
+            return full
+        nothing = int(self.ob_i[3][0])
+        if nothing >= 0:
+            keep[nothing >> 6] |= u(1) << u(nothing & 63)
+        return keep
+
+    def projected(self, keep: np.ndarray) -> FactoredArrays:
+        """A copy whose observation rules report only the atoms of ``keep`` (the search's
+        observation function; the model and the belief updates keep every reading)."""
+        import copy
+
+        out = copy.copy(self)
+        pos, neg, rep, val, kmask, cover = self.ob_u
+        keep = np.asarray(keep, dtype=np.uint64)
+        out.ob_u = (pos, neg, np.ascontiguousarray(rep & keep), np.ascontiguousarray(val & keep),
+                    kmask, np.ascontiguousarray(cover & keep))
+        return out
+
     def kernel_args(self):
         return (self.tr_i, self.tr_f, self.tr_u, self.ob_i, self.ob_f, self.ob_u, self.pre_pos,
                 self.pre_neg, self.goal_pos, self.goal_neg)
@@ -670,10 +729,17 @@ class FactoredDespot:
     def __init__(self, model, config: DespotConfig, policy=None, upper: str = "relaxed",
                  r_max: float | None = None, compiled: bool | None = None,
                  arrays: FactoredArrays | None = None, memo: bool = True,
-                 merge_noise: bool = True):
+                 merge_noise: bool = True, observe: str = "relevant"):
         self.model = model
         self.config = config
         self.arrays = arrays if arrays is not None else FactoredArrays(model)
+        if observe not in ("relevant", "all"):
+            raise ValueError("observe must be 'relevant' or 'all'")
+        self.observe = observe
+        if observe == "relevant":
+            keep = self.arrays.relevant_observables()
+            if not (keep == np.iinfo(np.uint64).max).all():
+                self.arrays = self.arrays.projected(keep)
         if policy is None:
             policy = default_policy(model, config)
         if isinstance(policy, RelaxedPolicy):
