@@ -16,7 +16,8 @@ Bounds (per scenario, discounted from the scenario's depth; see ``docs/planning.
   scenarios (literals "atom true" / "atom false" only become reachable), which gives the
   first step at which each reward source can fire; repeatable rewards are summed per step,
   one-shot rewards (parts consuming an atom nothing adds) once and only in the scenarios
-  where the atom holds, terminal rewards once (``FactoredArrays.relaxed_tables``).
+  where the atom holds, terminal rewards once, and step costs on every step before the
+  episode can end (``FactoredArrays.relaxed_tables``, ``factored_kernels.relaxed_node``).
   Admissible for every scenario, not only in expectation;
 - upper ``"trivial"``: the largest one-step reward r_max on every remaining step (or
   ``r_max`` given); it also caps the relaxed bound.
@@ -121,9 +122,72 @@ class FactoredArrays:
         self.ob_i = (np.asarray(model.action_schema, dtype=np.int64), ctx_start, cstart,
                      np.array([model._nothing], dtype=np.int64), rule_key, *rk[:5])
         self.ob_f = cat(cum, (0, B), np.float64)
+        rep_all = cat(rep, (0, B, Wo), np.uint64)
+        # per rule, every observable atom one of its branches can report
+        cover = np.ascontiguousarray(np.bitwise_or.reduce(rep_all, axis=1) if len(rep_all)
+                                     else np.zeros((0, Wo), dtype=np.uint64), dtype=np.uint64)
         self.ob_u = (cat(pos, (0, W), np.uint64), cat(neg, (0, W), np.uint64),
-                     cat(rep, (0, B, Wo), np.uint64), cat(val, (0, B, Wo), np.uint64), rk[5])
+                     rep_all, cat(val, (0, B, Wo), np.uint64), rk[5], cover)
         self.obs_words = Wo
+
+    def relevant_observables(self, n: int = 256) -> np.ndarray:
+        """The observable atoms (a ``uint64`` mask of ``obs_words``) whose readings can tell
+        something that matters: an observation rule reports them whose condition mentions
+        an atom that is uncertain in b0 (true in some of ``n`` draws, false in others, seeded
+        ``default_rng(0)``) and appears in the condition of a positive reward (the guard
+        of a positive conditional part, the precondition of an action with a positive
+        outcome, the goal when it pays). The nothing-observation atom is always kept;
+        every atom is kept when none qualifies."""
+        W, Wo = self.W, self.obs_words
+        u = np.uint64
+        full = np.full(Wo, np.iinfo(np.uint64).max, dtype=u)
+        try:
+            s = np.ascontiguousarray(self.model.initial_belief().sample(
+                n, np.random.default_rng(0)), dtype=u).reshape(-1, W)
+        except Exception:  # a belief that cannot be sampled: keep every reading
+            return full
+        uncertain = np.bitwise_or.reduce(s, axis=0) & ~np.bitwise_and.reduce(s, axis=0)
+        pre_start, out_start, _, _, part_cstart = self.tr_i[:5]
+        _, out_reward, part_reward, scal = self.tr_f
+        ppos, pneg = self.tr_u[4], self.tr_u[5]
+        need = np.zeros(W, dtype=u)
+        for p in np.flatnonzero(part_reward > 0):
+            rows = slice(part_cstart[p], part_cstart[p + 1])
+            need |= np.bitwise_or.reduce(ppos[rows] | pneg[rows], axis=0, initial=u(0))
+        owners = np.repeat(np.arange(self.A), np.diff(out_start))
+        for a in np.unique(owners[out_reward > 0]):
+            rows = slice(pre_start[a], pre_start[a + 1])
+            need |= np.bitwise_or.reduce(self.pre_pos[rows] | self.pre_neg[rows], axis=0,
+                                         initial=u(0))
+        if scal[0] > 0 and len(self.goal_pos):
+            need |= np.bitwise_or.reduce(self.goal_pos | self.goal_neg, axis=0)
+        hot = need & uncertain
+        rpos, rneg, cover = self.ob_u[0], self.ob_u[1], self.ob_u[5]
+        cstart = self.ob_i[2]
+        keep = np.zeros(Wo, dtype=u)
+        for r in range(len(cover)):
+            rows = slice(cstart[r], cstart[r + 1])
+            cond = np.bitwise_or.reduce(rpos[rows] | rneg[rows], axis=0, initial=u(0))
+            if (cond & hot).any():
+                keep |= cover[r]
+        if not keep.any():
+            return full
+        nothing = int(self.ob_i[3][0])
+        if nothing >= 0:
+            keep[nothing >> 6] |= u(1) << u(nothing & 63)
+        return keep
+
+    def projected(self, keep: np.ndarray) -> FactoredArrays:
+        """A copy whose observation rules report only the atoms of ``keep`` (the search's
+        observation function; the model and the belief updates keep every reading)."""
+        import copy
+
+        out = copy.copy(self)
+        pos, neg, rep, val, kmask, cover = self.ob_u
+        keep = np.asarray(keep, dtype=np.uint64)
+        out.ob_u = (pos, neg, np.ascontiguousarray(rep & keep), np.ascontiguousarray(val & keep),
+                    kmask, np.ascontiguousarray(cover & keep))
+        return out
 
     def kernel_args(self):
         return (self.tr_i, self.tr_f, self.tr_u, self.ob_i, self.ob_f, self.ob_u, self.pre_pos,
@@ -151,17 +215,19 @@ class FactoredArrays:
         (hx_i, hx_f) as the kernel reads them, computed once. Reward sources by class:
 
         - an outcome whose effects make a goal clause true whatever the state is
-          *terminal*: its reward and every positive part of it, once, on the last step;
-          a positive part whose effects (with its outcome's) make a goal clause true is
-          terminal likewise;
+          *terminal*: its own reward, once, on the last step; each positive part of it,
+          and a positive part whose effects (with its outcome's) make a goal clause
+          true, is a terminal part: its outcome's reward and every positive part of that
+          outcome, once, from the layer its guard can hold;
         - a positive part that *consumes* an atom x (its guard, or its action's
           precondition, needs x in every clause; the part or its outcome deletes x; and
           no outcome or part of the model adds x) is *one-shot*: after it x stays false,
           so all parts consuming x earn at most once, and only in a scenario where x
           holds (group value: the best sum of one outcome's parts of the group);
-        - every other positive reward is *repeatable*: a step earns at most the best
-          enabled outcome's reward plus its enabled repeatable parts.
-        Negative rewards are dropped (an upper bound)."""
+        - every other reward is *repeatable*: a step earns at most the best enabled
+          outcome's reward (negative too: step costs count) plus its enabled repeatable
+          parts, or the inapplicable reward.
+        Negative parts are dropped (an upper bound: a guarded penalty may not fire)."""
         cached = getattr(self, "_relaxed_tables", None)
         if cached is not None:
             return cached
@@ -239,8 +305,11 @@ class FactoredArrays:
             return bool((hit & ok_goal).any())
 
         always = np.array([makes_goal(oadd[o], odel[o], o) for o in range(n_out)], dtype=bool)
-        rep_out = np.where(always, 0.0, np.maximum(out_reward, 0.0))
-        term_out = np.where(always, np.maximum(out_reward, 0.0) + out_pos_parts, -1.0)
+        # step costs count: an ordinary outcome's own reward, negative or not; an outcome
+        # that always ends the episode is never an ordinary step, and as a terminal step
+        # earns its own reward (its positive parts are terminal parts, below)
+        rep_out = np.where(always, -np.inf, out_reward)
+        term_out = np.where(always, out_reward, -np.inf)
         added_anywhere = oadd.any(axis=0) | padd.any(axis=0)
         pre_common = np.ones((A, nat), dtype=bool)
         for a in range(A):
@@ -268,11 +337,11 @@ class FactoredArrays:
                 continue
             o = part_glob[p]
             a = part_owner[p]
-            if always[o]:
-                continue  # counted by the outcome's terminal value
-            if makes_goal(oadd[o] | padd[p], odel[o] | pdel[p], o):
+            if always[o] or makes_goal(oadd[o] | padd[p], odel[o] | pdel[p], o):
+                # terminal: the step that fires it ends the episode and earns at most its
+                # outcome's reward and every positive part of that outcome
                 part_kind[p] = 3
-                part_val[p] = max(out_reward[o], 0.0) + out_pos_parts[o]
+                part_val[p] = out_reward[o] + out_pos_parts[o]
                 part_tight[p] = part_val[p]
                 if anchors is not None:  # less what cannot fire beside p
                     same = np.flatnonzero(part_glob == o)
@@ -301,7 +370,10 @@ class FactoredArrays:
         hx_i = tuple(np.ascontiguousarray(x, dtype=i64) for x in (
             need, cl_kind, cl_owner, occ_start, occ_clause, eff_o_start, eff_o_lit, eff_p_start,
             eff_p_lit, part_kind, part_group, grp_atom, empty_cl, out_start, part_glob,
-            part_start, part_owner, cl_lit_start, cl_lit))
+            part_start, part_owner, cl_lit_start, cl_lit,
+            # how many terminal sources (terminal parts and outcomes): the goal-directed
+            # default policy runs only where there is one
+            np.array([int((part_kind == 3).sum() + always.sum())])))
         hx_f, hx_f_tight = (tuple(np.ascontiguousarray(x, dtype=np.float64) for x in (
             rep_out, term_out, pv, grp_r, np.array([scal[0], scal[1]])))
             for pv in (part_val, part_tight))
@@ -424,9 +496,13 @@ class FactoredArrays:
                 np.full(max(n_part, 1), -1, dtype=np.int64),
                 np.full(max(G, 1), -1, dtype=np.int64),
                 np.zeros(max(nl, 1) + 1, dtype=np.int64), np.zeros(max(nl, 1), dtype=np.int64),
-                np.zeros(PLAN_MAX, dtype=np.int64), np.zeros(PLAN_MAX, dtype=np.int64))
-        hw_f = (np.zeros(max(n_out, 1)), np.zeros(G))
-        hbuf = np.zeros((3, self.W), dtype=np.uint64)
+                np.zeros(PLAN_MAX, dtype=np.int64), np.zeros(PLAN_MAX, dtype=np.int64),
+                # the goal-directed plan, and the best terminal source (kind, id, layer)
+                np.zeros(PLAN_MAX, dtype=np.int64), np.zeros(3, dtype=np.int64))
+        hw_f = (np.zeros(max(n_out, 1)), np.zeros(G), np.full(1, -np.inf))
+        # rows: the node's union (P, N), the atom mask, and the goal plan's state, next
+        # state and N
+        hbuf = np.zeros((6, self.W), dtype=np.uint64)
         hbuf[2] = atom_mask
         return hw_i, hw_f, hbuf
 
@@ -442,8 +518,10 @@ class FactoredArrays:
         with np.errstate(over="ignore"):
             none = (np.zeros((1, 2 * self.W), dtype=np.uint64), np.zeros(0, dtype=np.int64),
                     np.zeros(0), np.zeros((1, 1)))  # no cache
-            return float(mod.node_upper(s, 0, len(s), int(L), float(gamma), float(cap), hx_i,
-                                        hx_f, hw_i, hw_f, hbuf, none))
+            mod.node_union(s, np.int64(0), np.int64(len(s)), hbuf)
+            return float(mod.node_upper(s, np.int64(0), np.int64(len(s)), np.int64(L),
+                                        float(gamma), float(cap), hx_i, hx_f, hw_i, hw_f, hbuf,
+                                        none))
 
     def _outcome_rewards(self, P: np.ndarray | None, N: np.ndarray | None) -> np.ndarray:
         """Per outcome: its reward plus every positive conditional part whose guard can hold
@@ -628,20 +706,42 @@ MEMO_SLOTS = 1 << 16  # the rollout memo's size (open addressing, 8 probes, then
 UCACHE_SLOTS = 1 << 12  # the relaxed bound's cache of node relaxations, likewise
 
 
+def default_policy(model, config: DespotConfig, seed: int = 0) -> RelaxedPolicy:
+    """The factored DESPOT's default policy when none is given, the same as ``popddl run
+    --rollout auto``: the relaxed (goal-directed) policy over the best blind action from
+    256 draws of b0 (both drawn from ``numpy.random.default_rng(seed)``, as the CLI does
+    with its ``--seed``)."""
+    b0 = model.initial_belief().sample(256, np.random.default_rng(seed))
+    blind = BlindPolicy.best(model, b0, config.gamma, config.rollout_depth,
+                             np.random.default_rng(seed))
+    return RelaxedPolicy(blind.action)
+
+
 class FactoredDespot:
     """DESPOT on packed states (:mod:`popddl.solvers.factored_kernels`).
 
     ``upper``: ``"relaxed"`` (default) or ``"trivial"`` (with ``r_max``, computed from the
-    model's reward tables when omitted); ``policy``: :class:`BlindPolicy` or
-    :class:`RandomPolicy`. ``compiled=False`` forces the interpreted twin."""
+    model's reward tables when omitted); ``policy``: :class:`RelaxedPolicy`,
+    :class:`BlindPolicy` or :class:`RandomPolicy`; None (the default) is
+    :func:`default_policy`, the CLI's ``--rollout auto``. ``compiled=False`` forces the
+    interpreted twin."""
 
     def __init__(self, model, config: DespotConfig, policy=None, upper: str = "relaxed",
                  r_max: float | None = None, compiled: bool | None = None,
-                 arrays: FactoredArrays | None = None, memo: bool = True):
+                 arrays: FactoredArrays | None = None, memo: bool = True,
+                 merge_noise: bool = True, observe: str = "relevant"):
         self.model = model
         self.config = config
         self.arrays = arrays if arrays is not None else FactoredArrays(model)
-        policy = policy if policy is not None else RandomPolicy()
+        if observe not in ("relevant", "all"):
+            raise ValueError("observe must be 'relevant' or 'all'")
+        self.observe = observe
+        if observe == "relevant":
+            keep = self.arrays.relevant_observables()
+            if not (keep == np.iinfo(np.uint64).max).all():
+                self.arrays = self.arrays.projected(keep)
+        if policy is None:
+            policy = default_policy(model, config)
         if isinstance(policy, RelaxedPolicy):
             self.policy_code = -2 - policy.blind  # the kernels' code of the relaxed policy
         elif isinstance(policy, BlindPolicy):
@@ -674,6 +774,8 @@ class FactoredDespot:
                       np.zeros((max(pcap, 1), PLAN_CACHED), dtype=np.int64),
                       np.zeros(max(pcap, 1), dtype=np.int64),
                       np.zeros((max(pcap, 1), max(G, 1))))
+        self.merge_noise = bool(merge_noise)
+        self._memo = self._memo + self._merge_buffers(config.K)
         ucap = UCACHE_SLOTS if upper == "relaxed" else 0
         self._ucache = (np.zeros((max(ucap, 1), 2 * self.arrays.W), dtype=np.uint64),
                         np.full(ucap, -1, dtype=np.int64), np.zeros(ucap),
@@ -684,6 +786,14 @@ class FactoredDespot:
         self._scratch = None
         self.kernel_seconds = 0.0
         self.stats = SearchStats()
+
+    def _merge_buffers(self, K: int) -> tuple:
+        """memo[9:]: the children's observation masks and reading sources per scenario,
+        the mask of the readings left out, and the flag (``merge_noise``)."""
+        k1, Wo = max(int(K), 1), self.arrays.obs_words
+        return (np.zeros((k1, Wo), dtype=np.uint64), np.zeros((k1, Wo), dtype=np.uint64),
+                np.full((k1, 64 * Wo), -1, dtype=np.int64), np.zeros(Wo, dtype=np.uint64),
+                np.array([1 if self.merge_noise else 0], dtype=np.int64))
 
     def _bound(self, root_x: np.ndarray) -> np.ndarray:
         """The per-depth cap of every scenario's bound: the trivial bound."""
@@ -727,6 +837,8 @@ class FactoredDespot:
         root_x = np.ascontiguousarray(states[live])
         ub = self._bound(root_x)
         K = cfg.K
+        if self._memo[9].shape[0] < K:  # a larger K than the planner was built for
+            self._memo = self._memo[:9] + self._merge_buffers(K)
         # the tree and the scratch buffers of the last search are reused: the kernels write
         # every node, pool row and scratch cell before they read it, so only the counters
         # start from zero (allocating them anew was most of a plan()'s fixed cost)
