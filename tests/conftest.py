@@ -15,6 +15,7 @@ import pytest
 # The test files whose tests run the compiled factored kernels (solvers/factored_kernels.py).
 FACTORED_KERNEL_FILES = (
     "tests/solvers/test_factored.py",
+    "tests/solvers/test_goal_directed.py",
     "tests/solvers/test_relaxed_rollout.py",
 )
 
