@@ -195,3 +195,28 @@ def test_the_search_observes_the_readings_that_matter(tabletop):
     with pytest.raises(ValueError, match="observe"):
         FactoredDespot(m, DespotConfig(K=4, D=2, trials=1, time_per_move=None),
                        observe="everything")
+
+
+def test_cli_search_observe_and_merge_noise(capsys):
+    """``popddl run --search-observe all --no-merge-noise`` reaches the factored DESPOT and
+    is recorded in the run's configuration; on another engine or solver either flag is a
+    usage error that names it; an unknown value is refused by the option itself."""
+    import json
+
+    from popddl.cli import main
+
+    tiger = (str(ROOT / "examples/tiger/domain.pddl"), str(ROOT / "examples/tiger/problem.pddl"))
+    args = ["run", *tiger, "--episodes", "1", "--trials", "5", "--seed", "2", "--json"]
+    assert main([*args, "--engine", "factored", "--search-observe", "all",
+                 "--no-merge-noise"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["episodes"] == 1
+    assert out["config"]["search_observe"] == "all"
+    assert out["config"]["merge_noise"] is False
+    assert main([*args, "--engine", "tabular", "--search-observe", "all"]) == 2
+    err = capsys.readouterr().err
+    assert "--search-observe needs --engine factored" in err and "--engine tabular" in err
+    assert main([*args, "--engine", "factored", "--solver", "pomcp", "--no-merge-noise"]) == 2
+    assert "--merge-noise needs --engine factored" in capsys.readouterr().err
+    assert main([*args, "--engine", "factored", "--search-observe", "everything"]) == 2
+    assert "everything" in capsys.readouterr().err

@@ -85,7 +85,8 @@ def make_planner(model, solver: str, *, gamma: float, time_per_move, trials, dep
                  scenarios: int, rollout_depth: int, lambda_: float, xi: float,
                  upper: str, rollout: str, r_max, c: float, horizon: int, seed: int,
                  debug: bool = False, engine: str = "auto", lower: str = "rollout",
-                 n_init: int = 0, v_init: float = 0.0):
+                 n_init: int = 0, v_init: float = 0.0, search_observe: str = "relevant",
+                 merge_noise: bool = True):
     """A planner factory for :func:`popddl.solvers.simulate.run_episodes`.
 
     ``engine``: ``tabular`` (old name ``kernel``) runs DESPOT / POMCP in
@@ -94,7 +95,9 @@ def make_planner(model, solver: str, *, gamma: float, time_per_move, trials, dep
     (:mod:`popddl.solvers.factored`, nothing enumerated), ``numpy`` the array planners on
     the protocol, ``auto`` as :func:`resolve_engine`. ``upper``: ``auto`` (``mdp`` on the
     tabular and numpy engines, ``relaxed`` on the factored one), ``mdp``, ``relaxed``
-    (factored only) or ``trivial``.
+    (factored only) or ``trivial``. ``search_observe`` and ``merge_noise``: the factored
+    DESPOT's observation function in the search (``FactoredDespot``'s ``observe`` and
+    ``merge_noise``).
     """
     import numpy as np
 
@@ -130,7 +133,8 @@ def make_planner(model, solver: str, *, gamma: float, time_per_move, trials, dep
                                  trials=trials, depth=depth, scenarios=scenarios,
                                  rollout_depth=rollout_depth, lambda_=lambda_, xi=xi,
                                  upper=upper, r_max=r_max, debug=debug, lower=lower, c=c,
-                                 n_init=n_init, v_init=v_init, clock=clock)
+                                 n_init=n_init, v_init=v_init, clock=clock,
+                                 search_observe=search_observe, merge_noise=merge_noise)
     if upper == "relaxed":
         raise click.UsageError("--upper relaxed needs --engine factored")
     tab = _tabular(model, engine)
@@ -166,7 +170,8 @@ def make_planner(model, solver: str, *, gamma: float, time_per_move, trials, dep
 
 def _factored_planner(model, solver, policy, *, gamma, time_per_move, trials, depth, scenarios,
                       rollout_depth, lambda_, xi, upper, r_max, debug, lower, c=10.0,
-                      n_init=0, v_init=0.0, clock="wall"):
+                      n_init=0, v_init=0.0, clock="wall", search_observe="relevant",
+                      merge_noise=True):
     from popddl.solvers.despot import DespotConfig
     from popddl.solvers.factored import FactoredArrays, FactoredDespot, FactoredPomcp
 
@@ -185,7 +190,8 @@ def _factored_planner(model, solver, policy, *, gamma, time_per_move, trials, de
     cfg = DespotConfig(K=scenarios, D=depth, rollout_depth=rollout_depth, lambda_=lambda_,
                        xi=xi, gamma=gamma, time_per_move=time_per_move, trials=trials,
                        clock=clock, debug=debug)
-    return lambda: FactoredDespot(model, cfg, policy, upper=upper, r_max=r_max, arrays=arrays)
+    return lambda: FactoredDespot(model, cfg, policy, upper=upper, r_max=r_max, arrays=arrays,
+                                  observe=search_observe, merge_noise=merge_noise)
 
 
 
@@ -235,6 +241,14 @@ def _factored_planner(model, solver, policy, *, gamma, time_per_move, trials, de
               show_default=True,
               help="Each episode's hidden start state: drawn from :init-belief with the "
                    "episode's seeded Generator, or the problem's :init.")
+@click.option("--search-observe", type=click.Choice(["relevant", "all"]), default="relevant",
+              show_default=True,
+              help="Factored DESPOT: the readings its search branches on; relevant: only those "
+                   "about atoms uncertain in b0 that a positive reward's condition mentions; "
+                   "all: every reading (the belief update always uses every reading).")
+@click.option("--merge-noise/--no-merge-noise", default=True, show_default=True,
+              help="Factored DESPOT: a reading that the same ground rule reports in every "
+                   "scenario of a node does not split the node.")
 @click.option("--debug", is_flag=True, help="DESPOT: fail on a lower > upper bound violation.")
 @click.option("--r-max", type=FiniteFloat(-MAX_MAGNITUDE, MAX_MAGNITUDE), default=None,
               help="Reward bound for --upper trivial.")
@@ -264,8 +278,8 @@ def _factored_planner(model, solver, policy, *, gamma, time_per_move, trials, de
 @FORMAT_OPTION
 @click.pass_context
 def run(ctx, domain, problem, solver, episodes, seed, budget, time_per_move, trials, gamma,
-        max_steps, K, D, rollout_depth, lambda_, xi, upper, rollout, lower, engine, true_state, debug,
-        r_max,
+        max_steps, K, D, rollout_depth, lambda_, xi, upper, rollout, lower, engine, true_state,
+        search_observe, merge_noise, debug, r_max,
         c, n_init, v_init, horizon, belief, particles, dialect, as_json, verbose, show_states,
         progress, executor, scheduler, fmt):
     from popddl.belief.display import describe
@@ -291,6 +305,12 @@ def run(ctx, domain, problem, solver, episodes, seed, budget, time_per_move, tri
         if solver != "exact":
             engine = resolve_engine(model, engine, solver)
             config["engine"] = engine
+            for name in ("search_observe", "merge_noise"):
+                if _given(ctx, name) and (engine != "factored" or solver != "despot"):
+                    flag = "--" + name.replace("_", "-")
+                    raise click.UsageError(f"{flag} needs --engine factored and the DESPOT "
+                                           f"solver (this run: --engine {engine}, --solver "
+                                           f"{solver})")
             if engine == "factored" and belief == "auto":
                 size = getattr(model.initial_belief(), "support_size", None)
                 if size is not None and size() > FACTORED_EXACT_LIMIT:
@@ -301,7 +321,8 @@ def run(ctx, domain, problem, solver, episodes, seed, budget, time_per_move, tri
                                scenarios=K, rollout_depth=rollout_depth, lambda_=lambda_, xi=xi,
                                upper=upper, rollout=rollout, r_max=r_max, c=c,
                                horizon=horizon, seed=seed, debug=debug, engine=engine,
-                               lower=lower, n_init=n_init, v_init=v_init)
+                               lower=lower, n_init=n_init, v_init=v_init,
+                               search_observe=search_observe, merge_noise=merge_noise)
         bar.phase("episodes")
 
         def on_step(tr):
