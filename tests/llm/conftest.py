@@ -47,3 +47,31 @@ def pytest_terminal_summary(terminalreporter):
             terminalreporter.write_line(f"tests/llm/test_local_server.py skipped: "
                                         f"{report.longrepr[2]}")
             return
+
+
+@pytest.fixture
+def pick_up_changed_nothing():
+    """:func:`script_a_pick_up_that_changed_nothing`, for the tests of this folder."""
+    return script_a_pick_up_that_changed_nothing
+
+
+def script_a_pick_up_that_changed_nothing(server, offline):
+    """Make the replay server's VLM review say that the first step of a ``pick_up``
+    operator in ``offline``'s learned run changed nothing (every effect fact of that step
+    reported as unchanged), and every other step is consistent. Returns the step mode, the
+    step's index in its episode and the effect facts that were denied."""
+    from popddl.llm.testing import Reply
+
+    ops = offline.artifacts["operators"]
+    recon = {t.name: t for t in offline.artifacts["reconstruction"].episodes}
+    grounding = offline.artifacts["grounding"]
+    sm = next(sm for sm in ops.step_modes if sm.operator.startswith("pick_up"))
+    ep = next(e for e in grounding.episodes if e.name == sm.episode)
+    k = next(i for i, s in enumerate(ep.steps) if s.index == sm.step)
+    effect = recon[sm.episode].effects[k]
+    nothing = Reply.json({"consistent": False, "mismatches": [
+        {"fact": g.fact, "part": "effect", "model_value": int(g.value),
+         "observed_value": int(not g.value)} for g in effect]})
+    marker = f"Its effect mode {sm.mode} is used in step {sm.step} of episode {sm.episode}:"
+    server.on(marker, nothing, Reply.json({"consistent": True}))
+    return sm, k, effect

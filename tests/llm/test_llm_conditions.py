@@ -41,21 +41,9 @@ def test_the_model_reconstruction_keeps_the_reading_conditions(
 
 
 def test_a_vlm_review_revision_rederives_the_operators_with_the_conditions(
-        server, make_client, world_demos, tmp_path):
-    from popddl.llm.testing import Reply
-
+        server, make_client, world_demos, tmp_path, pick_up_changed_nothing):
     root, offline = world_demos
-    ops = offline.artifacts["operators"]
-    recon = {t.name: t for t in offline.artifacts["reconstruction"].episodes}
-    grounding = offline.artifacts["grounding"]
-    sm = next(sm for sm in ops.step_modes if sm.operator.startswith("pick_up"))
-    ep = next(e for e in grounding.episodes if e.name == sm.episode)
-    k = next(i for i, s in enumerate(ep.steps) if s.index == sm.step)
-    nothing = Reply.json({"consistent": False, "mismatches": [
-        {"fact": g.fact, "part": "effect", "model_value": int(g.value),
-         "observed_value": int(not g.value)} for g in recon[sm.episode].effects[k]]})
-    marker = f"Its effect mode {sm.mode} is used in step {sm.step} of episode {sm.episode}:"
-    server.on(marker, nothing, Reply.json({"consistent": True}))
+    pick_up_changed_nothing(server, offline)
     record_correct_answers(server, root / "data", OPTIONS, tmp_path / "rec")
     backend = LLMBackend(make_client(), stages=("grounding", "goal", "review"))
     seen = []

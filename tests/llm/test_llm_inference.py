@@ -211,22 +211,11 @@ def test_observables_the_model_leaves_out_and_names_it_must_fix(
 
 
 def test_vlm_review_revises_a_step_and_rederives_the_operators(
-        server, make_client, demos, tmp_path):
+        server, make_client, demos, tmp_path, pick_up_changed_nothing):
     root, offline = demos
-    ops = offline.artifacts["operators"]
-    recon = {t.name: t for t in offline.artifacts["reconstruction"].episodes}
-    grounding = offline.artifacts["grounding"]
     # the first step of a 'pick up' operator: the VLM sees that nothing changed
-    sm = next(sm for sm in ops.step_modes if sm.operator.startswith("pick_up"))
-    ep = next(e for e in grounding.episodes if e.name == sm.episode)
-    k = next(i for i, s in enumerate(ep.steps) if s.index == sm.step)
-    effect = recon[sm.episode].effects[k]
+    sm, k, effect = pick_up_changed_nothing(server, offline)
     assert len(effect) >= 2
-    nothing = Reply.json({"consistent": False, "mismatches": [
-        {"fact": g.fact, "part": "effect", "model_value": int(g.value),
-         "observed_value": int(not g.value)} for g in effect]})
-    marker = f"Its effect mode {sm.mode} is used in step {sm.step} of episode {sm.episode}:"
-    server.on(marker, nothing, Reply.json({"consistent": True}))
     record_correct_answers(server, root / "data", OPTIONS, tmp_path / "rec")
     # the revised trajectory disagrees with readings the recording never saw contradicted
     server.on("the reconstructed state says", Reply.json({"verdict": "reconstruction_error"}))

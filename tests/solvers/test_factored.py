@@ -3,8 +3,6 @@ interpreted twin, against the tabular kernel where the sampling agrees; engine c
 the episodes' true start state."""
 
 import json
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -30,19 +28,6 @@ ground = pytest.importorskip("popddl.ground")
 ROOT = Path(__file__).resolve().parents[2]
 TIGER = (str(ROOT / "examples/tiger/domain.pddl"), str(ROOT / "examples/tiger/problem.pddl"))
 COMPILED = [False, True] if FK.COMPILED else [False]
-
-
-@pytest.fixture(scope="module")
-def tiger():
-    return ground.load_model(*TIGER)
-
-
-@pytest.fixture(scope="module")
-def rocksample(tmp_path_factory):
-    out = tmp_path_factory.mktemp("rs")
-    subprocess.run([sys.executable, str(ROOT / "examples/rocksample/generate.py"), "4", "3",
-                    "--out", str(out)], check=True, capture_output=True)
-    return ground.load_model(str(out / "domain.pddl"), str(out / "problem.pddl"))
 
 
 def _walk(model, n, steps, rng):

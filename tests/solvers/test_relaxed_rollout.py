@@ -2,8 +2,6 @@
 its interpreted twin, a valid lower bound (below the upper bound in every node, below the
 exact optimum), and on a built case a reward the blind rollout never reaches."""
 
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -20,19 +18,6 @@ ground = pytest.importorskip("popddl.ground")
 ROOT = Path(__file__).resolve().parents[2]
 TIGER = (str(ROOT / "examples/tiger/domain.pddl"), str(ROOT / "examples/tiger/problem.pddl"))
 BLIND = {"tiger": "listen", "rocksample": "east"}
-
-
-@pytest.fixture(scope="module")
-def tiger():
-    return ground.load_model(*TIGER)
-
-
-@pytest.fixture(scope="module")
-def rocksample(tmp_path_factory):
-    out = tmp_path_factory.mktemp("rs")
-    subprocess.run([sys.executable, str(ROOT / "examples/rocksample/generate.py"), "4", "3",
-                    "--out", str(out)], check=True, capture_output=True)
-    return ground.load_model(str(out / "domain.pddl"), str(out / "problem.pddl"))
 
 
 def _planner(model, which, relaxed, compiled, **kw):
